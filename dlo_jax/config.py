@@ -1,0 +1,314 @@
+"""Plain frozen configs: what Hydra composes becomes these before any work starts.
+
+Each ``from_dict`` rejects unknown keys and each ``validate`` rejects bad values with a
+``ConfigError`` naming the full key (``sim.timestep``), so a run fails before it writes
+anything. Library code only ever sees these objects, never an OmegaConf node.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import typing
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+
+class ConfigError(ValueError):
+    """A config value is invalid; the message starts with the offending key."""
+
+
+def _fail(key: str, value: Any, allowed: str) -> None:
+    raise ConfigError(f"{key}={value!r}: {allowed}")
+
+
+def _from_dict(cls, data: Mapping[str, Any] | None, prefix: str):
+    """Builds dataclass ``cls`` from a mapping, recursing into nested dataclasses."""
+    data = dict(data or {})
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - names)
+    if unknown:
+        _fail(f"{prefix}.{unknown[0]}", data[unknown[0]], f"unknown key (known: {sorted(names)})")
+    kwargs = {}
+    for f in dataclasses.fields(cls):
+        if f.name not in data:
+            continue
+        v, t = data[f.name], hints[f.name]
+        key = f"{prefix}.{f.name}"
+        if dataclasses.is_dataclass(t):
+            if not isinstance(v, Mapping):
+                _fail(key, v, f"expected a mapping for {t.__name__}")
+            v = _from_dict(t, v, key)
+        elif typing.get_origin(t) is tuple:
+            if isinstance(v, (str, bytes)) or not hasattr(v, "__iter__"):
+                _fail(key, v, "expected a list")
+            v = tuple(float(x) if _is_num(x) else x for x in v)
+        elif t is float:
+            if not _is_num(v):
+                _fail(key, v, "expected a number")
+            v = float(v)
+        elif t is int:
+            if isinstance(v, bool) or not isinstance(v, int):
+                _fail(key, v, "expected an integer")
+        elif t is bool:
+            if not isinstance(v, bool):
+                _fail(key, v, "expected true or false")
+        elif t is str:
+            if not isinstance(v, str):
+                _fail(key, v, "expected a string")
+        kwargs[f.name] = v
+    return cls(**kwargs)
+
+
+def _is_num(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def _positive(key: str, v: float) -> None:
+    if not (math.isfinite(v) and v > 0):
+        _fail(key, v, "must be a finite number > 0")
+
+
+def _range(key: str, r: tuple, lo: float = -math.inf, hi: float = math.inf) -> None:
+    if len(r) != 2 or not all(_is_num(x) and math.isfinite(x) for x in r) or r[0] > r[1]:
+        _fail(key, list(r), "must be [low, high] with finite low <= high")
+    if r[0] < lo or r[1] > hi:
+        _fail(key, list(r), f"must lie within [{lo:g}, {hi:g}]")
+
+
+def to_dict(cfg) -> dict:
+    return json.loads(json.dumps(dataclasses.asdict(cfg)))
+
+
+def config_hash(*parts) -> str:
+    """Short stable hash of configs (dataclasses or plain JSON values)."""
+    blob = json.dumps([to_dict(p) if dataclasses.is_dataclass(p) else p for p in parts],
+                      sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+# ----------------------------------------------------------------------------- sim
+
+
+@dataclass(frozen=True)
+class CableConfig:
+    n_capsules: int = 50
+    length: float = 0.5  # [m]
+    radius: float = 0.005  # [m], diameter 1 cm
+    youngs_modulus: float = 4e6  # [Pa]
+    shear_modulus: float = 1e6  # [Pa]
+    damping: float = 1.0  # [Nms/rad] per joint
+    density: float = 1000.0  # [kg/m^3]
+    # [kg m^2] per dof. Not in the paper: MuJoCo's constraint solver sees the mass
+    # matrix without the implicit damping h*D (1e-3 here, against capsule inertias of
+    # 4e-8), so with no armature the grip weld cannot transmit torque and the gripped
+    # end turns like a pin. 1e-4 makes the grip hold (< 1 deg); see README "The grip".
+    armature: float = 1e-4
+
+    def validate(self, p: str = "sim.cable") -> None:
+        if self.n_capsules < 3:
+            _fail(f"{p}.n_capsules", self.n_capsules, "must be an integer >= 3")
+        for k in ("length", "radius", "youngs_modulus", "shear_modulus", "density"):
+            _positive(f"{p}.{k}", getattr(self, k))
+        for k in ("damping", "armature"):
+            v = getattr(self, k)
+            if not (math.isfinite(v) and v >= 0):
+                _fail(f"{p}.{k}", v, "must be a finite number >= 0")
+        if 2 * self.radius > self.length / self.n_capsules * 1.5:
+            _fail(f"{p}.radius", self.radius, "capsules this thick overlap their neighbours")
+
+
+@dataclass(frozen=True)
+class SolverConfig:
+    name: str = "Newton"
+    iterations: int = 4
+    ls_iterations: int = 8
+    tolerance: float = 1e-10
+    jacobian: str = "dense"
+
+    def validate(self, p: str = "sim.solver") -> None:
+        if self.name not in ("Newton", "CG"):
+            _fail(f"{p}.name", self.name, "allowed: Newton, CG")
+        for k in ("iterations", "ls_iterations"):
+            if getattr(self, k) < 1:
+                _fail(f"{p}.{k}", getattr(self, k), "must be an integer >= 1")
+        if not self.tolerance >= 0:
+            _fail(f"{p}.tolerance", self.tolerance, "must be >= 0")
+        if self.jacobian not in ("dense", "sparse", "auto"):
+            _fail(f"{p}.jacobian", self.jacobian, "allowed: dense, sparse, auto")
+
+
+MODELS = ("planar", "spatial")
+BACKENDS = ("mujoco", "mjx", "auto")
+INTEGRATORS = ("Euler", "implicitfast")
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    model: str = "planar"
+    backend: str = "auto"  # auto: mjx when JAX sees a GPU, else mujoco
+    timestep: float = 0.001  # [s]
+    tcp_height: float = 0.15  # [m]
+    integrator: str = "Euler"
+    # A stiff grip: see README "The grip". timeconst 2 ms = 2 steps, MuJoCo's floor.
+    grip_solref: tuple[float, ...] = (0.002, 1.0)
+    grip_solimp: tuple[float, ...] = (0.9999, 0.9999, 0.001, 0.5, 2.0)
+    solver: SolverConfig = field(default_factory=SolverConfig)
+    cable: CableConfig = field(default_factory=CableConfig)
+    n_threads: int = 0  # C backend threads; 0 = all cores
+    mjx_batch: int = 4096  # trajectories per compiled MJX call
+
+    def validate(self, p: str = "sim") -> None:
+        if self.model not in MODELS:
+            _fail(f"{p}.model", self.model, f"allowed: {', '.join(MODELS)}")
+        if self.backend not in BACKENDS:
+            _fail(f"{p}.backend", self.backend, f"allowed: {', '.join(BACKENDS)}")
+        if self.integrator not in INTEGRATORS:
+            _fail(f"{p}.integrator", self.integrator, f"allowed: {', '.join(INTEGRATORS)}")
+        _positive(f"{p}.timestep", self.timestep)
+        if not math.isfinite(self.tcp_height):
+            _fail(f"{p}.tcp_height", self.tcp_height, "must be finite")
+        if len(self.grip_solref) != 2 or not self.grip_solref[0] > 0:
+            _fail(f"{p}.grip_solref", list(self.grip_solref), "must be [timeconst > 0, dampratio]")
+        if self.grip_solref[0] < 2 * self.timestep:
+            _fail(f"{p}.grip_solref", list(self.grip_solref),
+                  f"timeconst below 2*timestep ({2 * self.timestep:g} s) is clamped by MuJoCo")
+        if len(self.grip_solimp) not in (3, 5) or not all(
+                0 < v < 1 for v in self.grip_solimp[:2]):
+            _fail(f"{p}.grip_solimp", list(self.grip_solimp),
+                  "must be [dmin, dmax, width(, mid, power)] with 0 < dmin, dmax < 1")
+        if self.n_threads < 0:
+            _fail(f"{p}.n_threads", self.n_threads, "must be >= 0 (0 = all cores)")
+        if self.mjx_batch < 1:
+            _fail(f"{p}.mjx_batch", self.mjx_batch, "must be an integer >= 1")
+        self.solver.validate(f"{p}.solver")
+        self.cable.validate(f"{p}.cable")
+
+    @classmethod
+    def from_dict(cls, d: Mapping | None, prefix: str = "sim") -> "SimConfig":
+        cfg = _from_dict(cls, d, prefix)
+        cfg.validate(prefix)
+        return cfg
+
+    @property
+    def clamp_vertex_x(self) -> float:
+        """x of the inner vertex of the clamped capsule, where the free cable starts."""
+        seg = self.cable.length / self.cable.n_capsules
+        return (self.cable.n_capsules - 1.5) * seg
+
+    @property
+    def reach(self) -> float:
+        """Largest possible distance TCP point -> clamp vertex (the straight cable)."""
+        return self.clamp_vertex_x
+
+
+# ------------------------------------------------------------------------- dataset
+
+
+PROTOCOLS = ("target", "waypoints")
+
+
+@dataclass(frozen=True)
+class RepresentationConfig:
+    """The paper's reduced 2D state (section 3.2): every ``stride``-th capsule."""
+
+    n_nodes: int = 10
+    stride: int = 5
+    offset: int = 2  # nodes are capsules offset, offset+stride, ...: 2, 7, ..., 47
+
+    def node_indices(self) -> list[int]:
+        return [self.offset + self.stride * k for k in range(self.n_nodes)]
+
+    def validate(self, n_capsules: int, p: str = "dataset.representation") -> None:
+        if self.n_nodes < 1:
+            _fail(f"{p}.n_nodes", self.n_nodes, "must be an integer >= 1")
+        if self.stride < 1:
+            _fail(f"{p}.stride", self.stride, "must be an integer >= 1")
+        if self.offset < 1:
+            _fail(f"{p}.offset", self.offset,
+                  "must be >= 1: capsule 0 is the gripped one, given by the TCP state")
+        last = self.node_indices()[-1]
+        if last > n_capsules - 2:
+            _fail(f"{p}.n_nodes", self.n_nodes,
+                  f"node capsule {last} is the clamped one or beyond (sim.cable.n_capsules="
+                  f"{n_capsules}); lower n_nodes, stride or offset")
+
+
+@dataclass(frozen=True)
+class DatasetConfig:
+    name: str = "paper"
+    n_trajectories: int = 10_000
+    seed: int = 0
+    duration: float = 5.0  # [s] per trajectory
+    record_every: int = 20  # physics steps per recorded sample (20 ms = 50 Hz)
+    shard_size: int = 500  # trajectory ids per shard
+    protocol: str = "target"
+    n_waypoints: int = 1  # "waypoints" protocol: random poses visited in turn
+    move_time: float = 2.0  # [s] per minimum-jerk segment; the TCP then holds
+    x_range: tuple[float, ...] = (0.05, 0.35)
+    y_range: tuple[float, ...] = (-0.2, 0.2)
+    z_range: tuple[float, ...] = (0.15, 0.15)
+    psi_range: tuple[float, ...] = (-1.0, 1.0)
+    reach_margin: float = 0.99  # targets must stay within this fraction of the reach
+    max_grip_error: float = 0.005  # [m] reject if the gripped capsule leaves the TCP
+    max_speed: float = 5.0  # [m/s] reject if any capsule moves faster
+    representation: RepresentationConfig = field(default_factory=RepresentationConfig)
+    cache_dir: str = "~/.cache/dlo_jax"
+
+    def validate(self, sim: SimConfig, p: str = "dataset") -> None:
+        for k in ("n_trajectories", "record_every", "shard_size", "n_waypoints"):
+            if getattr(self, k) < 1:
+                _fail(f"{p}.{k}", getattr(self, k), "must be an integer >= 1")
+        for k in ("duration", "move_time", "max_grip_error", "max_speed"):
+            _positive(f"{p}.{k}", getattr(self, k))
+        if self.protocol not in PROTOCOLS:
+            _fail(f"{p}.protocol", self.protocol, f"allowed: {', '.join(PROTOCOLS)}")
+        if self.protocol == "target" and self.n_waypoints != 1:
+            _fail(f"{p}.n_waypoints", self.n_waypoints, "protocol 'target' has exactly 1")
+        if self.n_waypoints * self.move_time > self.duration + 1e-9:
+            _fail(f"{p}.move_time", self.move_time,
+                  f"n_waypoints * move_time exceeds duration ({self.duration:g} s)")
+        n_steps = self.duration / sim.timestep
+        if abs(n_steps - round(n_steps)) > 1e-6:
+            _fail(f"{p}.duration", self.duration, f"must be a multiple of sim.timestep={sim.timestep}")
+        if round(n_steps) % self.record_every:
+            _fail(f"{p}.record_every", self.record_every,
+                  f"must divide the {round(n_steps)} steps of one trajectory")
+        _range(f"{p}.x_range", self.x_range)
+        _range(f"{p}.y_range", self.y_range)
+        _range(f"{p}.psi_range", self.psi_range, -math.pi, math.pi)
+        _range(f"{p}.z_range", self.z_range)
+        if sim.model == "planar" and not (self.z_range[0] == self.z_range[1] == sim.tcp_height):
+            _fail(f"{p}.z_range", list(self.z_range),
+                  f"sim.model=planar keeps the TCP at sim.tcp_height={sim.tcp_height}; "
+                  "use sim.model=spatial for out-of-plane motion")
+        if not 0 < self.reach_margin <= 1:
+            _fail(f"{p}.reach_margin", self.reach_margin, "must be in (0, 1]")
+        # Overstretch: the farthest corner of the box from the clamp's vertex.
+        dx, dy = max(((sim.clamp_vertex_x - x, y) for x in self.x_range for y in self.y_range),
+                     key=lambda c: math.hypot(*c))
+        dz = max(abs(z - sim.tcp_height) for z in self.z_range)
+        far = math.hypot(dx, dy, dz)
+        if far > self.reach_margin * sim.reach:
+            key = "x_range" if abs(dx) >= abs(dy) else "y_range"
+            _fail(f"{p}.{key}", list(getattr(self, key)),
+                  f"a target {far:.3f} m from the clamp would overstretch the cable "
+                  f"(reach {sim.reach:.3f} m x reach_margin {self.reach_margin})")
+        self.representation.validate(sim.cable.n_capsules, f"{p}.representation")
+
+    @classmethod
+    def from_dict(cls, d: Mapping | None, sim: SimConfig, prefix: str = "dataset"):
+        cfg = _from_dict(cls, d, prefix)
+        cfg.validate(sim, prefix)
+        return cfg
+
+
+def n_physics_steps(ds: DatasetConfig, sim: SimConfig) -> int:
+    return int(round(ds.duration / sim.timestep))
+
+
+def n_samples(ds: DatasetConfig, sim: SimConfig) -> int:
+    """Recorded samples per trajectory, the initial state included."""
+    return n_physics_steps(ds, sim) // ds.record_every + 1

@@ -1,0 +1,190 @@
+"""Dataset generation: random TCP trajectories simulated in batches, shard by shard.
+
+Resumable: the dataset directory is named by the hash of the configs that determine its
+content; rerunning the same command skips the shards its manifest lists and continues.
+Trajectory ``i`` depends only on (seed, i), so a shard recomputed after a kill is the
+one that would have been written. A trajectory that goes non-finite, loses its grip or
+moves faster than ``dataset.max_speed`` is rejected and counted, never written.
+"""
+from __future__ import annotations
+
+import dataclasses
+import time
+from pathlib import Path
+
+import numpy as np
+
+from dlo_jax.config import DatasetConfig, SimConfig, config_hash, n_physics_steps, n_samples, to_dict
+from dlo_jax.data import store
+from dlo_jax.sim import tcp_path
+from dlo_jax.sim.backends import Simulator, make_simulator, resolve_backend
+from dlo_jax.sim.model import capsule_centers, chain
+
+
+def content_configs(sim: SimConfig, ds: DatasetConfig) -> dict:
+    """The config values that determine a dataset's bytes (not where it is cached)."""
+    sim = dataclasses.replace(sim, backend=resolve_backend(sim), n_threads=0, mjx_batch=0)
+    d = to_dict(ds)
+    d.pop("cache_dir")
+    return {"sim": to_dict(sim), "dataset": d}
+
+
+def dataset_dir(sim: SimConfig, ds: DatasetConfig) -> Path:
+    h = config_hash(content_configs(sim, ds))
+    return Path(ds.cache_dir).expanduser() / "datasets" / f"{ds.name}-{h}"
+
+
+def record(qpos: np.ndarray, waypoints: np.ndarray, sim: SimConfig, ds: DatasetConfig) -> dict:
+    """Joint positions [B, S, nq] -> recorded arrays (float32) of B trajectories."""
+    ch = chain(sim)
+    S = qpos.shape[1]
+    t = np.arange(S) * ds.record_every * sim.timestep
+    pose, vel = tcp_path.pose_and_velocity(t, waypoints, ds.move_time)
+    return {
+        "capsule_pos": capsule_centers(qpos, ch).astype(np.float32),
+        "tcp_pose": pose.astype(np.float32),
+        "tcp_vel": vel.astype(np.float32),
+        "waypoints": waypoints.astype(np.float32),
+    }
+
+
+def sanity(rec: dict, sim: SimConfig, ds: DatasetConfig) -> dict[str, np.ndarray]:
+    """Per-trajectory rejection masks [B] by reason."""
+    pos = rec["capsule_pos"].astype(np.float64)
+    finite = np.isfinite(pos).all(axis=(1, 2, 3))
+    with np.errstate(invalid="ignore"):
+        grip = np.linalg.norm(pos[:, :, 0, :] - rec["tcp_pose"][:, :, :3], axis=-1).max(1)
+        dt = ds.record_every * sim.timestep
+        speed = (np.linalg.norm(np.diff(pos, axis=1), axis=-1) / dt).max(axis=(1, 2))
+    return {
+        "non_finite": ~finite,
+        "grip_lost": finite & ~(grip <= ds.max_grip_error),
+        "too_fast": finite & (grip <= ds.max_grip_error) & ~(speed <= ds.max_speed),
+    }
+
+
+def _new_manifest(sim, ds, h) -> dict:
+    return {
+        "format_version": store.FORMAT_VERSION,
+        "config": content_configs(sim, ds),
+        "config_hash": h,
+        "seed": ds.seed,
+        "n_trajectories": ds.n_trajectories,
+        "n_trajectories_done": 0,
+        "n_rejected": 0,
+        "rejected": {"non_finite": 0, "grip_lost": 0, "too_fast": 0},
+        "rejected_ids": [],
+        "shards": [],
+        "complete": False,
+        "versions": store.versions(),
+        "created": store.now(),
+        "sim_seconds": 0.0,
+        "sim_steps": 0,
+    }
+
+
+def generate(sim: SimConfig, ds: DatasetConfig, simulator: Simulator | None = None,
+             progress: bool = True) -> dict:
+    """Generates (or finishes, or reuses) the dataset; returns its figures."""
+    from tqdm.auto import tqdm
+
+    root = dataset_dir(sim, ds)
+    h = root.name.rsplit("-", 1)[1]
+    man_path = root / store.MANIFEST
+    if man_path.exists():
+        man = store.read_manifest(root)
+        if man.get("config_hash") != h:
+            raise store.DatasetError(
+                f"{man_path}: holds a dataset of another config (hash {man.get('config_hash')}, "
+                f"expected {h}); not overwriting it")
+    else:
+        root.mkdir(parents=True, exist_ok=True)
+        man = _new_manifest(sim, ds, h)
+        store.write_json_atomic(man_path, man)
+    reused = man["complete"]
+    t_start = time.perf_counter()
+    if not reused:
+        store.clean_temporaries(root)
+        if simulator is None:
+            simulator = make_simulator(sim, ds)
+        _fill(root, man, sim, ds, simulator, progress, tqdm)
+    return {
+        "dataset_dir": str(root),
+        "config_hash": h,
+        "n_trajectories": man["n_trajectories_done"],
+        "n_rejected": man["n_rejected"],
+        "rejected": man["rejected"],
+        "n_shards": len(man["shards"]),
+        "backend": man["config"]["sim"]["backend"],
+        "model": man["config"]["sim"]["model"],
+        "steps_per_second": man["sim_steps"] / max(man["sim_seconds"], 1e-9),
+        "sim_seconds": man["sim_seconds"],
+        "elapsed_s": time.perf_counter() - t_start,
+        "reused": reused,
+    }
+
+
+def _fill(root, man, sim, ds, simulator, progress, tqdm) -> None:
+    done = {e["index"] for e in man["shards"]}
+    steps = n_physics_steps(ds, sim)
+    per_call = 1
+    if simulator.backend == "mjx":  # fill the device: several shards per compiled call
+        per_call = max(1, sim.mjx_batch // ds.shard_size)
+    bar = tqdm(total=ds.n_trajectories, initial=man["n_trajectories_done"], unit="traj",
+               desc=f"generate {ds.name} ({simulator.backend}, {sim.model})",
+               disable=None if progress else True, smoothing=0.1)
+    s = 0
+    while man["n_trajectories_done"] < ds.n_trajectories:
+        # the next group of shards not yet in the manifest
+        group = []
+        while len(group) < per_call:
+            if s not in done:
+                group.append(s)
+            s += 1
+        ids = np.concatenate([np.arange(g * ds.shard_size, (g + 1) * ds.shard_size) for g in group])
+        wp = tcp_path.sample_waypoints(ds, sim, ids)
+        base = bar.n
+
+        def tick(frac, _base=base, _k=len(ids)):
+            bar.n = min(ds.n_trajectories, _base + int(frac * _k))
+            bar.refresh()
+
+        t0 = time.perf_counter()
+        qpos = simulator.simulate(wp, progress=tick)
+        man["sim_seconds"] += time.perf_counter() - t0
+        man["sim_steps"] += int(len(ids) * steps)
+        rec = record(qpos, wp, sim, ds)
+        rec["traj_id"] = ids.astype(np.int64)
+        bad = sanity(rec, sim, ds)
+        rejected = np.zeros(len(ids), bool)
+        for reason, mask in bad.items():
+            rejected |= mask
+        for j, g in enumerate(group):
+            if man["n_trajectories_done"] >= ds.n_trajectories:
+                break
+            sl = slice(j * ds.shard_size, (j + 1) * ds.shard_size)
+            keep = np.flatnonzero(~rejected[sl]) + sl.start
+            keep = keep[:ds.n_trajectories - man["n_trajectories_done"]]
+            last_id = ids[keep[-1]] if len(keep) else ids[sl.stop - 1]
+            # rejections count up to the last trajectory this shard keeps
+            counted = (ids[sl] <= last_id)
+            entry = store.write_shard(root, g, {k: v[keep] for k, v in rec.items()})
+            entry["ids"] = [int(ids[sl.start]), int(ids[sl.stop - 1])]
+            man["shards"].append(entry)
+            man["shards"].sort(key=lambda e: e["index"])
+            for reason, mask in bad.items():
+                man["rejected"][reason] += int((mask[sl] & counted).sum())
+            rej_ids = ids[sl][rejected[sl] & counted]
+            man["rejected_ids"] = sorted(man["rejected_ids"] + [int(i) for i in rej_ids])
+            man["n_rejected"] = len(man["rejected_ids"])
+            man["n_trajectories_done"] += len(keep)
+            done.add(g)
+            if man["n_trajectories_done"] >= ds.n_trajectories:
+                man["complete"] = True
+                man["finished"] = store.now()
+            store.write_json_atomic(root / store.MANIFEST, man)
+        bar.n = man["n_trajectories_done"]
+        bar.set_postfix(rejected=man["n_rejected"],
+                        steps_s=f"{man['sim_steps'] / max(man['sim_seconds'], 1e-9):.3g}")
+        bar.refresh()
+    bar.close()

@@ -1,0 +1,34 @@
+"""Command line: ``python -m dlo_jax.main +experiment=NAME [key=value ...]``.
+
+The only module that imports Hydra. It resolves the composed config into a plain dict
+and hands it to ``dlo_jax.pipeline``; a bad value ends the run with one line naming the
+key and exit status 2.
+"""
+from __future__ import annotations
+
+import sys
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+
+from dlo_jax.config import ConfigError
+
+
+@hydra.main(version_base=None, config_path="../conf", config_name="config")
+def main(cfg: DictConfig):
+    from dlo_jax import pipeline
+    from dlo_jax.data.store import DatasetError
+
+    raw = OmegaConf.to_container(cfg, resolve=True)
+    try:
+        figures = pipeline.run(raw, HydraConfig.get().runtime.output_dir)
+    except (ConfigError, DatasetError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(2)
+    # sweepers minimise the returned value
+    return figures.get("val_loss")
+
+
+if __name__ == "__main__":
+    main()

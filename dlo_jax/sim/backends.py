@@ -1,0 +1,147 @@
+"""Two simulators behind one interface: C MuJoCo (threaded rollout) and MJX (jit+vmap+scan).
+
+``simulator.simulate(waypoints [B, W+1, 4]) -> qpos [B, S, nq]`` returns the joint
+positions at the S recorded times (every ``record_every`` steps, t = 0 included) of B
+trajectories driven by the minimum-jerk TCP path through the waypoints. Everything
+else recorded (capsule centres, TCP pose and velocity) is derived from these and the
+path by the same code for both backends (``dlo_jax.data.generate``).
+"""
+from __future__ import annotations
+
+import os
+from typing import Callable, Protocol
+
+import numpy as np
+
+from dlo_jax.config import DatasetConfig, SimConfig, n_samples
+from dlo_jax.sim import tcp_path
+from dlo_jax.sim.model import build_model
+
+
+class Simulator(Protocol):
+    backend: str
+    nq: int
+
+    def simulate(self, waypoints: np.ndarray, progress: Callable[[int], None] | None = None
+                 ) -> np.ndarray: ...
+
+
+def resolve_backend(sim: SimConfig) -> str:
+    if sim.backend != "auto":
+        return sim.backend
+    import jax
+
+    return "mjx" if jax.default_backend() == "gpu" else "mujoco"
+
+
+def make_simulator(sim: SimConfig, ds: DatasetConfig) -> Simulator:
+    backend = resolve_backend(sim)
+    return MujocoSimulator(sim, ds) if backend == "mujoco" else MjxSimulator(sim, ds)
+
+
+class MujocoSimulator:
+    """C MuJoCo: all trajectories of a call step in parallel threads (mujoco.rollout)."""
+
+    backend = "mujoco"
+
+    def __init__(self, sim: SimConfig, ds: DatasetConfig):
+        import mujoco
+        from mujoco import rollout
+
+        self._mj, self._rollout = mujoco, rollout
+        self.sim, self.ds = sim, ds
+        self.model = build_model(sim)
+        self.nq = self.model.nq
+        n_threads = sim.n_threads or os.cpu_count() or 1
+        self._datas = [mujoco.MjData(self.model) for _ in range(n_threads)]
+        d = mujoco.MjData(self.model)
+        spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+        self._state0 = np.empty(mujoco.mj_stateSize(self.model, spec))
+        mujoco.mj_getState(self.model, d, self._state0, spec)
+        # FULLPHYSICS = time, qpos, qvel, ...: qpos follows the time
+        assert np.array_equal(self._state0[1:1 + self.nq], self.model.qpos0)
+        self._ctrl_spec = mujoco.mjtState.mjSTATE_MOCAP_POS | mujoco.mjtState.mjSTATE_MOCAP_QUAT
+
+    def simulate(self, waypoints, progress=None):
+        wp = np.asarray(waypoints, dtype=np.float64)
+        B, R = len(wp), self.ds.record_every
+        S = n_samples(self.ds, self.sim)
+        dt = self.sim.timestep
+        state = np.tile(self._state0, (B, 1))
+        out = np.empty((B, S, self.nq))
+        out[:, 0] = self.model.qpos0
+        for s in range(S - 1):
+            t = (s * R + np.arange(1, R + 1)) * dt  # pose each step moves towards
+            pose, _ = tcp_path.pose_and_velocity(t, wp, self.ds.move_time)  # [B, R, 4]
+            ctrl = np.concatenate([pose[..., :3], tcp_path.mocap_quat(pose[..., 3])], -1)
+            states, _ = self._rollout.rollout(
+                self.model, self._datas, state, ctrl, control_spec=self._ctrl_spec,
+                nstep=R, persistent_pool=True)
+            state = states[:, -1]
+            out[:, s + 1] = state[:, 1:1 + self.nq]
+            if progress is not None:
+                progress((s + 1) / (S - 1))
+        return out
+
+
+class MjxSimulator:
+    """MJX: one compiled call runs a whole batch: vmap over trajectories, scan over time.
+
+    Batches are padded to ``sim.mjx_batch`` (or the smallest call seen, if smaller) so the
+    function compiles once per shape. For ``spatial`` the cable plugin's torque is computed
+    in JAX each step and applied as ``qfrc_applied`` (MJX ignores plugins).
+    """
+
+    backend = "mjx"
+
+    def __init__(self, sim: SimConfig, ds: DatasetConfig):
+        import jax
+        import jax.numpy as jnp
+        from mujoco import mjx
+
+        from dlo_jax.sim.elasticity import cable_qfrc, stiffness
+
+        self.sim, self.ds = sim, ds
+        model = build_model(sim)
+        self.nq = model.nq
+        mx = mjx.put_model(model)
+        R, S = ds.record_every, n_samples(ds, sim)
+        dt, move_time = sim.timestep, ds.move_time
+        k_over_l = stiffness(sim) if sim.model == "spatial" else None
+        d0 = mjx.make_data(mx)
+
+        def one(wp):  # wp [W+1, 4] -> qpos [S, nq]
+            def substep(d, k):
+                pose, _ = tcp_path.pose_and_velocity((k + 1) * dt, wp, move_time, jnp)
+                d = d.replace(mocap_pos=pose[None, :3],
+                              mocap_quat=tcp_path.mocap_quat(pose[3], jnp)[None])
+                if k_over_l is not None:
+                    d = d.replace(qfrc_applied=cable_qfrc(d.qpos, k_over_l))
+                return mjx.step(mx, d), None
+
+            def sample(d, s):
+                d, _ = jax.lax.scan(substep, d, s * R + jnp.arange(R))
+                return d, d.qpos
+
+            _, qs = jax.lax.scan(sample, d0, jnp.arange(S - 1))
+            return jnp.concatenate([d0.qpos[None], qs], axis=0)
+
+        self._fn = jax.jit(jax.vmap(one))
+
+    def simulate(self, waypoints, progress=None):
+        import jax.numpy as jnp
+
+        wp = np.asarray(waypoints, dtype=np.float32)
+        B = len(wp)
+        batch = min(self.sim.mjx_batch, B)  # one compile per distinct batch
+        out = []
+        for i in range(0, B, batch):
+            chunk = wp[i:i + batch]
+            pad = batch - len(chunk)
+            if pad:
+                chunk = np.concatenate([chunk, np.repeat(chunk[-1:], pad, 0)])
+            q = np.asarray(self._fn(jnp.asarray(chunk)))
+            out.append(q[:len(chunk) - pad])
+            if progress is not None:
+                progress(min(i + batch, B) / B)
+        return np.concatenate(out, axis=0)

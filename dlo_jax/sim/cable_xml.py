@@ -1,0 +1,124 @@
+"""MJCF for the clamped cable held by a TCP.
+
+Frame (both models): the TCP starts at the origin, the cable lies straight along +x at
+height ``tcp_height``; capsule 0 is gripped (its centre is the TCP point), capsule
+``n-1`` is the clamped one, centred at ``(n-1) * L`` with ``L = length / n``.
+
+The chain is rooted at the clamp: the clamped capsule is part of the fixed parent, so
+the clamp is exact. The gripped capsule is tied to the mocap body ``tcp`` by a weld,
+the only constraint of the model (see ``docs`` in README: why the weld is stiff).
+
+* ``planar``: hinge joints about z with stiffness E*I/L and damping per joint.
+* ``spatial``: MuJoCo's ``<composite type="cable">`` with ball joints and the
+  ``mujoco.elasticity.cable`` plugin (bend = E, twist = G). MJX drops the plugin; the
+  MJX backend computes the same torque in JAX (``dlo_jax.sim.elasticity``).
+"""
+from __future__ import annotations
+
+import math
+
+from dlo_jax.config import SimConfig
+
+TCP_BODY = "tcp"
+
+
+def segment_length(cfg: SimConfig) -> float:
+    return cfg.cable.length / cfg.cable.n_capsules
+
+
+def bending_stiffness(cfg: SimConfig) -> float:
+    """Hinge stiffness E*I/L [Nm/rad] of one joint, I = pi r^4 / 4."""
+    c = cfg.cable
+    inertia = math.pi * c.radius**4 / 4.0
+    return c.youngs_modulus * inertia / segment_length(cfg)
+
+
+def _option(cfg: SimConfig) -> str:
+    s = cfg.solver
+    return (
+        f'<option timestep="{cfg.timestep!r}" gravity="0 0 0" integrator="{cfg.integrator}" '
+        f'solver="{s.name}" iterations="{s.iterations}" ls_iterations="{s.ls_iterations}" '
+        f'tolerance="{s.tolerance!r}" jacobian="{s.jacobian}">'
+        '<flag contact="disable" autoreset="disable"/></option>'
+    )
+
+
+def _weld(cfg: SimConfig, body: str, anchor_x: float) -> str:
+    ref = " ".join(repr(float(v)) for v in cfg.grip_solref)
+    imp = " ".join(repr(float(v)) for v in cfg.grip_solimp)
+    # relpose left at its default: the weld holds the relative pose of qpos0 (straight
+    # cable, TCP at the origin), so it starts satisfied exactly.
+    return (
+        f'<equality><weld name="grip" body1="{TCP_BODY}" body2="{body}" '
+        f'anchor="{anchor_x!r} 0 0" solref="{ref}" solimp="{imp}"/></equality>'
+    )
+
+
+def planar_xml(cfg: SimConfig) -> str:
+    """Hinge chain about z: exact for motion in the xy-plane, nv = n_capsules - 1."""
+    c = cfg.cable
+    n, seg = c.n_capsules, segment_length(cfg)
+    half = seg / 2.0
+    k = bending_stiffness(cfg)
+    geom = (
+        f'<geom type="capsule" fromto="{-half!r} 0 0 {half!r} 0 0" size="{c.radius!r}" '
+        f'density="{c.density!r}"/>'
+    )
+    # body i has its origin at its capsule's centre; its hinge sits on the vertex it
+    # shares with capsule i+1 (towards the clamp, its parent).
+    body = f'<body name="c{n - 1}" pos="{(n - 1) * seg!r} 0 {cfg.tcp_height!r}">{geom}'
+    close = "</body>"
+    for i in range(n - 2, -1, -1):
+        body += (
+            f'<body name="c{i}" pos="{-seg!r} 0 0">'
+            f'<joint name="j{i}" type="hinge" axis="0 0 1" pos="{half!r} 0 0" '
+            f'stiffness="{k!r}" damping="{c.damping!r}" armature="{c.armature!r}"/>{geom}'
+        )
+        close += "</body>"
+    return (
+        '<mujoco model="dlo_planar">'
+        '<compiler angle="radian" autolimits="true"/>'
+        f"{_option(cfg)}"
+        "<worldbody>"
+        f'<body name="{TCP_BODY}" mocap="true" pos="0 0 {cfg.tcp_height!r}"/>'
+        f"{body}{close}"
+        "</worldbody>"
+        f"{_weld(cfg, 'c0', 0.0)}"
+        "</mujoco>"
+    )
+
+
+def spatial_xml(cfg: SimConfig) -> str:
+    """Ball-joint chain with the cable plugin (the C MuJoCo reference), nv = 3(n-1)."""
+    c = cfg.cable
+    n, seg = c.n_capsules, segment_length(cfg)
+    x_clamp_end = (n - 1) * seg + seg / 2.0
+    # The composite lays its vertices along its local +x from the parent's origin; the
+    # parent is turned by pi about z so the cable runs from the clamp towards the TCP.
+    # Its last body B_last is the gripped capsule, with its origin at the capsule's inner
+    # vertex: the capsule centre is half a segment further along the local x axis.
+    return (
+        '<mujoco model="dlo_spatial">'
+        '<compiler angle="radian" autolimits="true"/>'
+        '<extension><plugin plugin="mujoco.elasticity.cable"/></extension>'
+        f"{_option(cfg)}"
+        "<worldbody>"
+        f'<body name="{TCP_BODY}" mocap="true" pos="0 0 {cfg.tcp_height!r}"/>'
+        f'<body name="clamp" pos="{x_clamp_end!r} 0 {cfg.tcp_height!r}" euler="0 0 {math.pi!r}">'
+        f'<composite type="cable" prefix="c" curve="s" count="{n + 1} 1 1" '
+        f'size="{c.length!r}" initial="none">'
+        '<plugin plugin="mujoco.elasticity.cable">'
+        f'<config key="twist" value="{c.shear_modulus!r}"/>'
+        f'<config key="bend" value="{c.youngs_modulus!r}"/>'
+        '<config key="vmax" value="0"/></plugin>'
+        f'<joint kind="main" damping="{c.damping!r}" armature="{c.armature!r}"/>'
+        f'<geom type="capsule" size="{c.radius!r}" density="{c.density!r}"/>'
+        "</composite></body>"
+        "</worldbody>"
+        f"{_weld(cfg, 'cB_last', seg / 2.0)}"
+        "</mujoco>"
+    )
+
+
+def cable_xml(cfg: SimConfig) -> str:
+    return planar_xml(cfg) if cfg.model == "planar" else spatial_xml(cfg)
