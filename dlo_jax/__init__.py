@@ -4,12 +4,25 @@ simulate (MuJoCo / MJX) -> learn (Flax biLSTM) -> control (MPPI) -> evaluate.
 """
 import os as _os
 
-# Small CPU programs (the tests, the CPU demo) run ~300x faster without XLA's CPU
-# fusion emitters (jax 0.10, measured on an 8-capsule mjx.kinematics). GPU code is
-# unaffected. Set before JAX starts its backend; a user's own XLA_FLAGS are kept.
-if "xla_cpu_use_fusion_emitters" not in _os.environ.get("XLA_FLAGS", ""):
-    _os.environ["XLA_FLAGS"] = (_os.environ.get("XLA_FLAGS", "")
-                                + " --xla_cpu_use_fusion_emitters=false").strip()
+
+
+def _cpu_xla_flags() -> None:
+    """Small CPU programs (the tests, the CPU demo) ran ~300x faster without XLA's CPU
+    fusion emitters (jaxlib 0.10, an 8-capsule mjx.kinematics). jaxlib 0.11 no longer
+    knows the flag and aborts on it, so it is set for 0.10 only, before JAX starts its
+    backend; a user's own XLA_FLAGS are kept."""
+    import importlib.metadata as md
+
+    try:
+        major, minor = (int(x) for x in md.version("jaxlib").split(".")[:2])
+    except Exception:
+        return
+    flags = _os.environ.get("XLA_FLAGS", "")
+    if (major, minor) < (0, 11) and "xla_cpu_use_fusion_emitters" not in flags:
+        _os.environ["XLA_FLAGS"] = (flags + " --xla_cpu_use_fusion_emitters=false").strip()
+
+
+_cpu_xla_flags()
 
 from dlo_jax.data.store import Dataset, DatasetError, load_dataset  # noqa: E402
 from dlo_jax.config import ConfigError  # noqa: E402

@@ -129,6 +129,7 @@ class MjxSimulator:
         self._fn = jax.jit(jax.vmap(one))
 
     def simulate(self, waypoints, progress=None):
+        import jax
         import jax.numpy as jnp
 
         wp = np.asarray(waypoints, dtype=np.float32)
@@ -140,7 +141,10 @@ class MjxSimulator:
             pad = batch - len(chunk)
             if pad:
                 chunk = np.concatenate([chunk, np.repeat(chunk[-1:], pad, 0)])
-            q = np.asarray(self._fn(jnp.asarray(chunk)))
+            # float32 dots on the GPU default to TF32, with which the 50-capsule chain
+            # went non-finite (H100, jax 0.11.2); the model is tiny, full precision is cheap
+            with jax.default_matmul_precision("highest"):
+                q = np.asarray(self._fn(jnp.asarray(chunk)))
             out.append(q[:len(chunk) - pad])
             if progress is not None:
                 progress(min(i + batch, B) / B)

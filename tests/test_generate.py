@@ -1,0 +1,122 @@
+"""Dataset generation: storage, reuse, resume, rejection, and bad directories."""
+import json
+
+import numpy as np
+import pytest
+
+from dlo_jax import DatasetError, load_dataset
+from dlo_jax.data.generate import dataset_dir, generate
+from dlo_jax.sim.backends import MujocoSimulator
+from tests.conftest import tiny_ds, tiny_sim
+
+
+class Faulty(MujocoSimulator):
+    """C simulator that poisons chosen trajectory ids or dies after some calls."""
+
+    def __init__(self, sim, ds, nan_ids=(), die_after=None):
+        super().__init__(sim, ds)
+        self.nan_ids, self.die_after, self.calls, self.ids = set(nan_ids), die_after, 0, None
+
+    def simulate(self, waypoints, progress=None):
+        if self.die_after is not None and self.calls >= self.die_after:
+            raise KeyboardInterrupt("killed")
+        self.calls += 1
+        q = super().simulate(waypoints, progress)
+        for row, wp in enumerate(waypoints):
+            tid = self._id_of(wp)
+            if tid in self.nan_ids:
+                q[row, 5:] = np.nan
+        return q
+
+    def _id_of(self, wp):
+        from dlo_jax.sim import tcp_path
+
+        for tid in range(100):
+            if np.allclose(tcp_path.sample_waypoints(self.ds, self.sim, [tid])[0], wp):
+                return tid
+        return -1
+
+
+def test_generate_load_and_reuse(cache):
+    sim, ds = tiny_sim(), tiny_ds(cache)
+    fig = generate(sim, ds, progress=False)
+    assert fig["n_trajectories"] == 6 and fig["n_rejected"] == 0 and not fig["reused"]
+    assert fig["steps_per_second"] > 0
+    data = load_dataset(fig["dataset_dir"])
+    T = 0.4 / 0.001 / 20 + 1
+    assert data.capsule_pos.shape == (6, T, 6, 3)
+    assert data.tcp_pose.shape == (6, T, 4) and data.tcp_vel.shape == (6, T, 4)
+    np.testing.assert_array_equal(data.traj_id, np.arange(6))
+    # starts straight at rest, TCP at the origin
+    np.testing.assert_allclose(data.capsule_pos[:, 0, :, 0], np.tile(0.01 * np.arange(6), (6, 1)), atol=1e-6)
+    np.testing.assert_allclose(data.tcp_pose[:, 0], [[0, 0, 0.15, 0]] * 6, atol=1e-7)
+    # the TCP reached its target and the gripped capsule followed it
+    np.testing.assert_allclose(data.tcp_pose[:, -1], data.waypoints[:, -1], atol=1e-6)
+    np.testing.assert_allclose(data.capsule_pos[:, -1, 0], data.tcp_pose[:, -1, :3], atol=2e-4)
+    man = json.loads((data.path / "manifest.json").read_text())
+    assert man["complete"] and man["config_hash"] in str(data.path) and man["seed"] == 0
+    assert [e["n"] for e in man["shards"]] == [4, 2]
+    again = generate(sim, ds, progress=False)
+    assert again["reused"] and again["dataset_dir"] == fig["dataset_dir"]
+
+
+def test_resume_after_interruption_gives_the_same_dataset(cache, tmp_path):
+    sim = tiny_sim()
+    ds = tiny_ds(cache, n_trajectories=10, shard_size=3)
+    with pytest.raises(KeyboardInterrupt):
+        generate(sim, ds, simulator=Faulty(sim, ds, die_after=2), progress=False)
+    root = dataset_dir(sim, ds)
+    man = json.loads((root / "manifest.json").read_text())
+    assert not man["complete"] and len(man["shards"]) == 2
+    with pytest.raises(DatasetError, match="incomplete"):
+        load_dataset(root)
+    fig = generate(sim, ds, progress=False)
+    assert fig["n_trajectories"] == 10
+    resumed = load_dataset(root)
+    ref = generate(sim, tiny_ds(tmp_path / "other", n_trajectories=10, shard_size=3), progress=False)
+    clean = load_dataset(ref["dataset_dir"])
+    np.testing.assert_array_equal(resumed.traj_id, np.arange(10))
+    np.testing.assert_array_equal(resumed.capsule_pos, clean.capsule_pos)
+
+
+def test_non_finite_trajectories_are_rejected_and_counted(cache):
+    sim, ds = tiny_sim(), tiny_ds(cache)
+    fig = generate(sim, ds, simulator=Faulty(sim, ds, nan_ids={1, 4}), progress=False)
+    assert fig["n_trajectories"] == 6 and fig["n_rejected"] == 2
+    assert fig["rejected"]["non_finite"] == 2
+    data = load_dataset(fig["dataset_dir"])
+    assert 1 not in data.traj_id and 4 not in data.traj_id and len(data) == 6
+    assert np.isfinite(data.capsule_pos).all()
+    assert data.manifest["rejected_ids"] == [1, 4]
+
+
+def test_directory_of_another_config_is_never_overwritten(cache):
+    sim, ds = tiny_sim(), tiny_ds(cache)
+    fig = generate(sim, ds, progress=False)
+    man_path = dataset_dir(sim, ds) / "manifest.json"
+    man = json.loads(man_path.read_text())
+    man["config_hash"] = "0123456789abcdef"
+    man_path.write_text(json.dumps(man))
+    before = {p: p.read_bytes() for p in dataset_dir(sim, ds).rglob("*") if p.is_file()}
+    with pytest.raises(DatasetError, match="another config"):
+        generate(sim, ds, progress=False)
+    after = {p: p.read_bytes() for p in dataset_dir(sim, ds).rglob("*") if p.is_file()}
+    assert before == after and fig["n_trajectories"] == 6
+
+
+def test_altered_shard_is_detected_on_load(cache):
+    fig = generate(tiny_sim(), tiny_ds(cache), progress=False)
+    f = next((dataset_dir(tiny_sim(), tiny_ds(cache)) / "shards").glob("*/capsule_pos.npy"))
+    f.write_bytes(f.read_bytes()[:-8])
+    with pytest.raises(DatasetError, match="capsule_pos.npy"):
+        load_dataset(fig["dataset_dir"])
+
+
+def test_model_representation_of_a_dataset(cache):
+    data = load_dataset(generate(tiny_sim(), tiny_ds(cache), progress=False)["dataset_dir"])
+    st = data.model_state()
+    T = data.capsule_pos.shape[1]
+    assert st["pos"].shape == (6, T, 2, 2) and st["vel"].shape == (6, T, 2, 2)
+    assert st["tcp"].shape == (6, T, 8)
+    # nodes are capsules 1 and 3 (offset 1, stride 2), relative to the TCP
+    np.testing.assert_allclose(st["pos"][:, :, 1], data.capsule_pos[:, :, 3, :2] - data.tcp_pose[:, :, :2], atol=1e-7)
