@@ -141,14 +141,15 @@ class SolverConfig:
 
 
 MODELS = ("planar", "spatial")
-BACKENDS = ("mujoco", "mjx", "auto")
+BACKENDS = ("mujoco", "mjx", "jax", "auto")
 INTEGRATORS = ("Euler", "implicitfast")
 
 
 @dataclass(frozen=True)
 class SimConfig:
     model: str = "planar"
-    backend: str = "auto"  # auto: mjx when JAX sees a GPU, else mujoco
+    # auto: on a GPU jax (planar) or mjx (spatial); on a CPU mujoco
+    backend: str = "auto"
     timestep: float = 0.001  # [s]
     tcp_height: float = 0.15  # [m]
     integrator: str = "Euler"
@@ -158,7 +159,7 @@ class SimConfig:
     solver: SolverConfig = field(default_factory=SolverConfig)
     cable: CableConfig = field(default_factory=CableConfig)
     n_threads: int = 0  # C backend threads; 0 = all cores
-    mjx_batch: int = 4096  # trajectories per compiled MJX call
+    mjx_batch: int = 4096  # trajectories per compiled call (mjx and jax backends)
 
     def validate(self, p: str = "sim") -> None:
         if self.model not in MODELS:
@@ -179,6 +180,9 @@ class SimConfig:
                 0 < v < 1 for v in self.grip_solimp[:2]):
             _fail(f"{p}.grip_solimp", list(self.grip_solimp),
                   "must be [dmin, dmax, width(, mid, power)] with 0 < dmin, dmax < 1")
+        if self.backend == "jax" and self.model != "planar":
+            _fail(f"{p}.backend", self.backend,
+                  "the jax backend simulates sim.model=planar only; use mjx or mujoco")
         if self.n_threads < 0:
             _fail(f"{p}.n_threads", self.n_threads, "must be >= 0 (0 = all cores)")
         if self.mjx_batch < 1:

@@ -32,6 +32,9 @@ from dlo_jax.config import CableConfig, DatasetConfig, SimConfig, SolverConfig  
 from dlo_jax.sim import tcp_path  # noqa: E402
 from dlo_jax.sim.backends import MjxSimulator, MujocoSimulator  # noqa: E402
 from dlo_jax.sim.model import capsule_centers, chain  # noqa: E402
+from dlo_jax.sim.planar_jax import JaxPlanarSimulator  # noqa: E402
+
+CLASSES = {"mujoco": MujocoSimulator, "mjx": MjxSimulator, "jax": JaxPlanarSimulator}
 
 
 def device_name() -> str:
@@ -82,8 +85,9 @@ def time_simulator(sim: SimConfig, ds: DatasetConfig, batch: int, backend: str) 
     wp = tcp_path.sample_waypoints(ds, sim, np.arange(batch))
     steps = batch * round(ds.duration / sim.timestep)
     t0 = time.perf_counter()
-    s = (MjxSimulator if backend == "mjx" else MujocoSimulator)(sim, ds)
-    if backend == "mjx":  # compile (and first run) apart from the timed run
+    sim = dataclasses.replace(sim, mjx_batch=batch)
+    s = CLASSES[backend](sim, ds)
+    if backend != "mujoco":  # compile (and first run) apart from the timed run
         s.simulate(wp)
     t1 = time.perf_counter()
     q = s.simulate(wp)
@@ -104,8 +108,9 @@ def agreement(res: Results, n: int, duration: float, backends=("mujoco", "mjx"))
         sim = sim_cfg(model=model)
         wp = tcp_path.sample_waypoints(ds, sim, np.arange(n))
         ch = chain(sim)
-        for backend, cls in (("mujoco", MujocoSimulator), ("mjx", MjxSimulator)):
-            if backend not in backends and backend != "mujoco":
+        for backend, cls in CLASSES.items():
+            if backend != "mujoco" and (backend not in backends
+                                        or (backend == "jax" and model != "planar")):
                 continue
             t0 = time.perf_counter()
             q = cls(sim, ds).simulate(wp)
@@ -113,9 +118,10 @@ def agreement(res: Results, n: int, duration: float, backends=("mujoco", "mjx"))
             out[f"{model}_{backend}_s"] = time.perf_counter() - t0
     dev = lambda a, b: float(1e3 * np.linalg.norm(a - b, axis=-1).max())  # noqa: E731
     for model in ("planar", "spatial"):
-        if (model, "mjx") in pos:
-            out[f"{model}_mjx_vs_mujoco_mm"] = dev(pos[model, "mjx"], pos[model, "mujoco"])
-            out[f"{model}_mjx_finite"] = bool(np.isfinite(pos[model, "mjx"]).all())
+        for b in ("mjx", "jax"):
+            if (model, b) in pos:
+                out[f"{model}_{b}_vs_mujoco_mm"] = dev(pos[model, b], pos[model, "mujoco"])
+                out[f"{model}_{b}_finite"] = bool(np.isfinite(pos[model, b]).all())
     out["planar_vs_spatial_plugin_mm"] = dev(pos["planar", "mujoco"], pos["spatial", "mujoco"])
     out["per_trajectory_planar_vs_plugin_mm"] = [
         float(x) for x in 1e3 * np.linalg.norm(pos["planar", "mujoco"] - pos["spatial", "mujoco"],
@@ -174,7 +180,8 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", default=os.environ.get("OUT", "bench_out"))
     ap.add_argument("--quick", action="store_true", help="tiny sizes (CPU smoke run)")
-    ap.add_argument("--parts", default="agree,mjx,variants,c,profile")
+    ap.add_argument("--parts", default="jax,agree,mjx,variants,c,profile")
+    ap.add_argument("--agree-backends", default="mjx,jax")
     args = ap.parse_args()
     global SMALL
     SMALL = args.quick
@@ -183,7 +190,8 @@ def main():
     print("device", res.data["device"], "| host", res.data["host_cpu"], flush=True)
     q = args.quick
     if "agree" in parts:
-        agreement(res, n=2 if q else 16, duration=0.2 if q else 5.0)
+        agreement(res, n=2 if q else 16, duration=0.2 if q else 5.0,
+                  backends=tuple(args.agree_backends.split(",")))
         print("agreement", json.dumps(res.data["agreement"]), flush=True)
     horizon = 0.1 if q else 1.0
     ds = paper_ds(horizon)
@@ -194,6 +202,9 @@ def main():
         print(json.dumps(r), flush=True)
 
     base = sim_cfg(model="planar")
+    if "jax" in parts:
+        for b in ([8] if q else [1024, 4096, 10000, 32768]):
+            record(time_simulator(base, ds, b, "jax"))
     if "mjx" in parts:
         for b in ([8] if q else [1024, 4096, 10000]):
             record(time_simulator(base, ds, b, "mjx"))

@@ -8,6 +8,7 @@ from dlo_jax.config import DatasetConfig, SimConfig
 from dlo_jax.sim import tcp_path
 from dlo_jax.sim.backends import MjxSimulator, MujocoSimulator, make_simulator
 from dlo_jax.sim.model import capsule_centers, chain
+from dlo_jax.sim.planar_jax import JaxPlanarSimulator
 from tests.conftest import tiny_ds, tiny_sim
 
 
@@ -44,6 +45,38 @@ def test_mjx_agrees_with_c_mujoco(model, tmp_path):
     assert np.isfinite(mjx).all()
     assert np.abs(c - c[:, :1]).max() > 0.01
     assert _max_dev_mm(c, mjx) < 1.0
+
+
+def test_jax_planar_step_agrees_with_c_mujoco_at_full_size():
+    """The structured planar step against C MuJoCo: 50 capsules, 5 s, every sample."""
+    ds = DatasetConfig(n_trajectories=4, seed=5)
+    c = _positions(SimConfig(), ds, np.arange(4), MujocoSimulator)
+    j = _positions(SimConfig(), ds, np.arange(4), JaxPlanarSimulator)
+    assert np.abs(c - c[:, :1]).max() > 0.05
+    assert _max_dev_mm(c, j) < 1.0
+
+
+def test_jax_step_is_mujocos_step_at_rest_velocity():
+    """One step from a bent, loaded state at zero velocity: the same qvel as mj_step."""
+    import jax
+    import jax.numpy as jnp
+    import mujoco
+
+    from dlo_jax.sim.model import build_model
+    from dlo_jax.sim.planar_jax import make_step, planar_params
+
+    sim = SimConfig()
+    m = build_model(sim)
+    d = mujoco.MjData(m)
+    th = np.random.default_rng(0).normal(0, 0.02, m.nq)
+    tcp = np.array([0.003, -0.002, 0.01])
+    d.qpos[:] = th
+    d.mocap_pos[0] = [tcp[0], tcp[1], 0.15]
+    d.mocap_quat[0] = [np.cos(tcp[2] / 2), 0, 0, np.sin(tcp[2] / 2)]
+    mujoco.mj_step(m, d)
+    with jax.enable_x64(True):
+        _, w = make_step(planar_params(sim))(jnp.asarray(th), jnp.zeros(m.nv), jnp.asarray(tcp))
+    np.testing.assert_allclose(np.asarray(w), d.qvel, rtol=1e-7, atol=1e-9 * np.abs(d.qvel).max())
 
 
 def test_auto_backend_is_mujoco_without_gpu(tmp_path):

@@ -128,7 +128,7 @@ def _fill(root, man, sim, ds, simulator, progress, tqdm) -> None:
     done = {e["index"] for e in man["shards"]}
     steps = n_physics_steps(ds, sim)
     per_call = 1
-    if simulator.backend == "mjx":  # fill the device: several shards per compiled call
+    if simulator.backend in ("mjx", "jax"):  # fill the device: several shards per call
         per_call = max(1, sim.mjx_batch // ds.shard_size)
     bar = tqdm(total=ds.n_trajectories, initial=man["n_trajectories_done"], unit="traj",
                desc=f"generate {ds.name} ({simulator.backend}, {sim.model})",

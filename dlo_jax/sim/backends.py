@@ -1,4 +1,5 @@
-"""Two simulators behind one interface: C MuJoCo (threaded rollout) and MJX (jit+vmap+scan).
+"""Simulators behind one interface: C MuJoCo (threaded rollout), MJX (jit+vmap+scan) and
+``jax``, the planar chain's MuJoCo step written for its structure (``planar_jax``).
 
 ``simulator.simulate(waypoints [B, W+1, 4]) -> qpos [B, S, nq]`` returns the joint
 positions at the S recorded times (every ``record_every`` steps, t = 0 included) of B
@@ -31,11 +32,17 @@ def resolve_backend(sim: SimConfig) -> str:
         return sim.backend
     import jax
 
-    return "mjx" if jax.default_backend() == "gpu" else "mujoco"
+    if jax.default_backend() != "gpu":
+        return "mujoco"
+    return "jax" if sim.model == "planar" else "mjx"
 
 
 def make_simulator(sim: SimConfig, ds: DatasetConfig) -> Simulator:
     backend = resolve_backend(sim)
+    if backend == "jax":
+        from dlo_jax.sim.planar_jax import JaxPlanarSimulator
+
+        return JaxPlanarSimulator(sim, ds)
     return MujocoSimulator(sim, ds) if backend == "mujoco" else MjxSimulator(sim, ds)
 
 

@@ -1,0 +1,211 @@
+"""The planar cable's MuJoCo step, written for its structure in plain JAX.
+
+MJX treats the 50-capsule chain as a 50-level kinematic tree and walks it level by level
+in every pass, so one step is thousands of tiny GPU kernels. For the planar hinge chain
+the same quantities have closed forms over the whole chain at once (cumulative sums), so
+this module computes exactly what MuJoCo's Euler step computes for ``planar_xml``:
+
+* kinematics: phi = cumsum(theta), capsule centres p and joint anchors v;
+* mass matrix M_ij = sum_{b >= max(i,j)} [m (p_b - v_i).(p_b - v_j) + I_zz] + armature;
+* bias (RNE at zero acceleration): with Omega = cumsum(omega), the centre accelerations
+  a_b = L/2 (2 sum_{a<b} Omega_a^2 u_a + Omega_b^2 u_b) and tau_i = sum_{b>=i} (p_b - v_i) x m a_b;
+* the grip weld's three non-trivial rows (x, y, rotation z), with MuJoCo's soft-constraint
+  reference acceleration, impedance and regulariser (``body_invweight0``); equality rows
+  only, so the constrained acceleration is the exact minimiser
+  a = a0 + M^-1 J^T (J M^-1 J^T + R)^-1 (aref - J a0) that MuJoCo's Newton solver converges to;
+* Euler with implicit damping: qacc = (M + h D)^-1 (qfrc_smooth + J^T lambda).
+
+The out-of-plane weld rows have zero Jacobian and zero error in a planar chain and drop
+out. Tests check every recorded sample against C MuJoCo.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from dlo_jax.config import SimConfig
+from dlo_jax.sim import cable_xml
+from dlo_jax.sim.model import build_model
+
+
+@dataclass(frozen=True)
+class PlanarParams:
+    """Constants of the step, read off the compiled MuJoCo model."""
+
+    m: int  # joints
+    seg: float
+    clamp: tuple  # xy of the clamped capsule's centre
+    mass: float
+    izz: float
+    armature: float
+    stiffness: float
+    damping: float
+    dt: float
+    invweight: tuple  # (translational, rotational) of the weld rows
+    k: float  # reference stiffness and damping of the weld
+    b: float
+    solimp: tuple  # clipped (dmin, dmax, width, mid, power)
+
+
+def planar_params(sim: SimConfig) -> PlanarParams:
+    if sim.model != "planar":
+        raise ValueError("the jax backend simulates sim.model=planar only")
+    m = build_model(sim)
+    body = m.body("c0").id
+    rot = np.zeros(9)
+    mujoco.mju_quat2Mat(rot, m.body_iquat[body])
+    rot = rot.reshape(3, 3)
+    inertia = rot @ np.diag(m.body_inertia[body]) @ rot.T
+    eq = 0
+    tc, dr = m.eq_solref[eq]
+    tc = max(tc, 2 * m.opt.timestep)  # MuJoCo's refsafe
+    dmin, dmax, width, mid, power = m.eq_solimp[eq]
+    clip = lambda x: min(max(x, mujoco.mjMINIMP), mujoco.mjMAXIMP)  # noqa: E731
+    dmin, dmax, mid = clip(dmin), clip(dmax), clip(mid)
+    width, power = max(mujoco.mjMINVAL, width), max(1.0, power)
+    tcp = m.body(cable_xml.TCP_BODY).id
+    iw = m.body_invweight0[tcp] + m.body_invweight0[body]
+    n = sim.cable.n_capsules
+    seg = cable_xml.segment_length(sim)
+    return PlanarParams(
+        m=m.nv, seg=seg, clamp=((n - 1) * seg, 0.0), mass=float(m.body_mass[body]),
+        izz=float(inertia[2, 2]), armature=float(m.dof_armature[0]),
+        stiffness=float(m.jnt_stiffness[0]), damping=float(m.dof_damping[0]),
+        dt=float(m.opt.timestep), invweight=(float(iw[0]), float(iw[1])),
+        k=1.0 / (dmax * dmax * tc * tc * dr * dr), b=2.0 / (dmax * tc),
+        solimp=(dmin, dmax, width, mid, power))
+
+
+def make_step(p: PlanarParams):
+    """step(theta [m], omega [m], tcp [3] = (x, y, psi)) -> (theta, omega), one Euler step."""
+    import jax.numpy as jnp
+
+    m, half = p.m, 0.5 * p.seg
+    idx = np.arange(m)
+    kmax = np.maximum(idx[:, None], idx[None, :])  # max(i, j)
+    count = (m - idx).astype(np.float32)  # bodies at or below joint k
+    dmin, dmax, width, mid, power = p.solimp
+
+    def suffix(x):
+        return jnp.flip(jnp.cumsum(jnp.flip(x, 0), 0), 0)
+
+    def cross(a, b):
+        return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+
+    def impedance(x):
+        x = x / width
+        a = x**power / mid ** (power - 1)
+        b = 1 - (1 - x) ** power / (1 - mid) ** (power - 1)
+        y = jnp.where(x < mid, a, b)
+        imp = jnp.clip(dmin + y * (dmax - dmin), dmin, dmax)
+        return jnp.where(x > 1.0, dmax, imp)
+
+    def step(theta, omega, tcp):
+        dtype = theta.dtype
+        phi = jnp.cumsum(theta)
+        u = jnp.stack([jnp.cos(phi), jnp.sin(phi)], -1)  # [m, 2] capsule axes
+        u_all = jnp.concatenate([jnp.asarray([[1.0, 0.0]], dtype), u], 0)
+        p_c = jnp.asarray(p.clamp, dtype) - jnp.cumsum(half * (u_all[:-1] + u_all[1:]), 0)
+        v = p_c + half * u  # joint anchors (vertex towards the clamp)
+        # mass matrix
+        s1 = suffix(p_c)  # [m, 2]
+        s2 = suffix(jnp.sum(p_c * p_c, -1))  # [m]
+        vv = v @ v.T
+        s1v = s1 @ v.T  # [k, i] = S1_k . v_i
+        k = kmax
+        M = p.mass * (s2[k] - s1v[k, idx[None, :]] - s1v[k, idx[:, None]] + count[k] * vv) \
+            + p.izz * count[k] + p.armature * jnp.eye(m, dtype=dtype)
+        # bias forces (Coriolis and centrifugal)
+        Om = jnp.cumsum(omega)
+        c = (Om * Om)[:, None] * u
+        f = p.mass * half * (2.0 * jnp.cumsum(c, 0) - c)
+        bias = suffix(cross(p_c, f)) - cross(v, suffix(f))
+        qfrc = -p.stiffness * theta - p.damping * omega - bias
+        # weld rows: TCP point minus gripped centre, and the rotation error about z
+        pc0 = p_c[-1]
+        rel = pc0[None, :] - v  # [m, 2]
+        alpha = tcp[2] - phi[-1]
+        J = jnp.stack([rel[:, 1], -rel[:, 0], jnp.full((m,), -0.5) * jnp.cos(alpha / 2)], 0)
+        pos = jnp.stack([tcp[0] - pc0[0], tcp[1] - pc0[1], jnp.sin(alpha / 2)])
+        imp = impedance(jnp.linalg.norm(pos))
+        invw = jnp.asarray([p.invweight[0], p.invweight[0], p.invweight[1]], dtype)
+        R = jnp.maximum(invw * (1 - imp) / imp, mujoco.mjMINVAL)
+        aref = -p.b * (J @ omega) - p.k * imp * pos
+        # constrained acceleration with M, then the Euler step with M + h D
+        L = jnp.linalg.cholesky(M)
+        solve = lambda Lf, x: _cho_solve(Lf, x)  # noqa: E731
+        a0 = solve(L, qfrc)
+        MiJt = solve(L, J.T)  # [m, 3]
+        A = J @ MiJt + jnp.diag(R)
+        lam = jnp.linalg.solve(A, aref - J @ a0)
+        qfrc_total = qfrc + J.T @ lam
+        LE = jnp.linalg.cholesky(M + p.dt * p.damping * jnp.eye(m, dtype=dtype))
+        qacc = solve(LE, qfrc_total)
+        omega = omega + p.dt * qacc
+        return theta + p.dt * omega, omega
+
+    return step
+
+
+def _cho_solve(L, b):
+    import jax.scipy.linalg as jsl
+
+    y = jsl.solve_triangular(L, b, lower=True)
+    return jsl.solve_triangular(L.T, y, lower=False)
+
+
+class JaxPlanarSimulator:
+    """``sim.backend=jax``: the planar step above, jit + vmap over trajectories + scan."""
+
+    backend = "jax"
+
+    def __init__(self, sim: SimConfig, ds):
+        import jax
+        import jax.numpy as jnp
+
+        from dlo_jax.config import n_samples
+        from dlo_jax.sim import tcp_path
+
+        self.sim, self.ds = sim, ds
+        params = planar_params(sim)
+        self.nq = params.m
+        step = make_step(params)
+        R, S = ds.record_every, n_samples(ds, sim)
+        dt, move_time = sim.timestep, ds.move_time
+
+        def one(wp):  # [W+1, 4] -> [S, m]
+            def substep(state, k):
+                pose, _ = tcp_path.pose_and_velocity((k + 1) * dt, wp, move_time, jnp)
+                return step(*state, jnp.stack([pose[0], pose[1], pose[3]])), None
+
+            def sample(state, s):
+                state, _ = jax.lax.scan(substep, state, s * R + jnp.arange(R))
+                return state, state[0]
+
+            z = jnp.zeros((params.m,), wp.dtype)
+            _, qs = jax.lax.scan(sample, (z, z), jnp.arange(S - 1))
+            return jnp.concatenate([z[None], qs], 0)
+
+        self._fn = jax.jit(jax.vmap(one))
+
+    def simulate(self, waypoints, progress=None):
+        import jax
+        import jax.numpy as jnp
+
+        wp = np.asarray(waypoints, dtype=jnp.zeros(()).dtype)  # float32 unless x64 is on
+        B = len(wp)
+        batch = min(self.sim.mjx_batch, B)
+        out = []
+        for i in range(0, B, batch):
+            chunk = wp[i:i + batch]
+            pad = batch - len(chunk)
+            if pad:
+                chunk = np.concatenate([chunk, np.repeat(chunk[-1:], pad, 0)])
+            with jax.default_matmul_precision("highest"):
+                q = np.asarray(self._fn(jnp.asarray(chunk)))
+            out.append(q[:len(chunk) - pad])
+            if progress is not None:
+                progress(min(i + batch, B) / B)
+        return np.concatenate(out, axis=0)
