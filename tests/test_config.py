@@ -11,6 +11,7 @@ BAD = [
     ({"sim": {"timestep": -0.001}}, "sim.timestep"),
     ({"sim": {"backend": "cuda"}}, "sim.backend"),
     ({"sim": {"model": "rope"}}, "sim.model"),
+    ({"sim": {"model": "spatial", "backend": "jax"}}, "sim.backend"),
     ({"sim": {"cable": {"n_capsules": 0}}}, "sim.cable.n_capsules"),
     ({"sim": {"cable": {"youngs_modulus": -1.0}}}, "sim.cable.youngs_modulus"),
     ({"sim": {"cable": {"damping": float("nan")}}}, "sim.cable.damping"),
