@@ -203,7 +203,7 @@ def main():
 
     base = sim_cfg(model="planar")
     if "jax" in parts:
-        for b in ([8] if q else [1024, 4096, 10000, 32768]):
+        for b in ([8] if q else [1024, 4096, 10000]):
             record(time_simulator(base, ds, b, "jax"))
     if "mjx" in parts:
         for b in ([8] if q else [1024, 4096, 10000]):

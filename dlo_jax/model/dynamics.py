@@ -1,0 +1,58 @@
+"""Pure model dynamics: ``step`` and ``rollout`` over the paper's 2D state.
+
+    state = ModelState(pos [n, 2], vel [n, 2], tcp [8])     (add leading batch dims freely)
+    step(params, state, tcp_next [8]) -> next state
+    rollout(params, state0, tcp_traj [H, 8]) -> states stacked over H (leading axis H)
+
+Next positions = current positions + dt * predicted velocities (velocities in m/s, dt the
+dataset's sample interval); the next TCP state is the commanded one. ``params`` is a
+pytree ``{"net": network params, "norm": Normalizer}``, so vmapping over models works too.
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from dlo_jax.model.networks import ModelConfig, make_network
+
+
+@struct.dataclass
+class ModelState:
+    pos: jnp.ndarray  # [..., n, 2]
+    vel: jnp.ndarray  # [..., n, 2]
+    tcp: jnp.ndarray  # [..., 8]
+
+
+def make_dynamics(cfg: ModelConfig, dt: float):
+    """Returns (velocity, step, rollout), pure functions of (params, ...)."""
+    net = make_network(cfg)
+
+    def velocity(params, pos, vel, tcp_next):
+        """Predicted node velocities at t+1, [..., n, 2]."""
+        norm = params["norm"]
+        x = norm.inputs(pos, vel, tcp_next)
+        lead = x.shape[:-2]
+        z = net.apply({"params": params["net"]}, x.reshape((-1,) + x.shape[-2:]))
+        return norm.decode_out(z.reshape(lead + z.shape[-2:]))
+
+    def step(params, state: ModelState, tcp_next):
+        v = velocity(params, state.pos, state.vel, tcp_next)
+        return ModelState(state.pos + dt * v, v, tcp_next)
+
+    def rollout(params, state0: ModelState, tcp_traj):
+        """tcp_traj [H, ...batch, 8] -> ModelState with leading axis H (states 1..H)."""
+        def body(s, tcp_next):
+            s = step(params, s, tcp_next)
+            return s, s
+
+        _, states = jax.lax.scan(body, state0, tcp_traj)
+        return states
+
+    return velocity, step, rollout
+
+
+def init_params(cfg: ModelConfig, norm, key):
+    net = make_network(cfg)
+    x = jnp.zeros((1, cfg.n_nodes, 12))
+    return {"net": net.init(key, x)["params"], "norm": norm}
