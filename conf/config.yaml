@@ -3,9 +3,12 @@
 defaults:
   - sim: default
   - dataset: paper
+  - model: bilstm
+  - train: paper
   - _self_
 
 stage: generate
+checkpoint: null   # eval_model: a model directory; null = the one trained for this config
 
 hydra:
   run:

@@ -316,3 +316,65 @@ def n_physics_steps(ds: DatasetConfig, sim: SimConfig) -> int:
 def n_samples(ds: DatasetConfig, sim: SimConfig) -> int:
     """Recorded samples per trajectory, the initial state included."""
     return n_physics_steps(ds, sim) // ds.record_every + 1
+
+
+# --------------------------------------------------------------------------- model
+
+
+MODEL_KINDS = ("bilstm", "mlp")
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """The dynamics network; the paper's best: 3 biLSTM layers, 256 units per direction."""
+
+    kind: str = "bilstm"
+    hidden: int = 256
+    layers: int = 3
+
+    def validate(self, p: str = "model") -> None:
+        if self.kind not in MODEL_KINDS:
+            _fail(f"{p}.kind", self.kind, f"allowed: {', '.join(MODEL_KINDS)}")
+        for k in ("hidden", "layers"):
+            if getattr(self, k) < 1:
+                _fail(f"{p}.{k}", getattr(self, k), "must be an integer >= 1")
+
+    @classmethod
+    def from_dict(cls, d, prefix: str = "model"):
+        cfg = _from_dict(cls, d, prefix)
+        cfg.validate(prefix)
+        return cfg
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """AdamW on the MSE of normalised next-step velocities; split 80/20 by trajectory."""
+
+    epochs: int = 50
+    batch_size: int = 128
+    lr: float = 1e-4
+    weight_decay: float = 1e-7
+    val_fraction: float = 0.2
+    seed: int = 0
+    rollout_steps: int = 1  # k > 1: loss over k-step open-loop rollouts
+    steps_per_call: int = 200  # minibatches per jitted call (one lax.scan)
+    max_val_samples: int = 100_000
+    eval_rollouts: int = 100
+    eval_horizon: int = 150
+
+    def validate(self, p: str = "train") -> None:
+        for k in ("epochs", "batch_size", "rollout_steps", "steps_per_call",
+                  "max_val_samples", "eval_rollouts", "eval_horizon"):
+            if getattr(self, k) < 1:
+                _fail(f"{p}.{k}", getattr(self, k), "must be an integer >= 1")
+        _positive(f"{p}.lr", self.lr)
+        if not (math.isfinite(self.weight_decay) and self.weight_decay >= 0):
+            _fail(f"{p}.weight_decay", self.weight_decay, "must be a finite number >= 0")
+        if not 0 < self.val_fraction < 1:
+            _fail(f"{p}.val_fraction", self.val_fraction, "must be in (0, 1)")
+
+    @classmethod
+    def from_dict(cls, d, prefix: str = "train"):
+        cfg = _from_dict(cls, d, prefix)
+        cfg.validate(prefix)
+        return cfg

@@ -20,6 +20,11 @@ def main(cfg: DictConfig):
     from dlo_jax import pipeline
     from dlo_jax.data.store import DatasetError
 
+    import logging
+
+    # Orbax and JAX log every checkpoint operation at INFO; keep the run log readable
+    for name in ("absl", "jax._src.xla_bridge", "orbax"):
+        logging.getLogger(name).setLevel(logging.WARNING)
     raw = OmegaConf.to_container(cfg, resolve=True)
     try:
         figures = pipeline.run(raw, HydraConfig.get().runtime.output_dir)

@@ -9,14 +9,15 @@ import json
 import time
 from pathlib import Path
 
-from dlo_jax.config import ConfigError, DatasetConfig, SimConfig
+from dlo_jax.config import (ConfigError, DatasetConfig, ModelConfig, SimConfig, TrainConfig,
+                            config_hash, to_dict)
 
-STAGES = ("generate",)
+STAGES = ("generate", "train", "eval_model")
 
 
 def parse(raw: dict) -> dict:
     """Validates the whole config before any work; raises ConfigError naming the key."""
-    known = {"stage", "sim", "dataset", "seed_everything"}
+    known = {"stage", "sim", "dataset", "model", "train", "checkpoint"}
     for k in raw:
         if k not in known:
             raise ConfigError(f"{k}={raw[k]!r}: unknown top-level key (known: {sorted(known)})")
@@ -25,7 +26,82 @@ def parse(raw: dict) -> dict:
         raise ConfigError(f"stage={stage!r}: allowed: {', '.join(STAGES)}")
     sim = SimConfig.from_dict(raw.get("sim"))
     ds = DatasetConfig.from_dict(raw.get("dataset"), sim)
-    return {"stage": stage, "sim": sim, "dataset": ds}
+    model = ModelConfig.from_dict(raw.get("model"))
+    train = TrainConfig.from_dict(raw.get("train"))
+    ckpt = raw.get("checkpoint")
+    if ckpt is not None and not isinstance(ckpt, str):
+        raise ConfigError(f"checkpoint={ckpt!r}: expected a path or null")
+    if ckpt is not None and not (Path(ckpt).expanduser() / "config.json").exists():
+        raise ConfigError(f"checkpoint={ckpt!r}: no model checkpoint there (no config.json)")
+    return {"stage": stage, "sim": sim, "dataset": ds, "model": model, "train": train,
+            "checkpoint": ckpt}
+
+
+def model_meta(cfg: dict, dataset_hash: str, n_nodes: int, dt: float) -> dict:
+    """What determines a checkpoint's weights; its hash names the checkpoint directory."""
+    train = to_dict(cfg["train"])
+    for k in ("eval_rollouts", "eval_horizon", "steps_per_call", "max_val_samples"):
+        train.pop(k)
+    key = {"model": to_dict(cfg["model"]), "train": train, "dataset_hash": dataset_hash,
+           "n_nodes": n_nodes, "dt": dt}
+    return {**key, "hash": config_hash(key)}
+
+
+def model_dir(cfg: dict, meta: dict) -> Path:
+    return Path(cfg["dataset"].cache_dir).expanduser() / "models" / f"{meta['model']['kind']}-{meta['hash']}"
+
+
+def _data(cfg: dict):
+    from dlo_jax.data.generate import generate
+    from dlo_jax.data.store import load_dataset
+
+    gen = generate(cfg["sim"], cfg["dataset"])
+    ds = load_dataset(gen["dataset_dir"])
+    return gen, ds, ds.model_state()
+
+
+def _train_stage(cfg: dict, run_dir: Path) -> dict:
+    from dlo_jax.model.train import load_model, train
+
+    gen, ds, state = _data(cfg)
+    n_nodes = state["pos"].shape[2]
+    meta = model_meta(cfg, gen["config_hash"], n_nodes, ds.sample_dt)
+    meta["dataset_dir"] = gen["dataset_dir"]
+    figures = train(cfg["model"], cfg["train"], state, ds.sample_dt, model_dir(cfg, meta),
+                    run_dir, meta)
+    figures["dataset_dir"] = gen["dataset_dir"]
+    ev = _evaluate(cfg, load_model(figures["checkpoint_dir"]), state, run_dir)
+    figures["eval"] = ev
+    return figures
+
+
+def _evaluate(cfg: dict, model, state: dict, run_dir: Path) -> dict:
+    from dlo_jax.model import evaluate
+    from dlo_jax.model.train import split_by_trajectory
+
+    t = cfg["train"]
+    _, va = split_by_trajectory(state["pos"].shape[0], t.val_fraction, t.seed)
+    val = {k: v[va] for k, v in state.items()}
+    metrics, traces = evaluate.evaluate(model.params, model.rollout, val, t.eval_rollouts,
+                                        t.eval_horizon, t.seed)
+    evaluate.write(metrics, traces, run_dir)
+    return metrics
+
+
+def _eval_stage(cfg: dict, run_dir: Path) -> dict:
+    from dlo_jax.model.train import load_model
+
+    gen, ds, state = _data(cfg)
+    if cfg["checkpoint"] is not None:
+        path = Path(cfg["checkpoint"]).expanduser()
+    else:
+        meta = model_meta(cfg, gen["config_hash"], state["pos"].shape[2], ds.sample_dt)
+        path = model_dir(cfg, meta)
+        if not (path / "config.json").exists():
+            raise ConfigError(f"checkpoint=null: no trained model for this config at {path}; "
+                              "run +experiment=train first or pass checkpoint=PATH")
+    model = load_model(path)
+    return _evaluate(cfg, model, state, run_dir) | {"checkpoint_dir": str(path)}
 
 
 def enable_compilation_cache(cache_dir: str) -> None:
@@ -41,18 +117,35 @@ def run(raw: dict, run_dir: str | Path) -> dict:
     run_dir = Path(run_dir)
     enable_compilation_cache(cfg["dataset"].cache_dir)
     t0 = time.perf_counter()
+    run_dir.mkdir(parents=True, exist_ok=True)
     if cfg["stage"] == "generate":
         from dlo_jax.data.generate import generate
 
         figures = generate(cfg["sim"], cfg["dataset"])
+    elif cfg["stage"] == "train":
+        figures = _train_stage(cfg, run_dir)
+    else:
+        figures = _eval_stage(cfg, run_dir)
     figures["wall_s"] = time.perf_counter() - t0
-    run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / f"{cfg['stage']}.json").write_text(json.dumps(figures, indent=1))
+    name = {"eval_model": "eval_model.json"}.get(cfg["stage"], f"{cfg['stage']}.json")
+    (run_dir / name).write_text(json.dumps(figures, indent=1))
     _print_summary(cfg["stage"], figures)
     return figures
 
 
+PAPER = {"e_shape_cm": {"150": 3.3}, "e_vel_pct": {"150": 61.59}}
+
+
 def _print_summary(stage: str, figures: dict) -> None:
+    ev = figures.get("eval") if stage == "train" else figures if stage == "eval_model" else None
+    if stage == "train":
+        print(f"model: {figures['checkpoint_dir']}{' (reused)' if figures['reused'] else ''}\n"
+              f"  best val loss {figures['val_loss']:.4g}, {figures['epochs']} epochs, "
+              f"{figures['samples_per_s'] or 0:.3g} samples/s")
+    if ev is not None:
+        print("  rollout      e_shape [cm]   e_vel [%]   (paper, 150 steps: 3.3 cm, 61.59 %)")
+        for k in ev["e_shape_cm"]:
+            print(f"  {k:>4} steps   {ev['e_shape_cm'][k]:12.3f}   {ev['e_vel_pct'][k]:9.2f}")
     if stage == "generate":
         print(f"dataset: {figures['dataset_dir']}"
               f"{' (reused from cache)' if figures['reused'] else ''}\n"

@@ -14,7 +14,8 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from dlo_jax.model.networks import ModelConfig, make_network
+from dlo_jax.config import ModelConfig
+from dlo_jax.model.networks import make_network
 
 
 @struct.dataclass
@@ -24,9 +25,9 @@ class ModelState:
     tcp: jnp.ndarray  # [..., 8]
 
 
-def make_dynamics(cfg: ModelConfig, dt: float):
+def make_dynamics(cfg: ModelConfig, n_nodes: int, dt: float):
     """Returns (velocity, step, rollout), pure functions of (params, ...)."""
-    net = make_network(cfg)
+    net = make_network(cfg, n_nodes)
 
     def velocity(params, pos, vel, tcp_next):
         """Predicted node velocities at t+1, [..., n, 2]."""
@@ -52,7 +53,7 @@ def make_dynamics(cfg: ModelConfig, dt: float):
     return velocity, step, rollout
 
 
-def init_params(cfg: ModelConfig, norm, key):
-    net = make_network(cfg)
-    x = jnp.zeros((1, cfg.n_nodes, 12))
+def init_params(cfg: ModelConfig, n_nodes: int, norm, key):
+    net = make_network(cfg, n_nodes)
+    x = jnp.zeros((1, n_nodes, 12))
     return {"net": net.init(key, x)["params"], "norm": norm}

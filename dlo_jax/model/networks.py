@@ -13,11 +13,11 @@ along time; every node sees the TCP state.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import flax.linen as nn
 import jax.numpy as jnp
 from flax import struct
+
+from dlo_jax.config import ModelConfig
 
 
 @struct.dataclass
@@ -35,10 +35,8 @@ class Normalizer:
 
     def inputs(self, pos, vel, tcp):
         """-> [..., n, 12] normalised per-node features."""
-        n = pos.shape[-2]
         t = (tcp - self.tcp_mean) / self.tcp_std
         t = jnp.broadcast_to(t[..., None, :], pos.shape[:-1] + (t.shape[-1],))
-        del n
         return jnp.concatenate([(pos - self.pos_mean) / self.pos_std,
                                 (vel - self.vel_mean) / self.vel_std, t], axis=-1)
 
@@ -48,13 +46,6 @@ class Normalizer:
     def decode_out(self, z):
         return z * self.out_std + self.out_mean
 
-
-@dataclass(frozen=True)
-class ModelConfig:
-    kind: str = "bilstm"  # bilstm | mlp
-    hidden: int = 256  # per direction (biLSTM) or per layer (MLP)
-    layers: int = 3
-    n_nodes: int = 10
 
 
 class BiLSTM(nn.Module):
@@ -85,9 +76,9 @@ class MLP(nn.Module):
         return nn.Dense(self.n_nodes * 2, name="head")(h).reshape(shape[:-1] + (2,))
 
 
-def make_network(cfg: ModelConfig) -> nn.Module:
+def make_network(cfg: ModelConfig, n_nodes: int) -> nn.Module:
     if cfg.kind == "bilstm":
         return BiLSTM(cfg.hidden, cfg.layers)
     if cfg.kind == "mlp":
-        return MLP(cfg.hidden, cfg.layers, cfg.n_nodes)
+        return MLP(cfg.hidden, cfg.layers, n_nodes)
     raise ValueError(f"model.kind={cfg.kind!r}: allowed: bilstm, mlp")

@@ -1,0 +1,4 @@
+# The paper's best model: 3 biLSTM layers, 256 units per direction (512 per layer).
+kind: bilstm
+hidden: 256
+layers: 3

@@ -1,0 +1,282 @@
+"""Training the dynamics model: data on the device, many minibatches per jitted call.
+
+One epoch is a permutation of all (trajectory, t) samples of the training split, drawn
+from ``fold_in(seed, epoch)``; minibatches go through ``lax.scan`` in chunks of
+``train.steps_per_call``. After every epoch the state is checkpointed (Orbax: ``latest``
+and ``best`` by validation loss), so a killed run resumes at the next epoch and ends in
+the same state as an uninterrupted one. The model config is saved as JSON beside the
+weights: ``load_model(dir)`` needs no Hydra.
+"""
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from dlo_jax.config import ConfigError, ModelConfig, TrainConfig, to_dict
+from dlo_jax.data.store import write_json_atomic
+from dlo_jax.model.checkpoint import CheckpointError, Checkpoints
+from dlo_jax.model.dynamics import init_params, make_dynamics
+from dlo_jax.model.networks import Normalizer
+
+
+def split_by_trajectory(n: int, val_fraction: float, seed: int):
+    """Trajectory indices (train, val): the split never cuts a trajectory."""
+    perm = np.random.default_rng([seed, 1]).permutation(n)
+    n_val = max(1, int(round(val_fraction * n)))
+    return np.sort(perm[n_val:]), np.sort(perm[:n_val])
+
+
+def fit_normalizer(pos, vel, tcp) -> Normalizer:
+    """Mean and std per feature over all samples of the training split."""
+    def ms(x):
+        x = np.asarray(x, np.float64).reshape(-1, x.shape[-1])
+        std = x.std(0)
+        return (jnp.asarray(x.mean(0), jnp.float32),
+                jnp.asarray(np.where(std > 1e-8, std, 1.0), jnp.float32))  # constant -> 1
+
+    (pm, ps), (vm, vs), (tm, ts) = ms(pos), ms(vel), ms(tcp)
+    return Normalizer(pm, ps, vm, vs, tm, ts, vm, vs)
+
+
+def _check_data(state: dict, train: TrainConfig, path) -> None:
+    for k, v in state.items():
+        if not np.isfinite(v).all():
+            raise ConfigError(f"dataset {path}: field {k} holds non-finite values")
+    n, T = state["pos"].shape[:2]
+    if n < 2:
+        raise ConfigError(f"dataset.n_trajectories={n}: need at least 2 trajectories "
+                          "to split into training and validation")
+    if int(round(train.val_fraction * n)) >= n:
+        raise ConfigError(f"train.val_fraction={train.val_fraction}: leaves no training "
+                          f"trajectory of {n}")
+    if train.rollout_steps >= T:
+        raise ConfigError(f"train.rollout_steps={train.rollout_steps}: trajectories have "
+                          f"only {T} samples")
+
+
+def make_loss(velocity, k: int, dt: float):
+    """Normalised MSE of velocities over a k-step open-loop rollout from samples (i, t)."""
+
+    def loss(net, norm, pos, vel, tcp, i, t):
+        params = {"net": net, "norm": norm}
+        p, v = pos[i, t], vel[i, t]
+
+        def body(carry, j):
+            p, v = carry
+            tn = tcp[i, t + j]
+            v_pred = velocity(params, p, v, tn)
+            err = norm.encode_out(v_pred) - norm.encode_out(vel[i, t + j])
+            return (p + dt * v_pred, v_pred), jnp.mean(err * err)
+
+        _, errs = jax.lax.scan(body, (p, v), jnp.arange(1, k + 1))
+        return jnp.mean(errs)
+
+    return loss
+
+
+class Trainer:
+    """Holds the compiled pieces for one (model, train, data) configuration."""
+
+    def __init__(self, model_cfg: ModelConfig, train_cfg: TrainConfig, state: dict,
+                 dt: float, data_path=None):
+        _check_data(state, train_cfg, data_path)
+        self.model_cfg, self.cfg, self.dt = model_cfg, train_cfg, dt
+        n, T, self.n_nodes = state["pos"].shape[:3]
+        self.tr_idx, self.va_idx = split_by_trajectory(n, train_cfg.val_fraction, train_cfg.seed)
+        k = train_cfg.rollout_steps
+        self.norm = fit_normalizer(state["pos"][self.tr_idx], state["vel"][self.tr_idx],
+                                   state["tcp"][self.tr_idx])
+        # the training split on the device, in full: [N_train, T, ...]
+        self.data = {f: jnp.asarray(state[f][self.tr_idx]) for f in ("pos", "vel", "tcp")}
+        self.val = {f: jnp.asarray(state[f][self.va_idx]) for f in ("pos", "vel", "tcp")}
+        self.T, self.k = T, k
+        self.n_samples = len(self.tr_idx) * (T - k)
+        self.n_batches = self.n_samples // train_cfg.batch_size
+        if self.n_batches < 1:
+            raise ConfigError(f"train.batch_size={train_cfg.batch_size}: larger than the "
+                              f"{self.n_samples} training samples")
+        self.velocity, self.step, self.rollout = make_dynamics(model_cfg, self.n_nodes, dt)
+        self.tx = optax.adamw(train_cfg.lr, weight_decay=train_cfg.weight_decay)
+        grad = jax.value_and_grad(make_loss(self.velocity, k, dt))
+        tx, per_traj = self.tx, T - k
+
+        def chunk(carry, idx):  # idx [M, B] flat sample ids -> (carry, losses [M])
+            def body(carry, ids):
+                net, opt = carry
+                l, g = grad(net, self.norm, self.data["pos"], self.data["vel"],
+                            self.data["tcp"], ids // per_traj, ids % per_traj)
+                upd, opt = tx.update(g, opt, net)
+                return (optax.apply_updates(net, upd), opt), l
+
+            return jax.lax.scan(body, carry, idx)
+
+        self._chunk = jax.jit(chunk, donate_argnums=0)
+        one_step = make_loss(self.velocity, 1, dt)
+        vper = self.T - 1
+        n_val = min(train_cfg.max_val_samples, len(self.va_idx) * vper)
+        vids = np.random.default_rng([train_cfg.seed, 2]).permutation(len(self.va_idx) * vper)
+        self._val_ids = jnp.asarray(np.sort(vids[:n_val]))
+
+        def val_loss(net, ids):
+            return one_step(net, self.norm, self.val["pos"], self.val["vel"],
+                                  self.val["tcp"], ids // vper, ids % vper)
+
+        self._val = jax.jit(val_loss)
+
+    def init(self):
+        key = jax.random.PRNGKey(self.cfg.seed)
+        params = init_params(self.model_cfg, self.n_nodes, self.norm, key)
+        return params["net"], self.tx.init(params["net"])
+
+    def epoch_batches(self, epoch: int) -> np.ndarray:
+        key = jax.random.fold_in(jax.random.PRNGKey(self.cfg.seed), epoch)
+        perm = jax.random.permutation(key, self.n_samples)
+        return perm[: self.n_batches * self.cfg.batch_size].reshape(self.n_batches, -1)
+
+    def run_epoch(self, carry, epoch: int, on_chunk=None):
+        batches = self.epoch_batches(epoch)
+        losses = []
+        for s in range(0, self.n_batches, self.cfg.steps_per_call):
+            carry, l = self._chunk(carry, batches[s:s + self.cfg.steps_per_call])
+            losses.append(l)
+            if on_chunk is not None:
+                on_chunk(min(s + self.cfg.steps_per_call, self.n_batches), l)
+        return carry, float(jnp.mean(jnp.concatenate(losses)))
+
+    def val_loss(self, net) -> float:
+        # fixed-size chunks: one compile
+        ids = self._val_ids
+        size = 4096
+        total, count = 0.0, 0
+        for s in range(0, len(ids), size):
+            chunk = ids[s:s + size]
+            total += float(self._val(net, chunk)) * len(chunk)
+            count += len(chunk)
+        return total / count
+
+
+def train(model_cfg: ModelConfig, train_cfg: TrainConfig, state: dict, dt: float,
+          ckpt_dir: Path, run_dir: Path, meta: dict, progress: bool = True) -> dict:
+    """Trains (or resumes, or reuses) the model in ``ckpt_dir``; returns its figures."""
+    from tqdm.auto import tqdm
+
+    ckpt = Checkpoints(ckpt_dir)
+    ckpt.claim(meta)  # raises if ckpt_dir holds another config
+    trainer = Trainer(model_cfg, train_cfg, state, dt, meta.get("dataset_dir"))
+    ckpt.write_norm(trainer.norm)
+    net, opt = trainer.init()
+    start, best, history = 0, math.inf, []
+    resumed = ckpt.latest_epoch()
+    if resumed is not None:
+        net, opt, info = ckpt.restore_latest(net, opt)
+        start, best, history = info["epoch"] + 1, info["best_val_loss"], info["history"]
+    run_dir.mkdir(parents=True, exist_ok=True)
+    writer = _tensorboard(run_dir)
+    metrics_path = run_dir / "metrics.jsonl"
+    bar = tqdm(total=train_cfg.epochs, initial=start, unit="epoch", disable=None if progress else True,
+               desc=f"train {model_cfg.kind}")
+    t_train = 0.0
+    for epoch in range(start, train_cfg.epochs):
+        t0 = time.perf_counter()
+
+        def tick(done, losses, _t0=t0):
+            rate = done * train_cfg.batch_size / max(time.perf_counter() - _t0, 1e-9)
+            bar.set_postfix(batch=f"{done}/{trainer.n_batches}", loss=f"{float(losses[-1]):.3g}",
+                            samples_s=f"{rate:.3g}")
+
+        (net, opt), tr_loss = trainer.run_epoch((net, opt), epoch, tick)
+        el = time.perf_counter() - t0
+        t_train += el
+        vl = trainer.val_loss(net)
+        is_best = vl < best
+        best = min(best, vl)
+        rec = {"epoch": epoch, "train_loss": tr_loss, "val_loss": vl, "epoch_s": el,
+               "samples_per_s": trainer.n_batches * train_cfg.batch_size / el}
+        history.append(rec)
+        with open(metrics_path, "a") as f:
+            f.write(json.dumps(rec) + "\n")
+        if writer is not None:
+            for k in ("train_loss", "val_loss", "samples_per_s"):
+                writer.add_scalar(k, rec[k], epoch)
+            writer.flush()
+        ckpt.save(epoch, net, opt, {"epoch": epoch, "best_val_loss": best, "history": history},
+                  best=is_best)
+        bar.update(1)
+        bar.set_postfix(train=f"{tr_loss:.3g}", val=f"{vl:.3g}")
+    bar.close()
+    if writer is not None:
+        writer.close()
+    info = ckpt.info()
+    last = info["history"][-1] if info["history"] else {}
+    return {
+        "checkpoint_dir": str(ckpt_dir),
+        "epochs": train_cfg.epochs,
+        "val_loss": info["best_val_loss"],
+        "final_val_loss": last.get("val_loss"),
+        "final_train_loss": last.get("train_loss"),
+        "resumed_from_epoch": resumed,
+        "reused": start >= train_cfg.epochs,
+        "train_seconds_this_run": t_train,
+        "samples_per_s": float(np.median([h["samples_per_s"] for h in info["history"]]))
+        if info["history"] else None,
+        "n_train_trajectories": int(len(trainer.tr_idx)),
+        "n_val_trajectories": int(len(trainer.va_idx)),
+        "n_parameters": int(sum(x.size for x in jax.tree_util.tree_leaves(net))),
+    }
+
+
+def _tensorboard(run_dir: Path):
+    try:
+        from tensorboardX import SummaryWriter
+    except ImportError:  # optional: metrics.jsonl has the same numbers
+        return None
+    return SummaryWriter(str(run_dir / "tensorboard"))
+
+
+__all__ = ["train", "Trainer", "split_by_trajectory", "fit_normalizer", "CheckpointError",
+           "to_dict", "write_json_atomic"]
+
+
+def load_model(path):
+    """Loads a trained model directory without Hydra.
+
+    Returns ``LoadedModel(params, cfg, n_nodes, dt, step, rollout, velocity, meta)``;
+    ``params`` holds the best-validation weights and the normalisation statistics.
+    """
+    from dlo_jax.model.checkpoint import _norm_from_json
+
+    root = Path(path).expanduser()
+    try:
+        meta = json.loads((root / "config.json").read_text())
+        norm = _norm_from_json(json.loads((root / "norm.json").read_text()))
+    except FileNotFoundError as e:
+        raise CheckpointError(f"{e.filename}: missing; is {root} a model checkpoint?") from None
+    except json.JSONDecodeError as e:
+        raise CheckpointError(f"{root}: corrupt config.json or norm.json ({e})") from None
+    cfg = ModelConfig(**meta["model"])
+    n_nodes, dt = meta["n_nodes"], meta["dt"]
+    net_like = init_params(cfg, n_nodes, norm, jax.random.PRNGKey(0))["net"]
+    net = Checkpoints(root).restore_best_net(net_like)
+    velocity, step, rollout = make_dynamics(cfg, n_nodes, dt)
+    return LoadedModel({"net": net, "norm": norm}, cfg, n_nodes, dt, step, rollout, velocity, meta)
+
+
+class LoadedModel(tuple):
+    __slots__ = ()
+    _fields = ("params", "cfg", "n_nodes", "dt", "step", "rollout", "velocity", "meta")
+
+    def __new__(cls, *args):
+        return super().__new__(cls, args)
+
+    def __getattr__(self, name):
+        try:
+            return self[self._fields.index(name)]
+        except ValueError:
+            raise AttributeError(name) from None

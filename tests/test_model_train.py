@@ -1,0 +1,164 @@
+"""The dynamics model: shapes, normalisation, metrics, training, resume, bad input."""
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from dlo_jax.config import ConfigError, ModelConfig, TrainConfig
+from dlo_jax.model.checkpoint import CheckpointError
+from dlo_jax.model.dynamics import ModelState, init_params, make_dynamics
+from dlo_jax.model.evaluate import errors, evaluate
+from dlo_jax.model.train import fit_normalizer, load_model, split_by_trajectory, train
+
+DT = 0.02
+
+
+def synthetic_state(n_traj=20, T=40, n=3, seed=0):
+    """Smooth fake trajectories: nodes drift with the TCP; velocities are differences."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(T) * DT
+    tcp = np.zeros((n_traj, T, 8), np.float32)
+    tcp[..., 0] = rng.uniform(0.05, 0.3, (n_traj, 1)) * np.sin(t)[None]
+    tcp[..., 1] = rng.uniform(-0.2, 0.2, (n_traj, 1)) * t[None]
+    tcp[..., 2] = 0.15
+    tcp[..., 4] = np.gradient(tcp[..., 0], DT, axis=1)
+    pos = (0.1 * np.arange(1, n + 1)[None, None, :, None]
+           + 0.05 * np.sin(3 * t)[None, :, None, None] * rng.normal(size=(n_traj, 1, n, 2)))
+    pos = pos.astype(np.float32)
+    vel = np.concatenate([np.zeros_like(pos[:, :1]), np.diff(pos, axis=1) / DT], 1)
+    return {"pos": pos, "vel": vel.astype(np.float32), "tcp": tcp}
+
+
+SMALL = ModelConfig(kind="bilstm", hidden=8, layers=2)
+TRAIN = TrainConfig(epochs=3, batch_size=16, lr=1e-2, steps_per_call=16, eval_rollouts=4,
+                    eval_horizon=10)
+
+
+def _meta(h="abc"):
+    return {"hash": h, "model": SMALL.__dict__, "n_nodes": 3, "dt": DT}
+
+
+@pytest.mark.parametrize("kind", ["bilstm", "mlp"])
+def test_model_shapes_and_rollout(kind):
+    st = synthetic_state()
+    norm = fit_normalizer(st["pos"], st["vel"], st["tcp"])
+    cfg = ModelConfig(kind=kind, hidden=8, layers=2)
+    params = init_params(cfg, 3, norm, jax.random.PRNGKey(0))
+    velocity, step, rollout = make_dynamics(cfg, 3, DT)
+    pos, vel, tcp = (jnp.asarray(st[k][:4, 0]) for k in ("pos", "vel", "tcp"))
+    assert velocity(params, pos, vel, tcp).shape == (4, 3, 2)
+    s1 = step(params, ModelState(pos, vel, tcp), tcp)
+    np.testing.assert_allclose(s1.pos, pos + DT * s1.vel, rtol=1e-6, atol=1e-7)
+    out = jax.jit(rollout)(params, ModelState(pos, vel, tcp), jnp.asarray(st["tcp"][:4, 1:8]).swapaxes(0, 1))
+    assert out.pos.shape == (7, 4, 3, 2) and out.tcp.shape == (7, 4, 8)
+    assert np.isfinite(out.pos).all()
+    # one state without a batch axis works the same
+    assert velocity(params, pos[0], vel[0], tcp[0]).shape == (3, 2)
+
+
+def test_normaliser_round_trip_and_statistics():
+    st = synthetic_state()
+    norm = fit_normalizer(st["pos"], st["vel"], st["tcp"])
+    x = norm.inputs(st["pos"], st["vel"], st["tcp"])
+    flat = np.asarray(x).reshape(-1, 12)
+    np.testing.assert_allclose(flat[:, :4].mean(0), 0, atol=1e-5)
+    np.testing.assert_allclose(flat[:, :4].std(0), 1, atol=1e-4)
+    assert np.allclose(flat[:, 6], 0)  # z is constant: std falls back to 1, value 0
+    v = jnp.asarray(st["vel"][:2])
+    np.testing.assert_allclose(norm.decode_out(norm.encode_out(v)), v, rtol=1e-5, atol=1e-7)
+
+
+def test_split_is_by_trajectory():
+    tr, va = split_by_trajectory(10, 0.2, 0)  # noqa
+    assert len(va) == 2 and len(tr) == 8 and not set(tr) & set(va)
+    assert sorted(np.concatenate([tr, va]).tolist()) == list(range(10))
+
+
+def test_metrics_on_hand_computed_values():
+    pt = np.zeros((2, 3, 4, 2))
+    pp = pt.copy()
+    pp[..., 0] = 0.03  # every node 3 cm off
+    vt = np.ones((2, 3, 4, 2))
+    vp = vt * 1.5  # 50 % velocity error
+    e_shape, e_vel = errors(pt, pp, vt, vp)
+    np.testing.assert_allclose(e_shape, [3.0, 3.0, 3.0])
+    np.testing.assert_allclose(e_vel, [50.0, 50.0, 50.0])
+
+
+def test_perfect_model_has_zero_rollout_error():
+    st = synthetic_state()
+
+    def rollout(params, s0, tcp):  # replays the truth: the metrics must be zero
+        return params
+
+    ii_t0 = None
+    del ii_t0
+    from dlo_jax.model import evaluate as ev
+
+    N, T = st["pos"].shape[:2]
+    ii, t0 = ev.rollout_starts(N, T, 5, 10, 0)
+    idx = t0[:, None] + np.arange(1, 11)[None]
+    truth = ModelState(jnp.asarray(st["pos"][ii[:, None], idx].swapaxes(0, 1)),
+                       jnp.asarray(st["vel"][ii[:, None], idx].swapaxes(0, 1)),
+                       jnp.asarray(st["tcp"][ii[:, None], idx].swapaxes(0, 1)))
+    m, _ = evaluate(truth, rollout, st, 5, 10, 0)
+    assert m["e_shape_cm"]["1"] == 0.0 and m["e_vel_pct"]["10"] == 0.0
+
+
+def test_training_learns_and_resumes_bit_identically(tmp_path):
+    st = synthetic_state()
+    full = train(SMALL, TRAIN, st, DT, tmp_path / "a", tmp_path / "run_a", _meta(), progress=False)
+    assert np.isfinite(full["val_loss"]) and full["epochs"] == 3
+    hist = [json.loads(line) for line in (tmp_path / "run_a" / "metrics.jsonl").read_text().splitlines()]
+    # normalised targets: predicting the mean scores ~1; the model must do much better
+    assert hist[-1]["val_loss"] < 0.5 and hist[1]["train_loss"] < hist[0]["train_loss"]
+    # interrupted after one epoch, then the same command again
+    one = TrainConfig(**{**TRAIN.__dict__, "epochs": 2})
+    train(SMALL, one, st, DT, tmp_path / "b", tmp_path / "run_b", _meta(), progress=False)
+    resumed = train(SMALL, TRAIN, st, DT, tmp_path / "b", tmp_path / "run_b2", _meta(), progress=False)
+    assert resumed["resumed_from_epoch"] == 1
+    a, b = load_model(tmp_path / "a"), load_model(tmp_path / "b")
+    for x, y in zip(jax.tree_util.tree_leaves(a.params), jax.tree_util.tree_leaves(b.params)):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    again = train(SMALL, TRAIN, st, DT, tmp_path / "a", tmp_path / "run_c", _meta(), progress=False)
+    assert again["reused"]
+
+
+def test_multi_step_loss_trains(tmp_path):
+    st = synthetic_state()
+    cfg = TrainConfig(**{**TRAIN.__dict__, "rollout_steps": 3, "epochs": 1})
+    out = train(SMALL, cfg, st, DT, tmp_path / "k3", tmp_path / "run", _meta(), progress=False)
+    assert np.isfinite(out["val_loss"])
+
+
+def test_checkpoint_of_another_config_is_not_overwritten(tmp_path):
+    st = synthetic_state()
+    one = TrainConfig(**{**TRAIN.__dict__, "epochs": 1})
+    train(SMALL, one, st, DT, tmp_path / "m", tmp_path / "r", _meta("aaa"), progress=False)
+    before = (tmp_path / "m" / "state.json").read_bytes()
+    with pytest.raises(CheckpointError, match="another config"):
+        train(SMALL, one, st, DT, tmp_path / "m", tmp_path / "r2", _meta("bbb"), progress=False)
+    assert (tmp_path / "m" / "state.json").read_bytes() == before
+
+
+def test_bad_data_is_rejected(tmp_path):
+    st = synthetic_state()
+    st["vel"][3, 4, 1, 0] = np.nan
+    with pytest.raises(ConfigError, match="vel"):
+        train(SMALL, TRAIN, st, DT, tmp_path / "x", tmp_path / "r", _meta(), progress=False)
+    with pytest.raises(ConfigError, match="n_trajectories"):
+        train(SMALL, TRAIN, synthetic_state(n_traj=1), DT, tmp_path / "y", tmp_path / "r", _meta(),
+              progress=False)
+
+
+def test_missing_or_corrupt_checkpoint_names_the_file(tmp_path):
+    with pytest.raises(CheckpointError, match="config.json"):
+        load_model(tmp_path / "nothing")
+    st = synthetic_state()
+    one = TrainConfig(**{**TRAIN.__dict__, "epochs": 1})
+    train(SMALL, one, st, DT, tmp_path / "m", tmp_path / "r", _meta(), progress=False)
+    (tmp_path / "m" / "norm.json").write_text("{not json")
+    with pytest.raises(CheckpointError, match="corrupt"):
+        load_model(tmp_path / "m")
