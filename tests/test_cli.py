@@ -37,3 +37,33 @@ def test_generate_with_mjx_on_cpu(tmp_path):
     assert r.returncode == 0, r.stderr[-3000:]
     fig = json.loads((run / "generate.json").read_text())
     assert fig["backend"] == "mjx" and fig["n_trajectories"] == 6 and fig["n_rejected"] == 0
+
+
+TINY_MODEL = ["model.hidden=8", "model.layers=1", "train.epochs=1", "train.batch_size=16",
+              "train.eval_rollouts=3", "train.eval_horizon=10", "train.steps_per_call=8"]
+
+
+def test_train_then_eval_model(tmp_path):
+    cache = tmp_path / "cache"
+    run = tmp_path / "run"
+    r = run_cli(["+experiment=train", *TINY_OVERRIDES, *TINY_MODEL, f"dataset.cache_dir={cache}",
+                 f"hydra.run.dir={run}"], cwd=ROOT)
+    assert r.returncode == 0, r.stderr[-3000:]
+    fig = json.loads((run / "train.json").read_text())
+    for k in ("val_loss", "checkpoint_dir", "epochs"):
+        assert k in fig
+    ev = json.loads((run / "eval_model.json").read_text())
+    assert set(ev["e_shape_cm"]) == {"1", "10"} and ev["n_rollouts"] == 3
+    assert (run / "eval_model.png").stat().st_size > 1000 and (run / "metrics.jsonl").exists()
+    run2 = tmp_path / "run2"
+    r = run_cli(["+experiment=eval_model", *TINY_OVERRIDES, *TINY_MODEL, f"dataset.cache_dir={cache}",
+                 f"hydra.run.dir={run2}"], cwd=ROOT)
+    assert r.returncode == 0, r.stderr[-3000:]
+    ev2 = json.loads((run2 / "eval_model.json").read_text())
+    assert ev2["e_shape_cm"] == ev["e_shape_cm"] and ev2["checkpoint_dir"] == fig["checkpoint_dir"]
+
+
+def test_eval_model_without_checkpoint_names_it(tmp_path):
+    r = run_cli(["+experiment=eval_model", *TINY_OVERRIDES, f"checkpoint={tmp_path / 'none'}",
+                 f"dataset.cache_dir={tmp_path / 'c'}", f"hydra.run.dir={tmp_path / 'run'}"], cwd=ROOT)
+    assert r.returncode == 2 and "checkpoint=" in r.stderr
