@@ -1,0 +1,112 @@
+"""Dynamics-model benchmark: training throughput and step / rollout latency.
+
+Training throughput is measured on synthetic data of the paper's shapes (trajectories of
+251 samples x 10 nodes; the rate does not depend on the values): samples/s over timed
+jitted chunks after a warm-up chunk, and the implied time of one paper epoch (8,000
+trajectories x 250 samples). Latency: one model step and a 150-step rollout for batches
+of 1, 200, 1024, 4096 (the controller's workload), median of repeats.
+
+    python experiments/bench_model.py --out DIR [--quick]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+
+from dlo_jax.config import ModelConfig, TrainConfig  # noqa: E402
+from dlo_jax.model.dynamics import ModelState, init_params, make_dynamics  # noqa: E402
+from dlo_jax.model.train import Trainer, fit_normalizer  # noqa: E402
+
+
+def synthetic(n_traj, T=251, n=10, seed=0):
+    rng = np.random.default_rng(seed)
+    pos = rng.normal(0, 0.1, (n_traj, T, n, 2)).astype(np.float32)
+    vel = rng.normal(0, 0.1, (n_traj, T, n, 2)).astype(np.float32)
+    tcp = rng.normal(0, 0.1, (n_traj, T, 8)).astype(np.float32)
+    return {"pos": pos, "vel": vel, "tcp": tcp}
+
+
+def median_time(f, reps):
+    jax.block_until_ready(f())
+    ts = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        jax.block_until_ready(f())
+        ts.append(time.perf_counter() - t0)
+    return float(np.median(ts))
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--out", default=os.environ.get("OUT", "bench_out"))
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--kinds", default="bilstm,mlp")
+    args = ap.parse_args()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    d = jax.devices()[0]
+    res = {"device": getattr(d, "device_kind", str(d)), "date": time.strftime("%Y-%m-%d"),
+           "jax": jax.__version__, "train": [], "latency": []}
+
+    def save():
+        (out / "bench_model.json").write_text(json.dumps(res, indent=1))
+
+    q = args.quick
+    for kind in args.kinds.split(","):
+        cfg = ModelConfig(kind=kind) if not q else ModelConfig(kind=kind, hidden=16, layers=1)
+        if kind == "mlp" and not q:
+            cfg = ModelConfig(kind="mlp", hidden=512, layers=3)
+        tcfg = TrainConfig(steps_per_call=20 if q else 200)
+        st = synthetic(100 if q else 2000)
+        tr = Trainer(cfg, tcfg, st, 0.02)
+        carry = tr.init()
+        batches = tr.epoch_batches(0)
+        spc = tcfg.steps_per_call
+        t0 = time.perf_counter()
+        carry, _ = tr._chunk(carry, batches[:spc])
+        jax.block_until_ready(carry)
+        compile_s = time.perf_counter() - t0
+        n_chunks = max(1, min(5, len(batches) // spc - 1))
+        t0 = time.perf_counter()
+        for c in range(1, n_chunks + 1):
+            carry, _ = tr._chunk(carry, batches[c * spc:(c + 1) * spc])
+        jax.block_until_ready(carry)
+        el = time.perf_counter() - t0
+        rate = n_chunks * spc * tcfg.batch_size / el
+        paper_epoch = 8000 * 250
+        res["train"].append({"kind": kind, "model": cfg.__dict__, "batch_size": tcfg.batch_size,
+                             "compile_and_first_chunk_s": compile_s, "samples_per_s": rate,
+                             "paper_epoch_s": paper_epoch / rate,
+                             "paper_50_epochs_min": 50 * paper_epoch / rate / 60})
+        save()
+        print(json.dumps(res["train"][-1]), flush=True)
+        velocity, step, rollout = make_dynamics(cfg, 10, 0.02)
+        params = {"net": carry[0], "norm": tr.norm}
+        jstep = jax.jit(step)
+        jroll = jax.jit(rollout)
+        for B in ([1, 8] if q else [1, 200, 1024, 4096]):
+            s0 = ModelState(jnp.zeros((B, 10, 2)), jnp.zeros((B, 10, 2)), jnp.zeros((B, 8)))
+            tcp1 = jnp.zeros((B, 8))
+            H = 10 if q else 150
+            tcps = jnp.zeros((H, B, 8))
+            one = median_time(lambda: jstep(params, s0, tcp1).pos, 5 if q else 50)
+            roll = median_time(lambda: jroll(params, s0, tcps).pos, 3 if q else 10)
+            res["latency"].append({"kind": kind, "batch": B, "step_ms": 1e3 * one,
+                                   f"rollout_{H}_ms": 1e3 * roll})
+            save()
+            print(json.dumps(res["latency"][-1]), flush=True)
+
+
+if __name__ == "__main__":
+    main()
