@@ -2,9 +2,9 @@
 # selected with +experiment=NAME and may override anything here.
 defaults:
   - sim: default
-  - dataset: paper
   - model: bilstm
   - train: paper
+  - dataset: paper   # after model/train: dataset=small also sizes them for a CPU
   - _self_
 
 stage: generate

@@ -25,8 +25,8 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
 from dlo_jax.config import ModelConfig, TrainConfig  # noqa: E402
-from dlo_jax.model.dynamics import ModelState, init_params, make_dynamics  # noqa: E402
-from dlo_jax.model.train import Trainer, fit_normalizer  # noqa: E402
+from dlo_jax.model.dynamics import ModelState, make_dynamics  # noqa: E402
+from dlo_jax.model.train import Trainer  # noqa: E402
 
 
 def synthetic(n_traj, T=251, n=10, seed=0):

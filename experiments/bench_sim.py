@@ -135,7 +135,6 @@ def agreement(res: Results, n: int, duration: float, backends=("mujoco", "mjx"))
 
 def profile(res: Results, sim: SimConfig, batch: int, reps: int = 50) -> None:
     """Time per batched call of the pieces of one mjx.step (each jitted alone)."""
-    import mujoco
     from mujoco import mjx
     from mujoco.mjx._src import forward, smooth, solver, constraint
 

@@ -34,12 +34,7 @@ ds = DatasetConfig(n_trajectories=args.n, duration=args.duration, move_time=2.0)
 wp = tcp_path.sample_waypoints(ds, sim, np.arange(args.n))
 ch = chain(sim)
 pc = capsule_centers(MujocoSimulator(sim, ds).simulate(wp), ch)
-s = MjxSimulator(sim, ds)
-if args.variant == "f64":
-    import jax.numpy as jnp
-
-    orig = s._fn
-    s._fn = lambda w: orig(jnp.asarray(w, jnp.float64))
+s = MjxSimulator(sim, ds)  # float64 throughout when x64 is on
 t0 = time.perf_counter()
 q = s.simulate(wp)
 el = time.perf_counter() - t0

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dlo_jax.config import DatasetConfig, SimConfig, config_hash, n_physics_steps, n_samples, to_dict
+from dlo_jax.config import DatasetConfig, SimConfig, config_hash, n_physics_steps, to_dict
 from dlo_jax.data import store
 from dlo_jax.sim import tcp_path
 from dlo_jax.sim.backends import Simulator, make_simulator, resolve_backend

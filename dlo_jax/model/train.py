@@ -13,14 +13,14 @@ import json
 import math
 import time
 from pathlib import Path
+from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
 
-from dlo_jax.config import ConfigError, ModelConfig, TrainConfig, to_dict
-from dlo_jax.data.store import write_json_atomic
+from dlo_jax.config import ConfigError, ModelConfig, TrainConfig
 from dlo_jax.model.checkpoint import CheckpointError, Checkpoints
 from dlo_jax.model.dynamics import init_params, make_dynamics
 from dlo_jax.model.networks import Normalizer
@@ -240,9 +240,6 @@ def _tensorboard(run_dir: Path):
     return SummaryWriter(str(run_dir / "tensorboard"))
 
 
-__all__ = ["train", "Trainer", "split_by_trajectory", "fit_normalizer", "CheckpointError",
-           "to_dict", "write_json_atomic"]
-
 
 def load_model(path):
     """Loads a trained model directory without Hydra.
@@ -268,15 +265,12 @@ def load_model(path):
     return LoadedModel({"net": net, "norm": norm}, cfg, n_nodes, dt, step, rollout, velocity, meta)
 
 
-class LoadedModel(tuple):
-    __slots__ = ()
-    _fields = ("params", "cfg", "n_nodes", "dt", "step", "rollout", "velocity", "meta")
-
-    def __new__(cls, *args):
-        return super().__new__(cls, args)
-
-    def __getattr__(self, name):
-        try:
-            return self[self._fields.index(name)]
-        except ValueError:
-            raise AttributeError(name) from None
+class LoadedModel(NamedTuple):
+    params: dict  # {"net": weights, "norm": Normalizer}
+    cfg: ModelConfig
+    n_nodes: int
+    dt: float
+    step: Callable
+    rollout: Callable
+    velocity: Callable
+    meta: dict

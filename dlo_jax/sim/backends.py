@@ -136,23 +136,32 @@ class MjxSimulator:
         self._fn = jax.jit(jax.vmap(one))
 
     def simulate(self, waypoints, progress=None):
-        import jax
-        import jax.numpy as jnp
+        return run_batched(self._fn, waypoints, self.sim.mjx_batch, progress)
 
-        wp = np.asarray(waypoints, dtype=np.float32)
-        B = len(wp)
-        batch = min(self.sim.mjx_batch, B)  # one compile per distinct batch
-        out = []
-        for i in range(0, B, batch):
-            chunk = wp[i:i + batch]
-            pad = batch - len(chunk)
-            if pad:
-                chunk = np.concatenate([chunk, np.repeat(chunk[-1:], pad, 0)])
-            # float32 dots on the GPU default to TF32, with which the 50-capsule chain
-            # went non-finite (H100, jax 0.11.2); the model is tiny, full precision is cheap
-            with jax.default_matmul_precision("highest"):
-                q = np.asarray(self._fn(jnp.asarray(chunk)))
-            out.append(q[:len(chunk) - pad])
-            if progress is not None:
-                progress(min(i + batch, B) / B)
-        return np.concatenate(out, axis=0)
+
+def run_batched(fn, waypoints, max_batch: int, progress=None) -> np.ndarray:
+    """Calls a jitted ``fn(waypoints [b, W+1, 4]) -> [b, S, nq]`` in equal-size batches.
+
+    The last batch is padded by repeating its last trajectory, so ``fn`` compiles once
+    per call size. Waypoints take JAX's default float type (float32 unless x64 is on).
+    """
+    import jax
+    import jax.numpy as jnp
+
+    wp = np.asarray(waypoints, dtype=jnp.zeros(()).dtype)
+    B = len(wp)
+    batch = min(max_batch, B)
+    out = []
+    for i in range(0, B, batch):
+        chunk = wp[i:i + batch]
+        pad = batch - len(chunk)
+        if pad:
+            chunk = np.concatenate([chunk, np.repeat(chunk[-1:], pad, 0)])
+        # float32 dots on the GPU default to TF32, with which the 50-capsule MJX chain
+        # went non-finite (H100, jax 0.11.2); these models are small, full precision is cheap
+        with jax.default_matmul_precision("highest"):
+            q = np.asarray(fn(jnp.asarray(chunk)))
+        out.append(q[:len(chunk) - pad])
+        if progress is not None:
+            progress(min(i + batch, B) / B)
+    return np.concatenate(out, axis=0)

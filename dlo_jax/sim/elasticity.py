@@ -16,12 +16,11 @@ from __future__ import annotations
 
 import math
 
-import jax
 import jax.numpy as jnp
 
 from dlo_jax.config import SimConfig
 from dlo_jax.sim import cable_xml
-from dlo_jax.sim.model import _quat_mul, _rotate, world_quats
+from dlo_jax.sim.model import _rotate, world_quats
 
 
 def stiffness(cfg: SimConfig) -> jnp.ndarray:
@@ -66,5 +65,3 @@ def cable_qfrc(qpos: jnp.ndarray, k_over_l: jnp.ndarray) -> jnp.ndarray:
     acc = jnp.flip(jnp.cumsum(jnp.flip(tau, 0), axis=0), 0)  # sum over descendants
     return _rotate(jnp, _conj(R), acc).reshape(-1)
 
-
-__all__ = ["stiffness", "cable_qfrc", "_quat_mul"]

@@ -107,7 +107,7 @@ def world_quats(qpos, xp=np):
 
 def capsule_centers(qpos, ch: Chain, xp=np):
     """Capsule centres [..., n, 3] from joint positions [..., nq]; index 0 = gripped."""
-    n, seg = ch.n, ch.seg
+    seg = ch.seg
     clamp = xp.asarray(ch.clamp_center, dtype=qpos.dtype)
     if ch.model == "planar":
         # joints are ordered from the clamp: capsule n-2 first

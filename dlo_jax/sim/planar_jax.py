@@ -191,21 +191,6 @@ class JaxPlanarSimulator:
         self._fn = jax.jit(jax.vmap(one))
 
     def simulate(self, waypoints, progress=None):
-        import jax
-        import jax.numpy as jnp
+        from dlo_jax.sim.backends import run_batched
 
-        wp = np.asarray(waypoints, dtype=jnp.zeros(()).dtype)  # float32 unless x64 is on
-        B = len(wp)
-        batch = min(self.sim.mjx_batch, B)
-        out = []
-        for i in range(0, B, batch):
-            chunk = wp[i:i + batch]
-            pad = batch - len(chunk)
-            if pad:
-                chunk = np.concatenate([chunk, np.repeat(chunk[-1:], pad, 0)])
-            with jax.default_matmul_precision("highest"):
-                q = np.asarray(self._fn(jnp.asarray(chunk)))
-            out.append(q[:len(chunk) - pad])
-            if progress is not None:
-                progress(min(i + batch, B) / B)
-        return np.concatenate(out, axis=0)
+        return run_batched(self._fn, waypoints, self.sim.mjx_batch, progress)
