@@ -67,3 +67,20 @@ def test_eval_model_without_checkpoint_names_it(tmp_path):
     r = run_cli(["+experiment=eval_model", *TINY_OVERRIDES, f"checkpoint={tmp_path / 'none'}",
                  f"dataset.cache_dir={tmp_path / 'c'}", f"hydra.run.dir={tmp_path / 'run'}"], cwd=ROOT)
     assert r.returncode == 2 and "checkpoint=" in r.stderr
+
+
+def test_sweep_report_ranks_runs(tmp_path):
+    import subprocess
+    import sys
+
+    for i, (lr, loss) in enumerate([(1e-3, 0.5), (1e-4, 0.1), (1e-5, 0.9)]):
+        job = tmp_path / str(i)
+        (job / ".hydra").mkdir(parents=True)
+        (job / "train.json").write_text(json.dumps({"val_loss": loss}))
+        (job / ".hydra" / "overrides.yaml").write_text(f"- +experiment=train\n- train.lr={lr}\n")
+    r = subprocess.run([sys.executable, str(ROOT / "experiments" / "sweep_report.py"), str(tmp_path)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    lines = (tmp_path / "sweep_results.csv").read_text().splitlines()
+    assert lines[1].startswith("1,1,0.1,0.0001") and lines[3].startswith("3,2,0.9")
+    assert (tmp_path / "sweep_top_bottom.png").exists()
