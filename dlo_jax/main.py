@@ -1,8 +1,9 @@
 """Command line: ``python -m dlo_jax.main +experiment=NAME [key=value ...]``.
 
 The only module that imports Hydra. It resolves the composed config into a plain dict
-and hands it to ``dlo_jax.pipeline``; a bad value ends the run with one line naming the
-key and exit status 2.
+and hands it to ``dlo_jax.pipeline``; a bad value, or a dataset or checkpoint that is
+missing, corrupt or of another config, ends the run with one line naming the key or file
+and exit status 2.
 """
 from __future__ import annotations
 
@@ -19,6 +20,7 @@ from dlo_jax.config import ConfigError
 def main(cfg: DictConfig):
     from dlo_jax import pipeline
     from dlo_jax.data.store import DatasetError
+    from dlo_jax.model.checkpoint import CheckpointError
 
     import logging
 
@@ -28,7 +30,7 @@ def main(cfg: DictConfig):
     raw = OmegaConf.to_container(cfg, resolve=True)
     try:
         figures = pipeline.run(raw, HydraConfig.get().runtime.output_dir)
-    except (ConfigError, DatasetError) as e:
+    except (ConfigError, DatasetError, CheckpointError) as e:
         print(f"error: {e}", file=sys.stderr)
         sys.exit(2)
     # sweepers minimise the returned value
