@@ -84,3 +84,19 @@ def test_sweep_report_ranks_runs(tmp_path):
     lines = (tmp_path / "sweep_results.csv").read_text().splitlines()
     assert lines[1].startswith("1,1,0.1,0.0001") and lines[3].startswith("3,2,0.9")
     assert (tmp_path / "sweep_top_bottom.png").exists()
+
+
+def test_multirun_sweep_and_report(tmp_path):
+    """A two-point sweep through Hydra's basic sweeper, then the sweep report."""
+    import subprocess
+    import sys
+
+    sweep = tmp_path / "sweep"
+    r = run_cli(["+experiment=train", *TINY_OVERRIDES, *TINY_MODEL, f"dataset.cache_dir={tmp_path / 'c'}",
+                 f"hydra.sweep.dir={sweep}", "train.lr=1e-3,1e-2", "--multirun"], cwd=ROOT)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert len(list(sweep.glob("*/train.json"))) == 2
+    r = subprocess.run([sys.executable, str(ROOT / "experiments" / "sweep_report.py"), str(sweep)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert len((sweep / "sweep_results.csv").read_text().splitlines()) == 3
