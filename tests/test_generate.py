@@ -120,3 +120,24 @@ def test_model_representation_of_a_dataset(cache):
     assert st["tcp"].shape == (6, T, 8)
     # nodes are capsules 1 and 3 (offset 1, stride 2), relative to the TCP
     np.testing.assert_allclose(st["pos"][:, :, 1], data.capsule_pos[:, :, 3, :2] - data.tcp_pose[:, :, :2], atol=1e-7)
+
+
+def test_waypoints_protocol_visits_each_waypoint(cache):
+    sim = tiny_sim()
+    ds = tiny_ds(cache, protocol="waypoints", n_waypoints=3, move_time=0.2, duration=0.6,
+                 n_trajectories=3)
+    data = load_dataset(generate(sim, ds, progress=False)["dataset_dir"])
+    per_seg = int(round(0.2 / 0.02))
+    for w in (1, 2, 3):  # the TCP is at waypoint w at the end of segment w
+        np.testing.assert_allclose(data.tcp_pose[:, w * per_seg], data.waypoints[:, w], atol=1e-6)
+    assert data.waypoints.shape == (3, 4, 4)
+    # the last segment ends with the trajectory, so the cable is still moving during it
+    assert np.abs(np.diff(data.capsule_pos[:, -per_seg:], axis=1)).max() > 0
+
+
+def test_spatial_model_dataset_with_the_plugin(cache):
+    sim = tiny_sim(model="spatial")
+    data = load_dataset(generate(sim, tiny_ds(cache), progress=False)["dataset_dir"])
+    assert data.manifest["config"]["sim"]["model"] == "spatial"
+    np.testing.assert_allclose(data.capsule_pos[:, :, :, 2], 0.15, atol=1e-6)  # stays in the plane
+    np.testing.assert_allclose(data.capsule_pos[:, -1, 0], data.tcp_pose[:, -1, :3], atol=2e-4)
