@@ -107,28 +107,36 @@ class Trainer:
         grad = jax.value_and_grad(make_loss(self.velocity, k, dt))
         tx, per_traj = self.tx, T - k
 
-        def chunk(carry, idx):  # idx [M, B] flat sample ids -> (carry, losses [M])
+        # the data are arguments, not closed-over constants: XLA would embed them in the
+        # compiled program
+        def chunk(carry, data, norm, idx):  # idx [M, B] flat sample ids -> (carry, losses [M])
             def body(carry, ids):
                 net, opt = carry
-                l, g = grad(net, self.norm, self.data["pos"], self.data["vel"],
-                            self.data["tcp"], ids // per_traj, ids % per_traj)
+                l, g = grad(net, norm, data["pos"], data["vel"], data["tcp"],
+                            ids // per_traj, ids % per_traj)
                 upd, opt = tx.update(g, opt, net)
                 return (optax.apply_updates(net, upd), opt), l
 
             return jax.lax.scan(body, carry, idx)
 
-        self._chunk = jax.jit(chunk, donate_argnums=0)
+        self._chunk_fn = jax.jit(chunk, donate_argnums=0)
         one_step = make_loss(self.velocity, 1, dt)
         vper = self.T - 1
         n_val = min(train_cfg.max_val_samples, len(self.va_idx) * vper)
         vids = np.random.default_rng([train_cfg.seed, 2]).permutation(len(self.va_idx) * vper)
         self._val_ids = jnp.asarray(np.sort(vids[:n_val]))
 
-        def val_loss(net, ids):
-            return one_step(net, self.norm, self.val["pos"], self.val["vel"],
-                                  self.val["tcp"], ids // vper, ids % vper)
+        def val_loss(net, data, norm, ids):
+            return one_step(net, norm, data["pos"], data["vel"], data["tcp"],
+                            ids // vper, ids % vper)
 
-        self._val = jax.jit(val_loss)
+        self._val_fn = jax.jit(val_loss)
+
+    def _chunk(self, carry, idx):
+        return self._chunk_fn(carry, self.data, self.norm, idx)
+
+    def _val(self, net, ids):
+        return self._val_fn(net, self.val, self.norm, ids)
 
     def init(self):
         key = jax.random.PRNGKey(self.cfg.seed)
@@ -151,7 +159,7 @@ class Trainer:
         return carry, float(jnp.mean(jnp.concatenate(losses)))
 
     def val_loss(self, net) -> float:
-        # fixed-size chunks: one compile
+        # chunks of 4096 samples (a smaller last one compiles once more)
         ids = self._val_ids
         size = 4096
         total, count = 0.0, 0
