@@ -141,3 +141,22 @@ def test_spatial_model_dataset_with_the_plugin(cache):
     assert data.manifest["config"]["sim"]["model"] == "spatial"
     np.testing.assert_allclose(data.capsule_pos[:, :, :, 2], 0.15, atol=1e-6)  # stays in the plane
     np.testing.assert_allclose(data.capsule_pos[:, -1, 0], data.tcp_pose[:, -1, :3], atol=2e-4)
+
+
+def test_batched_backends_simulate_only_the_shards_still_needed(cache):
+    """A large device batch must not simulate shards beyond the dataset's size."""
+    import dataclasses
+
+    sim = dataclasses.replace(tiny_sim(), mjx_batch=4096)
+    ds = tiny_ds(cache)
+
+    class Counting(MujocoSimulator):
+        backend = "jax"  # take the grouped path of the device backends
+        seen = 0
+
+        def simulate(self, waypoints, progress=None):
+            Counting.seen += len(waypoints)
+            return super().simulate(waypoints, progress)
+
+    fig = generate(sim, ds, simulator=Counting(sim, ds), progress=False)
+    assert fig["n_trajectories"] == 6 and Counting.seen == 8  # two shards of 4

@@ -135,9 +135,11 @@ def _fill(root, man, sim, ds, simulator, progress, tqdm) -> None:
                disable=None if progress else True, smoothing=0.1)
     s = 0
     while man["n_trajectories_done"] < ds.n_trajectories:
-        # the next group of shards not yet in the manifest
+        # the next group of shards not yet in the manifest, no more than still needed
+        missing = ds.n_trajectories - man["n_trajectories_done"]
+        size = min(per_call, -(-missing // ds.shard_size))
         group = []
-        while len(group) < per_call:
+        while len(group) < size:
             if s not in done:
                 group.append(s)
             s += 1

@@ -139,6 +139,9 @@ class MjxSimulator:
         return run_batched(self._fn, waypoints, self.sim.mjx_batch, progress)
 
 
+CPU_MAX_BATCH = 32
+
+
 def run_batched(fn, waypoints, max_batch: int, progress=None) -> np.ndarray:
     """Calls a jitted ``fn(waypoints [b, W+1, 4]) -> [b, S, nq]`` in equal-size batches.
 
@@ -150,6 +153,10 @@ def run_batched(fn, waypoints, max_batch: int, progress=None) -> np.ndarray:
 
     wp = np.asarray(waypoints, dtype=jnp.zeros(()).dtype)
     B = len(wp)
+    if jax.default_backend() == "cpu":
+        # XLA's CPU backend (jaxlib 0.10.2) hangs at 0 % CPU on these long vmapped scans
+        # from batch 64 on (50 capsules, 5 s; 32 ran in 17 s): CPU calls stay at 32
+        max_batch = min(max_batch, CPU_MAX_BATCH)
     batch = min(max_batch, B)
     out = []
     for i in range(0, B, batch):
