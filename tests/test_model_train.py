@@ -93,8 +93,6 @@ def test_perfect_model_has_zero_rollout_error():
     def rollout(params, s0, tcp):  # replays the truth: the metrics must be zero
         return params
 
-    ii_t0 = None
-    del ii_t0
     from dlo_jax.model import evaluate as ev
 
     N, T = st["pos"].shape[:2]

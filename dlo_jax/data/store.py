@@ -50,14 +50,18 @@ def write_json_atomic(path: Path, obj) -> None:
     os.replace(tmp, path)
 
 
-def read_manifest(root: Path) -> dict:
-    path = Path(root) / MANIFEST
+def read_json(path: Path, error: type[Exception], missing: str, what: str = "") -> dict:
+    """Reads a JSON file; a missing or corrupt one raises ``error`` naming the file."""
     try:
-        return json.loads(path.read_text())
+        return json.loads(Path(path).read_text())
     except FileNotFoundError:
-        raise DatasetError(f"{path}: no dataset manifest here") from None
+        raise error(f"{path}: {missing}") from None
     except json.JSONDecodeError as e:
-        raise DatasetError(f"{path}: corrupt manifest ({e})") from None
+        raise error(f"{path}: corrupt{' ' + what if what else ''} ({e})") from None
+
+
+def read_manifest(root: Path) -> dict:
+    return read_json(Path(root) / MANIFEST, DatasetError, "no dataset manifest here", "manifest")
 
 
 def write_shard(root: Path, index: int, arrays: dict[str, np.ndarray]) -> dict:

@@ -10,14 +10,13 @@
 """
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from dlo_jax.data.store import write_json_atomic
+from dlo_jax.data.store import read_json, write_json_atomic
 
 
 class CheckpointError(RuntimeError):
@@ -48,10 +47,7 @@ class Checkpoints:
         """Writes config.json, or checks that an existing one matches ``meta``."""
         path = self.root / "config.json"
         if path.exists():
-            try:
-                old = json.loads(path.read_text())
-            except json.JSONDecodeError as e:
-                raise CheckpointError(f"{path}: corrupt ({e})") from None
+            old = read_json(path, CheckpointError, "missing")
             if old.get("hash") != meta.get("hash"):
                 raise CheckpointError(
                     f"{path}: checkpoint of another config (hash {old.get('hash')}, expected "
@@ -66,15 +62,10 @@ class Checkpoints:
         return self.info()["epoch"]
 
     def info(self) -> dict:
-        path = self.root / "state.json"
-        try:
-            return json.loads(path.read_text())
-        except FileNotFoundError:
-            raise CheckpointError(f"{path}: no finished epoch in this checkpoint") from None
-        except json.JSONDecodeError as e:
-            raise CheckpointError(f"{path}: corrupt ({e})") from None
+        return read_json(self.root / "state.json", CheckpointError,
+                         "no finished epoch in this checkpoint")
 
-    def save(self, epoch: int, net, opt, info: dict, best: bool, norm=None) -> None:
+    def save(self, epoch: int, net, opt, info: dict, best: bool) -> None:
         import orbax.checkpoint as ocp
 
         m = self._manager("latest")
