@@ -21,6 +21,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+import flax.linen as nn  # noqa: E402
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
@@ -37,6 +38,29 @@ def synthetic(n_traj, T=251, n=10, seed=0):
     return {"pos": pos, "vel": vel, "tcp": tcp}
 
 
+class FlaxBiLSTM(nn.Module):
+    """Reference: flax's own Bidirectional(RNN(OptimizedLSTMCell)) stack, for comparison."""
+    hidden: int
+    layers: int
+
+    @nn.compact
+    def __call__(self, x):
+        for i in range(self.layers):
+            x = nn.Bidirectional(nn.RNN(nn.OptimizedLSTMCell(self.hidden)),
+                                 nn.RNN(nn.OptimizedLSTMCell(self.hidden)))(x)
+        return nn.Dense(2)(x)
+
+
+def use_network(kind):
+    """``bilstm_flax`` swaps in the reference network; other kinds are the package's."""
+    import dlo_jax.model.dynamics as dyn
+    from dlo_jax.model.networks import make_network
+
+    dyn.make_network = ((lambda cfg, n: FlaxBiLSTM(cfg.hidden, cfg.layers))
+                        if kind == "bilstm_flax" else make_network)
+    return "bilstm" if kind == "bilstm_flax" else kind
+
+
 def median_time(f, reps):
     jax.block_until_ready(f())
     ts = []
@@ -51,7 +75,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", default=os.environ.get("OUT", "bench_out"))
     ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--kinds", default="bilstm,mlp")
+    ap.add_argument("--kinds", default="bilstm,bilstm_flax,mlp")
     args = ap.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -63,7 +87,8 @@ def main():
         (out / "bench_model.json").write_text(json.dumps(res, indent=1))
 
     q = args.quick
-    for kind in args.kinds.split(","):
+    for label in args.kinds.split(","):
+        kind = use_network(label)
         cfg = ModelConfig(kind=kind) if not q else ModelConfig(kind=kind, hidden=16, layers=1)
         if kind == "mlp" and not q:
             cfg = ModelConfig(kind="mlp", hidden=512, layers=3)
@@ -85,7 +110,7 @@ def main():
         el = time.perf_counter() - t0
         rate = n_chunks * spc * tcfg.batch_size / el
         paper_epoch = 8000 * 250
-        res["train"].append({"kind": kind, "model": cfg.__dict__, "batch_size": tcfg.batch_size,
+        res["train"].append({"kind": label, "model": cfg.__dict__, "batch_size": tcfg.batch_size,
                              "compile_and_first_chunk_s": compile_s, "samples_per_s": rate,
                              "paper_epoch_s": paper_epoch / rate,
                              "paper_50_epochs_min": 50 * paper_epoch / rate / 60})
@@ -102,7 +127,7 @@ def main():
             tcps = jnp.zeros((H, B, 8))
             one = median_time(lambda: jstep(params, s0, tcp1).pos, 5 if q else 50)
             roll = median_time(lambda: jroll(params, s0, tcps).pos, 3 if q else 10)
-            res["latency"].append({"kind": kind, "batch": B, "step_ms": 1e3 * one,
+            res["latency"].append({"kind": label, "batch": B, "step_ms": 1e3 * one,
                                    f"rollout_{H}_ms": 1e3 * roll})
             save()
             print(json.dumps(res["latency"][-1]), flush=True)

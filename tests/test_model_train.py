@@ -160,3 +160,30 @@ def test_missing_or_corrupt_checkpoint_names_the_file(tmp_path):
     (tmp_path / "m" / "norm.json").write_text("{not json")
     with pytest.raises(CheckpointError, match="corrupt"):
         load_model(tmp_path / "m")
+
+
+def test_fused_bilstm_layer_equals_flax_bidirectional_lstm():
+    """Our fused layer is nn.Bidirectional(RNN(LSTMCell)) x2 with the weights rearranged."""
+    import flax.linen as nn
+
+    from dlo_jax.model.networks import FusedBiLSTMLayer
+
+    H, F, B, n = 5, 3, 4, 6
+    x = jax.random.normal(jax.random.PRNGKey(0), (B, n, F))
+    ours = FusedBiLSTMLayer(H)
+    p = ours.init(jax.random.PRNGKey(1), x)["params"]
+    ref = nn.Bidirectional(nn.RNN(nn.LSTMCell(H)), nn.RNN(nn.LSTMCell(H)))
+    rp = ref.init(jax.random.PRNGKey(2), x)["params"]
+    gates = ("i", "f", "g", "o")
+    for d, name in enumerate(("forward_rnn", "backward_rnn")):
+        cell = rp[name]["cell"]
+        for j, gname in enumerate(gates):
+            sl = slice(j * H, (j + 1) * H)
+            cell["i" + gname]["kernel"] = p["wx"][d][:, sl]
+            cell["h" + gname]["kernel"] = p["wh"][d][:, sl]
+            cell["h" + gname]["bias"] = p["b"][d][sl] + 0.1 * (j + 1)
+        p = jax.tree.map(lambda a: a, p)
+        p["b"] = p["b"].at[d].set(jnp.concatenate(
+            [p["b"][d][j * H:(j + 1) * H] + 0.1 * (j + 1) for j in range(4)]))
+    np.testing.assert_allclose(ours.apply({"params": p}, x), ref.apply({"params": rp}, x),
+                               atol=1e-5)

@@ -14,6 +14,7 @@ along time; every node sees the TCP state.
 from __future__ import annotations
 
 import flax.linen as nn
+import jax
 import jax.numpy as jnp
 from flax import struct
 
@@ -48,6 +49,46 @@ class Normalizer:
 
 
 
+class FusedBiLSTMLayer(nn.Module):
+    """One bidirectional LSTM layer, both directions in a single recurrence.
+
+    The same maths as ``nn.Bidirectional(nn.RNN(LSTMCell), nn.RNN(LSTMCell))`` (gates
+    i, f, g, o; c' = f c + i g; h' = o tanh c'), arranged for a GPU: the input projection
+    of every node is one matmul outside the loop, the two directions share each step's
+    batched matmul ``[2, B, H] x [2, H, 4H]``, and the 10-node loop is unrolled. With the
+    batch of 128 the layer is latency bound, so fewer, larger kernels are what makes it fast.
+    Parameters: ``wx [2, F, 4H]``, ``wh [2, H, 4H]``, ``b [2, 4H]`` (direction 0 runs from
+    node 1 to n, direction 1 back).
+    """
+    hidden: int
+
+    @nn.compact
+    def __call__(self, x):  # [B, n, F] -> [B, n, 2H]
+        H, F = self.hidden, x.shape[-1]
+        init_x = nn.initializers.lecun_normal(in_axis=-2, out_axis=-1, batch_axis=(0,))
+        init_h = nn.initializers.orthogonal(column_axis=-1)
+        wx = self.param("wx", init_x, (2, F, 4 * H))
+        wh = self.param("wh", lambda k, s: jnp.stack([init_h(k1, s[1:]) for k1 in
+                                                      jax.random.split(k, 2)]), (2, H, 4 * H))
+        b = self.param("b", nn.initializers.zeros_init(), (2, 4 * H))
+        gx = jnp.einsum("bnf,dfg->dnbg", x, wx) + b[:, None, None, :]  # [2, n, B, 4H]
+        gx = jnp.stack([gx[0], gx[1, ::-1]])  # direction 1 walks the nodes backwards
+
+        def cell(carry, g_in):  # g_in [2, B, 4H]
+            h, c = carry
+            g = g_in + jnp.einsum("dbh,dhg->dbg", h, wh)
+            i, f, gg, o = jnp.split(g, 4, axis=-1)
+            c = nn.sigmoid(f) * c + nn.sigmoid(i) * jnp.tanh(gg)
+            h = nn.sigmoid(o) * jnp.tanh(c)
+            return (h, c), h
+
+        zeros = jnp.zeros((2, x.shape[0], H), x.dtype)
+        _, hs = jax.lax.scan(cell, (zeros, zeros), jnp.swapaxes(gx, 0, 1), unroll=True)
+        # hs [n, 2, B, H]: put direction 1 back in node order, concatenate the directions
+        out = jnp.concatenate([hs[:, 0], hs[::-1, 1]], axis=-1)  # [n, B, 2H]
+        return jnp.swapaxes(out, 0, 1)
+
+
 class BiLSTM(nn.Module):
     hidden: int
     layers: int
@@ -55,10 +96,7 @@ class BiLSTM(nn.Module):
     @nn.compact
     def __call__(self, x):  # [B, n, F] -> [B, n, 2]
         for i in range(self.layers):
-            x = nn.Bidirectional(
-                nn.RNN(nn.OptimizedLSTMCell(self.hidden), name=f"fwd{i}"),
-                nn.RNN(nn.OptimizedLSTMCell(self.hidden), name=f"bwd{i}"),
-                name=f"bilstm{i}")(x)
+            x = FusedBiLSTMLayer(self.hidden, name=f"bilstm{i}")(x)
         return nn.Dense(2, name="head")(x)
 
 

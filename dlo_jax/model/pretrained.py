@@ -1,0 +1,101 @@
+"""The pretrained model shipped inside the package, and the export that makes it.
+
+A shipped model is two files in ``dlo_jax/pretrained/``:
+
+    <name>.npz         network weights, flattened ``a/b/c`` keys, stored as bfloat16 bit
+                       patterns (uint16) or float32 (``_dtype`` entry says which)
+    <name>.card.json   model card: model / train / data config, dataset hash, n_nodes, dt,
+                       normalisation statistics, rollout metrics (1/50/150 steps) of the
+                       stored weights and of the float32 ones, training time and device
+
+``load_pretrained()`` rebuilds the dynamics from them without Hydra or Orbax.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import ml_dtypes
+import numpy as np
+
+from dlo_jax.config import ModelConfig
+from dlo_jax.model.checkpoint import CheckpointError, _norm_from_json, _norm_to_json
+
+PRETRAINED_DIR = Path(__file__).resolve().parents[1] / "pretrained"
+DEFAULT_NAME = "bilstm_paper"
+
+
+def _flatten(tree, prefix=""):
+    out = {}
+    for k, v in tree.items():
+        key = f"{prefix}/{k}" if prefix else k
+        if isinstance(v, dict):
+            out.update(_flatten(v, key))
+        else:
+            out[key] = np.asarray(v, np.float32)
+    return out
+
+
+def _unflatten(flat: dict) -> dict:
+    tree: dict = {}
+    for key, v in flat.items():
+        node = tree
+        *parents, leaf = key.split("/")
+        for p in parents:
+            node = node.setdefault(p, {})
+        node[leaf] = v
+    return tree
+
+
+def round_weights(net, dtype: str):
+    """The weights as they come back from storage in ``dtype`` (float32 or bfloat16)."""
+    if dtype == "float32":
+        return net
+    return jax.tree_util.tree_map(lambda a: jnp.asarray(a).astype(jnp.bfloat16).astype(jnp.float32), net)
+
+
+def export(model, card: dict, out_dir, name: str = DEFAULT_NAME, dtype: str = "bfloat16"):
+    """Writes ``<name>.npz`` + ``<name>.card.json`` of a LoadedModel into ``out_dir``."""
+    if dtype not in ("float32", "bfloat16"):
+        raise ValueError(f"dtype={dtype!r}: allowed: float32, bfloat16")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    flat = _flatten(jax.device_get(model.params["net"]))
+    if dtype == "bfloat16":
+        flat = {k: v.astype(ml_dtypes.bfloat16).view(np.uint16) for k, v in flat.items()}
+    np.savez(out / f"{name}.npz", _dtype=np.array(dtype), **flat)
+    full = {"format": 1, "dtype": dtype, "model_meta": model.meta,
+            "norm": _norm_to_json(model.params["norm"]), **card}
+    (out / f"{name}.card.json").write_text(json.dumps(full, indent=1))
+    return out / f"{name}.npz"
+
+
+def load_pretrained(name: str = DEFAULT_NAME, directory=None):
+    """Loads a shipped model -> ``LoadedModel`` (the same tuple as ``load_model``)."""
+    from dlo_jax.model.dynamics import make_dynamics
+    from dlo_jax.model.train import LoadedModel
+
+    root = Path(directory) if directory is not None else PRETRAINED_DIR
+    w, c = root / f"{name}.npz", root / f"{name}.card.json"
+    for p in (w, c):
+        if not p.exists():
+            have = sorted(q.name[:-len(".card.json")] for q in root.glob("*.card.json"))
+            raise CheckpointError(f"{p}: missing (shipped models: {have or 'none'})")
+    try:
+        card = json.loads(c.read_text())
+        with np.load(w) as z:
+            dtype = str(z["_dtype"])
+            flat = {k: z[k] for k in z.files if k != "_dtype"}
+    except Exception as e:  # truncated zip, bad JSON
+        raise CheckpointError(f"{root / name}: corrupt pretrained model ({e})") from None
+    if dtype == "bfloat16":
+        flat = {k: v.view(ml_dtypes.bfloat16).astype(np.float32) for k, v in flat.items()}
+    meta = card["model_meta"]
+    cfg = ModelConfig(**meta["model"])
+    net = jax.tree_util.tree_map(jnp.asarray, _unflatten(flat))
+    velocity, step, rollout = make_dynamics(cfg, meta["n_nodes"], meta["dt"])
+    params = {"net": net, "norm": _norm_from_json(card["norm"])}
+    return LoadedModel(params, cfg, meta["n_nodes"], meta["dt"], step, rollout, velocity,
+                       {**meta, "card": card, "source": str(w)})
