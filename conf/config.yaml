@@ -4,6 +4,8 @@ defaults:
   - sim: default
   - model: bilstm
   - train: paper
+  - controller: paper_sim
+  - eval: u_shape
   - dataset: paper   # after model/train: dataset=small also sizes them for a CPU
   - _self_
 

@@ -378,3 +378,142 @@ class TrainConfig:
         cfg = _from_dict(cls, d, prefix)
         cfg.validate(prefix)
         return cfg
+
+
+# ---------------------------------------------------------------------- controller
+
+
+WARM_STARTS = ("zero", "hold")
+TEMPERATURES = ("fixed", "adaptive")
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """MPPI over TCP target poses u = (x, y, z, psi); see ``dlo_jax/control/mppi.py``.
+
+    Defaults are the paper's simulation preset (Table "MPPI parameters in simulation").
+    """
+
+    name: str = "paper_sim"
+    n_samples: int = 20  # K
+    horizon: int = 5  # H control steps
+    dt: float = 0.2  # [s] control interval; a multiple of the model's sample interval
+    temperature: float = 0.002  # lambda
+    # adaptive: lambda = adaptive_scale * (mean cost - min cost) each step
+    temperature_mode: str = "fixed"
+    adaptive_scale: float = 0.1
+    noise_std: tuple[float, ...] = (0.5, 0.5, 0.0, 3.0)  # sigma per (x, y, z, psi)
+    noise_beta: float = 1.0  # 1/f^beta: 1 pink, 0 white
+    noise_window: int = 256  # control steps per noise buffer (consumed across calls)
+    q: tuple[float, ...] = (150.0,)  # shape weight per node (one value = every node)
+    r: tuple[float, ...] = (5.0,)  # control weight per action dim (one value = all)
+    terminal_weight: float = 1.0  # the last horizon step's shape cost counts this often
+    warm_start: str = "zero"  # last entry after the shift: zero (paper) or hold
+    # Workspace of the paper's data, in our frame (paper: x in [-0.2, 0.2] and
+    # y in [0, 0.35] with its axes swapped); z stays at sim.tcp_height.
+    x_bounds: tuple[float, ...] = (0.0, 0.35)
+    y_bounds: tuple[float, ...] = (-0.2, 0.2)
+    psi_bounds: tuple[float, ...] = (-1.0, 1.0)
+    # Low-level TCP tracking law (plant and prediction alike): per model interval the
+    # TCP moves with velocity (u - x) / time_constant, limited to these speeds.
+    time_constant: float = 0.1  # [s]
+    max_speed: float = 0.4  # [m/s] linear, about the data's fastest minimum-jerk move
+    max_angular_speed: float = 1.5  # [rad/s]
+    seed: int = 0
+
+    def validate(self, p: str = "controller") -> None:
+        for k in ("n_samples", "horizon", "noise_window"):
+            if getattr(self, k) < 1:
+                _fail(f"{p}.{k}", getattr(self, k), "must be an integer >= 1")
+        for k in ("dt", "temperature", "adaptive_scale", "time_constant", "max_speed",
+                  "max_angular_speed", "terminal_weight"):
+            _positive(f"{p}.{k}", getattr(self, k))
+        if self.temperature_mode not in TEMPERATURES:
+            _fail(f"{p}.temperature_mode", self.temperature_mode,
+                  f"allowed: {', '.join(TEMPERATURES)}")
+        if self.warm_start not in WARM_STARTS:
+            _fail(f"{p}.warm_start", self.warm_start, f"allowed: {', '.join(WARM_STARTS)}")
+        if len(self.noise_std) != 4 or not all(_is_num(s) and math.isfinite(s) and s >= 0
+                                               for s in self.noise_std):
+            _fail(f"{p}.noise_std", list(self.noise_std),
+                  "must be 4 finite numbers >= 0 for (x, y, z, psi)")
+        if not (_is_num(self.noise_beta) and 0 <= self.noise_beta <= 3):
+            _fail(f"{p}.noise_beta", self.noise_beta, "must be in [0, 3] (0 white, 1 pink)")
+        if self.noise_window < self.horizon:
+            _fail(f"{p}.noise_window", self.noise_window,
+                  f"must be >= controller.horizon={self.horizon}")
+        for k, n in (("q", None), ("r", 4)):
+            v = getattr(self, k)
+            if len(v) < 1 or not all(_is_num(x) and math.isfinite(x) and x >= 0 for x in v):
+                _fail(f"{p}.{k}", list(v), "must be finite weights >= 0")
+            if n is not None and len(v) not in (1, n):
+                _fail(f"{p}.{k}", list(v), f"one weight or {n} (x, y, z, psi)")
+        _range(f"{p}.x_bounds", self.x_bounds)
+        _range(f"{p}.y_bounds", self.y_bounds)
+        _range(f"{p}.psi_bounds", self.psi_bounds, -math.pi, math.pi)
+
+    def check_against(self, sample_dt: float, n_nodes: int, p: str = "controller") -> None:
+        """Cross-field rules against the model: dt a multiple of its step, one q per node."""
+        ratio = self.dt / sample_dt
+        if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
+            _fail(f"{p}.dt", self.dt, f"must be a multiple of the model step {sample_dt:g} s")
+        if len(self.q) not in (1, n_nodes):
+            _fail(f"{p}.q", list(self.q), f"one weight or one per node ({n_nodes})")
+
+    @classmethod
+    def from_dict(cls, d, prefix: str = "controller"):
+        cfg = _from_dict(cls, d, prefix)
+        cfg.validate(prefix)
+        return cfg
+
+
+TASKS = ("u_shape", "random_goals")
+MODEL_SOURCES = ("auto", "train", "pretrained")
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """Closed-loop trials: the simulator is the plant, the learned model plans."""
+
+    task: str = "u_shape"
+    n_trials: int = 100
+    n_trials_cpu: int = 10  # trials when JAX has no GPU (0 = n_trials); the output says so
+    max_time: float = 30.0  # [s] a trial fails if not within tolerance by then
+    success_tol: float = 0.02  # [m] every tracked node within this of its target
+    # U target = the equilibrium the cable settles in when the TCP moves (as in the data)
+    # to this pose (x, y, psi) and holds; see dlo_jax/control/targets.py
+    u_shape_pose: tuple[float, ...] = (0.3, 0.0, 1.0)
+    goal_seed: int = 1  # random_goals: held-out trajectory ids drawn from this seed
+    batch: int = 1000  # trials per compiled call
+    model: str = "auto"  # auto: train on a GPU, the shipped model on a CPU
+    render: bool = True
+    render_trials: int = 2
+    seed: int = 0
+
+    def validate(self, sim: SimConfig, p: str = "eval") -> None:
+        if self.task not in TASKS:
+            _fail(f"{p}.task", self.task, f"allowed: {', '.join(TASKS)}")
+        if self.model not in MODEL_SOURCES:
+            _fail(f"{p}.model", self.model, f"allowed: {', '.join(MODEL_SOURCES)}")
+        for k in ("n_trials", "batch"):
+            if getattr(self, k) < 1:
+                _fail(f"{p}.{k}", getattr(self, k), "must be an integer >= 1")
+        if self.n_trials_cpu < 0:
+            _fail(f"{p}.n_trials_cpu", self.n_trials_cpu, "must be >= 0 (0 = n_trials)")
+        if self.render_trials < 0:
+            _fail(f"{p}.render_trials", self.render_trials, "must be >= 0")
+        for k in ("max_time", "success_tol"):
+            _positive(f"{p}.{k}", getattr(self, k))
+        if len(self.u_shape_pose) != 3 or not all(_is_num(v) and math.isfinite(v)
+                                                  for v in self.u_shape_pose):
+            _fail(f"{p}.u_shape_pose", list(self.u_shape_pose), "must be finite (x, y, psi)")
+        x, y, _ = self.u_shape_pose
+        if math.hypot(sim.clamp_vertex_x - x, y) > sim.reach:
+            _fail(f"{p}.u_shape_pose", list(self.u_shape_pose),
+                  f"farther than the cable's reach ({sim.reach:.3f} m) from the clamp")
+
+    @classmethod
+    def from_dict(cls, d, sim: SimConfig, prefix: str = "eval"):
+        cfg = _from_dict(cls, d, prefix)
+        cfg.validate(sim, prefix)
+        return cfg

@@ -9,15 +9,15 @@ import json
 import time
 from pathlib import Path
 
-from dlo_jax.config import (ConfigError, DatasetConfig, ModelConfig, SimConfig, TrainConfig,
-                            config_hash, to_dict)
+from dlo_jax.config import (ConfigError, ControllerConfig, DatasetConfig, EvalConfig,
+                            ModelConfig, SimConfig, TrainConfig, config_hash, to_dict)
 
-STAGES = ("generate", "train", "eval_model")
+STAGES = ("generate", "train", "eval_model", "control")
 
 
 def parse(raw: dict) -> dict:
     """Validates the whole config before any work; raises ConfigError naming the key."""
-    known = {"stage", "sim", "dataset", "model", "train", "checkpoint"}
+    known = {"stage", "sim", "dataset", "model", "train", "checkpoint", "controller", "eval"}
     for k in raw:
         if k not in known:
             raise ConfigError(f"{k}={raw[k]!r}: unknown top-level key (known: {sorted(known)})")
@@ -28,13 +28,17 @@ def parse(raw: dict) -> dict:
     ds = DatasetConfig.from_dict(raw.get("dataset"), sim)
     model = ModelConfig.from_dict(raw.get("model"))
     train = TrainConfig.from_dict(raw.get("train"))
+    controller = ControllerConfig.from_dict(raw.get("controller"))
+    ev = EvalConfig.from_dict(raw.get("eval"), sim)
+    sample_dt = ds.record_every * sim.timestep
+    controller.check_against(sample_dt, ds.representation.n_nodes)
     ckpt = raw.get("checkpoint")
     if ckpt is not None and not isinstance(ckpt, str):
         raise ConfigError(f"checkpoint={ckpt!r}: expected a path or null")
     if ckpt is not None and not (Path(ckpt).expanduser() / "config.json").exists():
         raise ConfigError(f"checkpoint={ckpt!r}: no model checkpoint there (no config.json)")
     return {"stage": stage, "sim": sim, "dataset": ds, "model": model, "train": train,
-            "checkpoint": ckpt}
+            "checkpoint": ckpt, "controller": controller, "eval": ev}
 
 
 def model_meta(cfg: dict, dataset_hash: str, n_nodes: int, dt: float) -> dict:
@@ -124,6 +128,10 @@ def run(raw: dict, run_dir: str | Path) -> dict:
         figures = generate(cfg["sim"], cfg["dataset"])
     elif cfg["stage"] == "train":
         figures = _train_stage(cfg, run_dir)
+    elif cfg["stage"] == "control":
+        from dlo_jax.control.stage import control_stage
+
+        figures = control_stage(cfg, run_dir)
     else:
         figures = _eval_stage(cfg, run_dir)
     figures["wall_s"] = time.perf_counter() - t0
@@ -153,3 +161,7 @@ def _print_summary(stage: str, figures: dict) -> None:
               f"{figures['rejected']}\n"
               f"  backend {figures['backend']}, model {figures['model']}, "
               f"{figures['steps_per_second']:.3g} cable steps/s")
+    if stage == "control":
+        from dlo_jax.control.report import print_table
+
+        print_table(figures["task"], figures)

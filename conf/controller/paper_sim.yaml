@@ -1,0 +1,22 @@
+# The paper's simulation preset (Table "MPPI parameters in simulation").
+name: paper_sim
+n_samples: 20          # K
+horizon: 5             # H control steps
+dt: 0.2                # [s] control interval (10 model steps of 20 ms)
+temperature: 0.002     # lambda
+temperature_mode: fixed   # adaptive: lambda = adaptive_scale * (mean - min cost)
+adaptive_scale: 0.1
+noise_std: [0.5, 0.5, 0.0, 3.0]   # sigma for (x, y, z, psi)
+noise_beta: 1.0        # 1/f^beta noise: 1 pink, 0 white
+noise_window: 256      # control steps per noise buffer
+q: [150.0]             # shape weight (one value = every node)
+r: [5.0]               # control weight on the commanded displacement
+terminal_weight: 1.0
+warm_start: zero       # zero (paper) | hold
+x_bounds: [0.0, 0.35]  # [m] the data's workspace in our frame
+y_bounds: [-0.2, 0.2]
+psi_bounds: [-1.0, 1.0]
+time_constant: 0.1     # [s] TCP tracking law
+max_speed: 0.4         # [m/s]
+max_angular_speed: 1.5 # [rad/s]
+seed: 0

@@ -1,0 +1,12 @@
+task: u_shape
+n_trials: 100
+n_trials_cpu: 10       # without a GPU (0 = n_trials)
+max_time: 30.0         # [s]
+success_tol: 0.02      # [m] every node within this of its target
+u_shape_pose: [0.3, 0.0, 1.0]   # TCP (x, y, psi) whose equilibrium is the U target
+goal_seed: 1
+batch: 1000            # trials per compiled call
+model: auto            # auto | train | pretrained
+render: true
+render_trials: 2
+seed: 0

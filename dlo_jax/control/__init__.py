@@ -1,0 +1,1 @@
+"""Control: colored noise, the TCP tracking law, MPPI, plants and closed-loop trials."""

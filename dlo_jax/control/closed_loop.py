@@ -1,0 +1,121 @@
+"""Batched closed-loop trials: the simulator is the plant, MPPI plans with the learned model.
+
+Per control step (every ``controller.dt``): read the plant's state in the model's
+representation, check success, ``command``, then advance the plant ``dt / sample_dt``
+model intervals, the TCP following the action through the tracking law.
+
+* ``sim.backend=jax``: a whole batch of trials (plant + controller, vmapped over trials)
+  is one ``lax.scan`` over control steps, compiled once.
+* ``sim.backend=mujoco``: the controller is vmapped and jitted; the plant steps all trials
+  in parallel threads; a Python loop runs the control steps.
+
+Traces [B, T(+1), ...]: node errors at every check (t = 0, dt, ..., T dt), actions, the
+plant's health and the controller's non-finite events; ``summarize`` turns them into the
+figures of ``control.json``.
+"""
+from __future__ import annotations
+
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from dlo_jax.control import tracking
+from dlo_jax.control.mppi import MPPI
+from dlo_jax.model.dynamics import ModelState
+
+
+def make_jax_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int):
+    """-> jitted f(keys [B, 2], targets [B, n, 2]) -> traces (all trials in one program)."""
+    n_sub = round(ctrl_cfg.dt / sample_dt)
+    track = tracking.law(ctrl_cfg, sample_dt, jnp)
+
+    def episode(key, target):
+        def control(carry, _):
+            ps, cs = carry
+            err = jnp.linalg.norm(plant.absolute_nodes(ps) - target, axis=-1)
+            u, cs, info = mppi.command(cs, ModelState(ps.rel, ps.vel, ps.tcp), target)
+
+            def interval(ps, _):
+                return plant.advance(ps, track(ps.tcp, u)), None
+
+            ps, _ = jax.lax.scan(interval, ps, None, length=n_sub)
+            return (ps, cs), {"err": err, "action": u, "ok": ps.ok, "tcp": ps.tcp[:4],
+                              "all_nonfinite": info["all_nonfinite"],
+                              "n_nonfinite": info["n_nonfinite"]}
+
+        (ps, _), tr = jax.lax.scan(control, (plant.init(), mppi.init(key)), None, length=n_steps)
+        tr["err"] = jnp.concatenate(
+            [tr["err"], jnp.linalg.norm(plant.absolute_nodes(ps) - target, axis=-1)[None]], 0)
+        tr["final_nodes"] = plant.absolute_nodes(ps)
+        return tr
+
+    return jax.jit(jax.vmap(episode))
+
+
+def run_mujoco_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int,
+                     keys, targets, progress: Callable | None = None) -> dict:
+    """The same traces with the C MuJoCo plant (threads) and a vmapped controller."""
+    n_sub = round(ctrl_cfg.dt / sample_dt)
+    track = tracking.law(ctrl_cfg, sample_dt, np)
+    B = len(targets)
+    command = jax.jit(jax.vmap(mppi.command))
+    cs = jax.vmap(mppi.init)(keys)
+    ps = plant.init(B)
+    tgt = jnp.asarray(targets)
+    out = {k: [] for k in ("err", "action", "ok", "tcp", "all_nonfinite", "n_nonfinite")}
+    for i in range(n_steps):
+        out["err"].append(np.linalg.norm(plant.absolute_nodes(ps) - targets, axis=-1))
+        obs = ModelState(jnp.asarray(ps.rel, jnp.float32), jnp.asarray(ps.vel, jnp.float32),
+                         jnp.asarray(ps.tcp, jnp.float32))
+        u, cs, info = command(cs, obs, tgt)
+        u = np.asarray(u, np.float64)
+        tcp, seq = ps.tcp, []
+        for _ in range(n_sub):
+            tcp = track(tcp, u)
+            seq.append(tcp)
+        ps = plant.advance(ps, np.stack(seq, 1))
+        out["action"].append(u)
+        out["ok"].append(ps.ok.copy())
+        out["tcp"].append(ps.tcp[:, :4].copy())
+        out["all_nonfinite"].append(np.asarray(info["all_nonfinite"]))
+        out["n_nonfinite"].append(np.asarray(info["n_nonfinite"]))
+        if progress is not None:
+            progress((i + 1) / n_steps)
+    out["err"].append(np.linalg.norm(plant.absolute_nodes(ps) - targets, axis=-1))
+    tr = {k: np.stack(v, 1) for k, v in out.items()}
+    tr["final_nodes"] = plant.absolute_nodes(ps)
+    return tr
+
+
+def summarize(tr: dict, dt: float, tol: float) -> dict:
+    """Per-trial success, time to success and failure reason; the batch figures."""
+    err_max = tr["err"].max(-1)  # [B, T+1]
+    B, T1 = err_max.shape
+    healthy = np.concatenate([np.ones((B, 1), bool), tr["ok"]], 1)  # before each check
+    hit = (err_max <= tol) & healthy
+    success = hit.any(1)
+    first = np.where(success, hit.argmax(1), T1 - 1)
+    diverged = ~tr["ok"][:, -1]
+    reason = np.where(success, "success", np.where(diverged, "plant_diverged", "timeout"))
+    times = first * dt
+    rows = np.arange(B)
+    final_err = tr["err"][rows, first]  # [B, n] at success, else at the end
+    events = tr["all_nonfinite"].sum(1)
+    s = success
+    return {
+        "per_trial": {"success": success, "time_s": np.where(success, times, np.nan),
+                      "reason": reason, "final_max_err_m": final_err.max(-1),
+                      "final_mean_err_m": final_err.mean(-1), "nonfinite_events": events},
+        "n_trials": int(B), "n_success": int(s.sum()),
+        "success_rate": float(s.mean()),
+        "mean_time_s": float(times[s].mean()) if s.any() else None,
+        "min_time_s": float(times[s].min()) if s.any() else None,
+        "max_time_s": float(times[s].max()) if s.any() else None,
+        "final_max_err_cm_mean": float(100 * final_err.max(-1).mean()),
+        "final_mean_err_cm_mean": float(100 * final_err.mean()),
+        "n_plant_diverged": int((reason == "plant_diverged").sum()),
+        "mppi_all_nonfinite_events": int(events.sum()),
+        "mppi_nonfinite_samples": int(tr["n_nonfinite"].sum()),
+    }

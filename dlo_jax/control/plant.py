@@ -1,0 +1,156 @@
+"""Plants for closed-loop trials: the simulator advanced one model interval at a time.
+
+Both plants take, per model interval (``sample_dt``, 20 ms), the TCP state at its end
+(from the tracking law) and move the mocap linearly from the old pose to the new one over
+the interval's physics steps, so the TCP the model is told about is the one simulated.
+
+* ``JaxPlant`` (``sim.backend=jax``, planar): pure functions of one trial, vmapped and
+  scanned from outside; the whole batch of trials runs as one compiled program.
+* ``MujocoPlant`` (``sim.backend=mujoco``): C MuJoCo, all trials of a batch in parallel
+  threads (``mujoco.rollout``) for one control interval per call.
+
+Observations are the paper's representation: node xy relative to the TCP, node velocities
+as the difference of the last two samples over ``sample_dt``, and S_TCP.
+"""
+from __future__ import annotations
+
+import numpy as np
+from flax import struct
+
+from dlo_jax.config import RepresentationConfig, SimConfig
+from dlo_jax.sim import tcp_path
+from dlo_jax.sim.model import build_model, capsule_centers, chain
+
+GRIP_LOST = 0.005  # [m] the gripped capsule this far from the TCP: the plant diverged
+
+
+@struct.dataclass
+class PlantState:
+    theta: object  # [m] joint angles (jax plant) or MuJoCo full state (C plant)
+    omega: object
+    tcp: object  # [8] S_TCP
+    rel: object  # [n, 2] node positions relative to the TCP
+    vel: object  # [n, 2]
+    ok: object  # bool: finite and gripped so far
+
+
+class JaxPlant:
+    def __init__(self, sim: SimConfig, rep: RepresentationConfig, sample_dt: float):
+        from dlo_jax.sim.planar_jax import make_step, planar_params
+
+        self.sim, self.sample_dt = sim, sample_dt
+        self.params = planar_params(sim)
+        self._step = make_step(self.params)
+        self.ch = chain(sim)
+        self.idx = np.asarray(rep.node_indices())
+        self.R = round(sample_dt / sim.timestep)
+
+    def centers(self, theta):
+        import jax.numpy as jnp
+
+        return capsule_centers(theta, self.ch, jnp)
+
+    def init(self) -> PlantState:
+        import jax.numpy as jnp
+
+        z = jnp.zeros((self.params.m,), jnp.float32)
+        tcp = jnp.zeros((8,), jnp.float32).at[2].set(self.sim.tcp_height)
+        rel = self.centers(z)[self.idx, :2]
+        return PlantState(z, z, tcp, rel, jnp.zeros_like(rel), jnp.asarray(True))
+
+    def advance(self, ps: PlantState, tcp_new) -> PlantState:
+        """One model interval towards the TCP state ``tcp_new [8]``."""
+        import jax
+        import jax.numpy as jnp
+
+        a, b = ps.tcp[jnp.asarray([0, 1, 3])], tcp_new[jnp.asarray([0, 1, 3])]
+
+        def sub(state, k):
+            pose = a + (b - a) * (k + 1) / self.R
+            return self._step(*state, pose), None
+
+        (theta, omega), _ = jax.lax.scan(sub, (ps.theta, ps.omega), jnp.arange(self.R))
+        c = self.centers(theta)
+        rel = c[self.idx, :2] - tcp_new[:2]
+        grip = jnp.linalg.norm(c[0, :2] - tcp_new[:2])
+        ok = ps.ok & jnp.isfinite(theta).all() & jnp.isfinite(omega).all() & (grip < GRIP_LOST)
+        new = PlantState(theta, omega, tcp_new, rel, (rel - ps.rel) / self.sample_dt, ok)
+        # a diverged trial keeps its last good state (it has failed; NaNs stay out)
+        return jax.tree_util.tree_map(lambda n, o: jnp.where(ok, n, o), new, ps).replace(ok=ok)
+
+    def absolute_nodes(self, ps: PlantState):
+        return ps.rel + ps.tcp[None, :2]
+
+
+class MujocoPlant:
+    """C MuJoCo plant for a batch of B trials; numpy in, numpy out."""
+
+    def __init__(self, sim: SimConfig, rep: RepresentationConfig, sample_dt: float):
+        import os
+
+        import mujoco
+        from mujoco import rollout
+
+        self._mj, self._rollout = mujoco, rollout
+        self.sim, self.sample_dt = sim, sample_dt
+        self.model = build_model(sim)
+        self.ch = chain(sim)
+        self.idx = np.asarray(rep.node_indices())
+        self.R = round(sample_dt / sim.timestep)
+        n_threads = sim.n_threads or os.cpu_count() or 1
+        self._datas = [mujoco.MjData(self.model) for _ in range(n_threads)]
+        d = mujoco.MjData(self.model)
+        self._spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+        self._state0 = np.empty(mujoco.mj_stateSize(self.model, self._spec))
+        mujoco.mj_getState(self.model, d, self._state0, self._spec)
+        self._ctrl_spec = mujoco.mjtState.mjSTATE_MOCAP_POS | mujoco.mjtState.mjSTATE_MOCAP_QUAT
+        self.nq = self.model.nq
+
+    def init(self, B: int) -> PlantState:
+        q0 = self.model.qpos0.copy()
+        rel = capsule_centers(q0, self.ch)[self.idx, :2]
+        tcp = np.zeros(8)
+        tcp[2] = self.sim.tcp_height
+        return PlantState(np.tile(self._state0, (B, 1)), None, np.tile(tcp, (B, 1)),
+                          np.tile(rel, (B, 1, 1)), np.zeros((B,) + rel.shape),
+                          np.ones(B, bool))
+
+    def advance(self, ps: PlantState, tcp_seq) -> PlantState:
+        """``tcp_seq [B, S, 8]``: TCP states at the end of S consecutive model intervals."""
+        B, S = tcp_seq.shape[:2]
+        prev = np.concatenate([ps.tcp[:, None], tcp_seq[:, :-1]], 1)[..., [0, 1, 2, 3]]
+        new = tcp_seq[..., :4]
+        frac = (np.arange(self.R) + 1) / self.R  # [R]
+        pose = prev[:, :, None] + (new - prev)[:, :, None] * frac[None, None, :, None]
+        pose = pose.reshape(B, S * self.R, 4)
+        ctrl = np.concatenate([pose[..., :3], tcp_path.mocap_quat(pose[..., 3])], -1)
+        live = np.flatnonzero(ps.ok)
+        state, theta_all = ps.theta.copy(), None
+        if len(live):
+            states, _ = self._rollout.rollout(
+                self.model, self._datas, ps.theta[live], ctrl[live], control_spec=self._ctrl_spec,
+                nstep=S * self.R, persistent_pool=True)
+            theta_all = states[:, self.R - 1::self.R, 1:1 + self.nq]  # [b, S, nq]
+            state[live] = states[:, -1]
+        rel, vel, ok = ps.rel.copy(), ps.vel.copy(), ps.ok.copy()
+        tcp = ps.tcp.copy()
+        if theta_all is not None:
+            c_last = capsule_centers(theta_all[:, -1], self.ch)  # [b, N, 3]
+            r_last = c_last[:, self.idx, :2] - tcp_seq[live, -1, None, :2]
+            if S > 1:
+                c_prev = capsule_centers(theta_all[:, -2], self.ch)
+                r_prev = c_prev[:, self.idx, :2] - tcp_seq[live, -2, None, :2]
+            else:
+                r_prev = ps.rel[live]
+            grip = np.linalg.norm(c_last[:, 0, :2] - tcp_seq[live, -1, :2], axis=-1)
+            good = np.isfinite(states[:, -1]).all(-1) & (grip < GRIP_LOST)
+            g = live[good]
+            rel[g] = r_last[good]
+            vel[g] = (r_last[good] - r_prev[good]) / self.sample_dt
+            tcp[g] = tcp_seq[g, -1]
+            ok[live[~good]] = False
+            state[live[~good]] = ps.theta[live[~good]]
+        return PlantState(state, None, tcp, rel, vel, ok)
+
+    def absolute_nodes(self, ps: PlantState):
+        return ps.rel + ps.tcp[:, None, :2]

@@ -1,0 +1,125 @@
+"""The ``control`` stage (``+experiment=u_shape|random_goals``): model, plant, trials, files.
+
+Model: ``checkpoint=PATH`` if given; else ``eval.model``: ``train`` (generate + train the
+configured dataset and model, both cached by config hash), ``pretrained`` (the model
+shipped in the package), or ``auto`` = train when JAX sees a GPU, the shipped model
+otherwise (it says which). Plant: the ``jax`` backend runs plant and controller as one
+compiled scan per batch; otherwise C MuJoCo steps the trials in threads.
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from dlo_jax.config import ConfigError, to_dict
+from dlo_jax.control import closed_loop, report, targets
+from dlo_jax.control.mppi import make_mppi
+from dlo_jax.sim.backends import resolve_backend
+
+
+def _on_gpu() -> bool:
+    return jax.default_backend() == "gpu"
+
+
+def load_control_model(cfg: dict, run_dir: Path):
+    """-> (LoadedModel, description of where it came from)."""
+    from dlo_jax.model.pretrained import PRETRAINED_DIR, DEFAULT_NAME, load_pretrained
+    from dlo_jax.model.train import load_model
+    from dlo_jax.pipeline import _train_stage
+
+    if cfg["checkpoint"] is not None:
+        return load_model(cfg["checkpoint"]), f"checkpoint {cfg['checkpoint']}"
+    src = cfg["eval"].model
+    shipped = (PRETRAINED_DIR / f"{DEFAULT_NAME}.npz").exists()
+    if src == "auto":
+        src = "train" if (_on_gpu() or not shipped) else "pretrained"
+    if src == "pretrained":
+        m = load_pretrained()
+        return m, f"the shipped pretrained model {m.meta['source']} (eval.model=pretrained or no GPU)"
+    figures = _train_stage(cfg, run_dir)
+    (run_dir / "train.json").write_text(__import__("json").dumps(figures, indent=1))
+    return load_model(figures["checkpoint_dir"]), f"trained here: {figures['checkpoint_dir']}"
+
+
+def control_stage(cfg: dict, run_dir: Path) -> dict:
+    from tqdm.auto import tqdm
+
+    sim, ds, ctrl, ev = cfg["sim"], cfg["dataset"], cfg["controller"], cfg["eval"]
+    n_nodes = ds.representation.n_nodes
+    # every cheap check before the model, the targets or any trial
+    n_trials = ev.n_trials
+    if not _on_gpu() and ev.n_trials_cpu:
+        n_trials = min(ev.n_trials, ev.n_trials_cpu)
+    backend = resolve_backend(sim)
+    plant_kind = "jax" if backend == "jax" else "mujoco"
+    model, source = load_control_model(cfg, run_dir)
+    if model.n_nodes != n_nodes or abs(model.dt - ds.record_every * sim.timestep) > 1e-9:
+        raise ConfigError(f"model ({source}): {model.n_nodes} nodes at {model.dt:g} s does not "
+                          f"match dataset.representation.n_nodes={n_nodes} at "
+                          f"{ds.record_every * sim.timestep:g} s")
+    print(f"control: model = {source}")
+    if n_trials < ev.n_trials:
+        print(f"control: no GPU, so {n_trials} of eval.n_trials={ev.n_trials} trials "
+              "(eval.n_trials_cpu=0 runs all)")
+    t0 = time.perf_counter()
+    if ev.task == "u_shape":
+        tgt, poses = targets.u_shape(sim, ds, ev)
+        tgt, poses = np.repeat(tgt, n_trials, 0), np.repeat(poses, n_trials, 0)
+    else:
+        tgt, poses = targets.random_goals(sim, ds, ev, n_trials)
+    targets.check_target(tgt, n_nodes, sim)
+    t_targets = time.perf_counter() - t0
+
+    mppi = make_mppi(ctrl, model.step, model.params, n_nodes, model.dt, sim.tcp_height,
+                     (sim.clamp_vertex_x, 0.0), ds.reach_margin * sim.reach)
+    n_steps = int(round(ev.max_time / ctrl.dt))
+    keys = jax.random.split(jax.random.PRNGKey(ev.seed), n_trials)
+    B = min(ev.batch, n_trials)
+    if plant_kind == "jax":
+        from dlo_jax.control.plant import JaxPlant
+
+        run = closed_loop.make_jax_batch(JaxPlant(sim, ds.representation, model.dt), mppi,
+                                         ctrl, model.dt, n_steps)
+    else:
+        from dlo_jax.control.plant import MujocoPlant
+
+        plant = MujocoPlant(sim, ds.representation, model.dt)
+    parts = []
+    t1 = time.perf_counter()
+    bar = tqdm(total=n_trials, unit="trial", desc=f"{ev.task} ({plant_kind} plant)")
+    for a in range(0, n_trials, B):
+        sl = slice(a, min(a + B, n_trials))
+        k, g = keys[sl], tgt[sl]
+        if plant_kind == "jax":
+            pad = B - len(g)  # one compiled shape for every batch
+            kp = jnp.concatenate([k, k[:pad]]) if pad else k
+            gp = np.concatenate([g, g[:pad]]) if pad else g
+            tr = jax.tree_util.tree_map(lambda x: np.asarray(x)[:len(g)],
+                                        run(kp, jnp.asarray(gp)))
+        else:
+            base = bar.n
+
+            def tick(frac, _base=base, _k=len(g)):
+                bar.n = _base + frac * _k
+                bar.refresh()
+
+            tr = closed_loop.run_mujoco_batch(plant, mppi, ctrl, model.dt, n_steps, k, g, tick)
+        parts.append(tr)
+        bar.n = sl.stop
+        bar.refresh()
+    bar.close()
+    wall = time.perf_counter() - t1
+    traces = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
+    summary = closed_loop.summarize(traces, ctrl.dt, ev.success_tol)
+    extra = {"task": ev.task, "model_source": source, "plant": plant_kind,
+             "device": getattr(jax.devices()[0], "device_kind", str(jax.devices()[0])),
+             "trials_wall_s": wall, "targets_wall_s": t_targets,
+             "control_steps_per_trial": n_steps, "n_trials_requested": ev.n_trials,
+             "controller": to_dict(ctrl), "eval": to_dict(ev), "target_tcp_poses": poses[:1].tolist(),
+             "paper": report.PAPER.get(ev.task)}
+    figures = report.write(summary, traces, tgt, run_dir, ctrl.dt, ev.success_tol, extra)
+    return figures
