@@ -1,25 +1,41 @@
 #!/usr/bin/env bash
-# Device call: "diag" (MJX vs C at full size, float32 vs float64) + model benchmark,
-# or "train" (full paper dataset, paper-config biLSTM, export of the shipped model).
-# Results under $OUT.
+# Device calls; results under $OUT (at most 8 files come back: keep them few).
+#   diag   MJX vs C at full size (float32 vs float64) + the model benchmark (all kinds)
+#   main   model benchmark (biLSTM) -> epochs that fit; full paper dataset; paper-config
+#          training (rollout_steps=$2); export of the shipped model; u_shape and
+#          random_goals with the trained model; MPPI latency
 set -u
-part=${1:-diag}
+part=${1:-main}
 export PYTHONUNBUFFERED=1
+log="$OUT/log.txt"
 if [ "$part" = diag ]; then
   for v in f32 f64; do
     timeout 110 python3 experiments/diag_mjx.py --variant $v --n 4 --duration 1.0 2>&1 | grep -v -i warp | tail -3
   done
   timeout 200 python3 experiments/bench_model.py --out "$OUT" 2>&1 | grep '^{'
+  exit
 fi
-if [ "$part" = train ]; then
-  k=${2:-1}; tlimit=${3:-420}
-  mkdir -p /tmp/cache/models "$OUT/models"
-  ( time timeout 100 python3 -m dlo_jax.main +experiment=generate sim.backend=jax sim.mjx_batch=10000 \
-      dataset.cache_dir=/tmp/cache hydra.run.dir=/tmp/gen ) 2>&1 | grep -v -i warp | tail -4
-  ( time timeout $tlimit python3 -m dlo_jax.main +experiment=train train.rollout_steps=$k \
-      dataset.cache_dir=/tmp/cache hydra.run.dir=/tmp/train_k$k ) 2>&1 | grep -v -i warp | tail -14
-  cp /tmp/train_k$k/train.json "$OUT/train_k$k.json"; cp /tmp/train_k$k/eval_model.png "$OUT/eval_model_k$k.png"
-  cp /tmp/train_k$k/metrics.jsonl "$OUT/metrics_k$k.jsonl"
-  timeout 60 python3 experiments/export_pretrained.py --train-json /tmp/train_k$k/train.json \
-      --out "$OUT/models" --name bilstm_paper_k$k
-fi
+k=${2:-1}; budget=${3:-250}
+timeout 120 python3 experiments/bench_model.py --out "$OUT" --kinds bilstm 2>&1 | grep '^{' | tee -a $log
+epochs=$(python3 -c "
+import json; r = json.load(open('$OUT/bench_model.json'))['train'][0]
+# the paper epoch is 8000 x 250 samples; k-step loss costs ~k times more
+print(max(1, min(50, int($budget / (r['paper_epoch_s'] * $k * 1.15)))))")
+echo "epochs that fit in ${budget}s: $epochs" | tee -a $log
+( time timeout 100 python3 -m dlo_jax.main +experiment=generate sim.backend=jax sim.mjx_batch=10000 \
+    dataset.cache_dir=/tmp/cache hydra.run.dir=/tmp/gen ) 2>&1 | grep -v -i warp | tail -4 | tee -a $log
+( time timeout $((budget + 90)) python3 -m dlo_jax.main +experiment=train train.rollout_steps=$k \
+    train.epochs=$epochs dataset.cache_dir=/tmp/cache hydra.run.dir=/tmp/train ) 2>&1 \
+    | grep -v -i warp | tail -9 | tee -a $log
+cp /tmp/train/train.json "$OUT/train.json"; cp /tmp/train/eval_model.png "$OUT/eval_model.png"
+timeout 60 python3 experiments/export_pretrained.py --train-json /tmp/train/train.json \
+    --out "$OUT" --name bilstm_paper 2>&1 | tail -2 | tee -a $log
+ck=$(python3 -c "import json; print(json.load(open('/tmp/train/train.json'))['checkpoint_dir'])")
+for task in u_shape random_goals; do
+  ( time timeout 150 python3 -m dlo_jax.main +experiment=$task checkpoint=$ck sim.backend=jax \
+      dataset.cache_dir=/tmp/cache hydra.run.dir=/tmp/$task ) 2>&1 | grep -v -i warp | tail -7 | tee -a $log
+  python3 -c "
+import json; d = json.load(open('/tmp/$task/control.json'))
+print('$task', json.dumps({k: d[k] for k in ('success_rate', 'n_success', 'n_trials', 'mean_time_s', 'trials_wall_s', 'final_max_err_cm_mean', 'n_plant_diverged')}))" | tee -a $log
+done
+timeout 150 python3 experiments/bench_mppi.py --out "$OUT" --reps 10 2>&1 | grep '^{' | tee -a $log

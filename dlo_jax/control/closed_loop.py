@@ -27,15 +27,15 @@ from dlo_jax.model.dynamics import ModelState
 
 
 def make_jax_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int):
-    """-> jitted f(keys [B, 2], targets [B, n, 2]) -> traces (all trials in one program)."""
+    """-> jitted f(params, keys [B, 2], targets [B, n, 2]) -> traces (one program)."""
     n_sub = round(ctrl_cfg.dt / sample_dt)
     track = tracking.law(ctrl_cfg, sample_dt, jnp)
 
-    def episode(key, target):
+    def episode(params, key, target):
         def control(carry, _):
             ps, cs = carry
             err = jnp.linalg.norm(plant.absolute_nodes(ps) - target, axis=-1)
-            u, cs, info = mppi.command(cs, ModelState(ps.rel, ps.vel, ps.tcp), target)
+            u, cs, info = mppi.command(cs, ModelState(ps.rel, ps.vel, ps.tcp), target, params)
 
             def interval(ps, _):
                 return plant.advance(ps, track(ps.tcp, u)), None
@@ -51,16 +51,16 @@ def make_jax_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int):
         tr["final_nodes"] = plant.absolute_nodes(ps)
         return tr
 
-    return jax.jit(jax.vmap(episode))
+    return jax.jit(jax.vmap(episode, in_axes=(None, 0, 0)))
 
 
-def run_mujoco_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int,
+def run_mujoco_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int, params,
                      keys, targets, progress: Callable | None = None) -> dict:
     """The same traces with the C MuJoCo plant (threads) and a vmapped controller."""
     n_sub = round(ctrl_cfg.dt / sample_dt)
     track = tracking.law(ctrl_cfg, sample_dt, np)
     B = len(targets)
-    command = jax.jit(jax.vmap(mppi.command))
+    command = jax.jit(jax.vmap(mppi.command, in_axes=(0, 0, 0, None)))
     cs = jax.vmap(mppi.init)(keys)
     ps = plant.init(B)
     tgt = jnp.asarray(targets)
@@ -69,7 +69,7 @@ def run_mujoco_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int
         out["err"].append(np.linalg.norm(plant.absolute_nodes(ps) - targets, axis=-1))
         obs = ModelState(jnp.asarray(ps.rel, jnp.float32), jnp.asarray(ps.vel, jnp.float32),
                          jnp.asarray(ps.tcp, jnp.float32))
-        u, cs, info = command(cs, obs, tgt)
+        u, cs, info = command(cs, obs, tgt, params)
         u = np.asarray(u, np.float64)
         tcp, seq = ps.tcp, []
         for _ in range(n_sub):

@@ -2,7 +2,7 @@
 
     mppi = make_mppi(cfg, step, params, n_nodes, sample_dt, tcp_height)
     state = mppi.init(key)
-    action, state, info = mppi.command(state, obs, target)   # jit-compiled once
+    action, state, info = mppi.command(state, obs, target[, params])   # jit once
 
 * ``obs``: ``ModelState(pos [n, 2] TCP-relative, vel [n, 2], tcp [8])`` of one trial;
   ``target [n, 2]``: absolute node positions (frame of the simulator); add a leading trial
@@ -81,10 +81,10 @@ def make_mppi(cfg: ControllerConfig, step: Callable, params, n_nodes: int, sampl
                          noise=colored_noise(k_noise, cfg.noise_beta, (K, L, 4)),
                          t=jnp.zeros((), jnp.int32), key=key)
 
-    def sequence_cost(obs, target, v):  # v [H, 4] -> scalar
+    def sequence_cost(net, obs, target, v):  # v [H, 4] -> scalar
         def control_step(s, u):
             def model_step(s, _):
-                return step(params, s, track(s.tcp, u)), None
+                return step(net, s, track(s.tcp, u)), None
 
             s, _ = jax.lax.scan(model_step, s, None, length=n_sub)
             e = s.pos + s.tcp[None, :2] - target
@@ -94,10 +94,13 @@ def make_mppi(cfg: ControllerConfig, step: Callable, params, n_nodes: int, sampl
         du = v - jnp.concatenate([obs.tcp[None, :4], v[:-1]], 0)
         return jnp.sum(hw * shape) + 0.5 * jnp.sum(r * du * du)
 
-    def costs(obs, target, V):
-        return jax.vmap(sequence_cost, in_axes=(None, None, 0))(obs, target, V)
+    def costs(obs, target, V, net=None):
+        net = params if net is None else net
+        return jax.vmap(sequence_cost, in_axes=(None, None, None, 0))(net, obs, target, V)
 
-    def command(state: MPPIState, obs, target):
+    def command(state: MPPIState, obs, target, net=None):
+        """``net``: the model params; pass them (jit argument, vmap axis None) rather than
+        let the closure bake 15 MB of weights into the program as constants."""
         key, k_noise = jax.random.split(state.key)
         fresh = state.t + H > L
         noise = jax.lax.cond(fresh, lambda: colored_noise(k_noise, cfg.noise_beta, (K, L, 4)),
@@ -105,7 +108,7 @@ def make_mppi(cfg: ControllerConfig, step: Callable, params, n_nodes: int, sampl
         t = jnp.where(fresh, 0, state.t)
         eps = jax.lax.dynamic_slice_in_dim(noise, t, H, axis=1) * sigma  # [K, H, 4]
         V = clip(state.U[None] + eps)
-        s = costs(obs, target, V)
+        s = costs(obs, target, V, net)
         finite = jnp.isfinite(s)
         any_finite = finite.any()
         s_ok = jnp.where(finite, s, jnp.inf)

@@ -90,7 +90,7 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
         plant = MujocoPlant(sim, ds.representation, model.dt)
     parts = []
     t1 = time.perf_counter()
-    bar = tqdm(total=n_trials, unit="trial", desc=f"{ev.task} ({plant_kind} plant)")
+    bar = tqdm(total=n_trials, unit="trial", desc=f"{ev.task} ({plant_kind} plant)", disable=None)
     for a in range(0, n_trials, B):
         sl = slice(a, min(a + B, n_trials))
         k, g = keys[sl], tgt[sl]
@@ -99,7 +99,7 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
             kp = jnp.concatenate([k, k[:pad]]) if pad else k
             gp = np.concatenate([g, g[:pad]]) if pad else g
             tr = jax.tree_util.tree_map(lambda x: np.asarray(x)[:len(g)],
-                                        run(kp, jnp.asarray(gp)))
+                                        run(model.params, kp, jnp.asarray(gp)))
         else:
             base = bar.n
 
@@ -107,7 +107,8 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
                 bar.n = _base + frac * _k
                 bar.refresh()
 
-            tr = closed_loop.run_mujoco_batch(plant, mppi, ctrl, model.dt, n_steps, k, g, tick)
+            tr = closed_loop.run_mujoco_batch(plant, mppi, ctrl, model.dt, n_steps, model.params,
+                                              k, g, tick)
         parts.append(tr)
         bar.n = sl.stop
         bar.refresh()

@@ -1,0 +1,84 @@
+"""MPPI step latency: one jitted ``command`` for K x H, paper-config biLSTM (and MLP).
+
+Latency does not depend on the weights, so the networks are freshly initialised. Both
+control intervals are timed: dt = 0.02 s (paper_exp: one model step per control step)
+and dt = 0.2 s (paper_sim: ten).
+
+    python experiments/bench_mppi.py --out DIR [--K 20,200,1024,4096] [--H 5,8] [--dt 0.02,0.2]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+
+from dlo_jax.config import ControllerConfig, ModelConfig  # noqa: E402
+from dlo_jax.control.mppi import make_mppi  # noqa: E402
+from dlo_jax.model.dynamics import ModelState, init_params, make_dynamics  # noqa: E402
+from dlo_jax.model.train import fit_normalizer  # noqa: E402
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--out", default=os.environ.get("OUT", "bench_out"))
+    ap.add_argument("--K", default="20,200,1024,4096")
+    ap.add_argument("--H", default="5,8")
+    ap.add_argument("--dt", default="0.02,0.2")
+    ap.add_argument("--kinds", default="bilstm")
+    ap.add_argument("--reps", type=int, default=20)
+    args = ap.parse_args()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    d = jax.devices()[0]
+    res = {"device": getattr(d, "device_kind", str(d)), "date": time.strftime("%Y-%m-%d"),
+           "jax": jax.__version__, "rows": []}
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(100, 10, 2)).astype(np.float32)
+    norm = fit_normalizer(x, x, rng.normal(size=(100, 8)).astype(np.float32))
+    n = 10
+    for kind in args.kinds.split(","):
+        mcfg = ModelConfig(kind=kind) if kind == "bilstm" else ModelConfig(kind="mlp", hidden=512)
+        params = init_params(mcfg, n, norm, jax.random.PRNGKey(0))
+        _, step, _ = make_dynamics(mcfg, n, 0.02)
+        obs = ModelState(jnp.zeros((n, 2)) + jnp.arange(n)[:, None] * 0.05, jnp.zeros((n, 2)),
+                         jnp.zeros((8,)).at[2].set(0.15))
+        target = obs.pos + 0.05
+        for dt in (float(v) for v in args.dt.split(",")):
+            for H in (int(v) for v in args.H.split(",")):
+                for K in (int(v) for v in args.K.split(",")):
+                    c = ControllerConfig(n_samples=K, horizon=H, dt=dt)
+                    mp = make_mppi(c, step, params, n, 0.02, 0.15)
+                    cmd = jax.jit(mp.command)
+                    st = mp.init(jax.random.PRNGKey(1))
+                    t0 = time.perf_counter()
+                    u, st, _ = cmd(st, obs, target, params)
+                    jax.block_until_ready(u)
+                    compile_s = time.perf_counter() - t0
+                    ts = []
+                    for _ in range(args.reps):
+                        t0 = time.perf_counter()
+                        u, st, _ = cmd(st, obs, target, params)
+                        jax.block_until_ready(u)
+                        ts.append(time.perf_counter() - t0)
+                    row = {"kind": kind, "K": K, "H": H, "dt": dt,
+                           "model_steps_per_call": H * round(dt / 0.02),
+                           "step_ms_median": 1e3 * float(np.median(ts)),
+                           "step_ms_p90": 1e3 * float(np.percentile(ts, 90)),
+                           "compile_s": compile_s}
+                    res["rows"].append(row)
+                    (out / "bench_mppi.json").write_text(json.dumps(res, indent=1))
+                    print(json.dumps(row), flush=True)
+
+
+if __name__ == "__main__":
+    main()
