@@ -100,3 +100,44 @@ def test_multirun_sweep_and_report(tmp_path):
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert len((sweep / "sweep_results.csv").read_text().splitlines()) == 3
+
+
+TINY_CONTROL = ["eval.model=train", "eval.n_trials=2", "eval.max_time=0.4",
+                "eval.u_shape_pose=[0.02,0.005,0.3]", "controller.n_samples=8",
+                "controller.horizon=2", "controller.dt=0.04", "controller.noise_window=8"]
+
+
+@pytest.mark.timeout(600)
+@pytest.mark.parametrize("task, backend", [("u_shape", "mujoco"), ("random_goals", "jax")])
+def test_closed_loop_experiment_writes_control_json(tmp_path, task, backend):
+    run = tmp_path / "run"
+    r = run_cli([f"+experiment={task}", *TINY_OVERRIDES, *TINY_MODEL, *TINY_CONTROL,
+                 f"sim.backend={backend}", f"dataset.cache_dir={tmp_path / 'cache'}",
+                 f"hydra.run.dir={run}"], cwd=ROOT)
+    assert r.returncode == 0, r.stderr[-3000:]
+    fig = json.loads((run / "control.json").read_text())
+    for k in ("success_rate", "mean_time_s", "n_trials", "n_success", "mppi_all_nonfinite_events"):
+        assert k in fig
+    assert fig["n_trials"] == 2 and fig["plant"] == backend and fig["task"] == task
+    assert (run / "train.json").exists() and (run / "control_errors.png").stat().st_size > 1000
+    rows = (run / "trials.csv").read_text().splitlines()
+    assert len(rows) == 3 and rows[0].startswith("trial,success")
+    import numpy as np
+
+    tr = np.load(run / "traces.npz")
+    assert tr["err"].shape == (2, 11, 2) and tr["action"].shape == (2, 10, 4)
+    assert np.isfinite(tr["err"]).all()
+    assert "dlo_jax" in r.stdout and "paper" in r.stdout  # the console table
+
+
+@pytest.mark.parametrize("override, key", [
+    ("controller.dt=0.03", "controller.dt"), ("controller.n_samples=0", "controller.n_samples"),
+    ("controller.temperature=0", "controller.temperature"), ("eval.task=knot", "eval.task"),
+    ("checkpoint=/nonexistent/model", "checkpoint"),
+])
+def test_bad_control_input_exits_before_any_work(tmp_path, override, key):
+    cache = tmp_path / "c"
+    r = run_cli(["+experiment=u_shape", override, f"dataset.cache_dir={cache}",
+                 f"hydra.run.dir={tmp_path / 'run'}"], cwd=ROOT)
+    assert r.returncode == 2 and key in r.stderr, r.stderr[-2000:]
+    assert not cache.exists() and not (tmp_path / "run" / "control.json").exists()
