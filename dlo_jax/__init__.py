@@ -28,4 +28,19 @@ from dlo_jax.data.store import Dataset, DatasetError, load_dataset  # noqa: E402
 from dlo_jax.config import ConfigError  # noqa: E402
 
 __version__ = "0.1.0"
-__all__ = ["load_dataset", "Dataset", "DatasetError", "ConfigError"]
+__all__ = ["load_dataset", "Dataset", "DatasetError", "ConfigError", "load_model",
+           "load_pretrained"]
+
+
+def load_model(path):
+    """A trained model directory -> LoadedModel (see ``dlo_jax.model.train.load_model``)."""
+    from dlo_jax.model.train import load_model as _load
+
+    return _load(path)
+
+
+def load_pretrained(name: str = "bilstm_paper"):
+    """The model shipped in ``dlo_jax/pretrained/`` -> LoadedModel, no Hydra needed."""
+    from dlo_jax.model.pretrained import load_pretrained as _load
+
+    return _load(name)

@@ -18,7 +18,7 @@ TINY_OVERRIDES = [
     "dataset.n_trajectories=6", "dataset.shard_size=4", "dataset.duration=0.4",
     "dataset.move_time=0.3", "dataset.x_range=[0.01,0.03]", "dataset.y_range=[-0.01,0.01]",
     "dataset.representation.n_nodes=2", "dataset.representation.stride=2",
-    "dataset.representation.offset=1",
+    "dataset.representation.offset=1", "eval.u_shape_pose=[0.02,0.005,0.3]",
 ]
 
 

@@ -103,7 +103,7 @@ def test_multirun_sweep_and_report(tmp_path):
 
 
 TINY_CONTROL = ["eval.model=train", "eval.n_trials=2", "eval.max_time=0.4",
-                "eval.u_shape_pose=[0.02,0.005,0.3]", "controller.n_samples=8",
+                "controller.n_samples=8",
                 "controller.horizon=2", "controller.dt=0.04", "controller.noise_window=8"]
 
 

@@ -190,3 +190,20 @@ def test_bad_targets_and_eval_values():
                     ({"success_tol": 0.0}, "eval.success_tol"), ({"model": "x"}, "eval.model")):
         with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
             EvalConfig.from_dict(kw, sim)
+
+
+def test_closed_loop_is_deterministic_for_a_seed():
+    from dlo_jax.control.plant import JaxPlant
+    from tests.conftest import tiny_ds, tiny_sim
+
+    sim, ds = tiny_sim(), tiny_ds("/tmp")
+    plant = JaxPlant(sim, ds.representation, DT)
+    c = cfg(n_samples=8, horizon=2, noise_window=8)
+    mp = make_mppi(c, rigid_step, {}, 2, DT, sim.tcp_height, (sim.clamp_vertex_x, 0.0), sim.reach)
+    run = closed_loop.make_jax_batch(plant, mp, c, DT, 4)
+    tgt = plant.absolute_nodes(plant.init())[None] + jnp.asarray([0.004, 0.002])
+    out = [jax.tree_util.tree_map(np.asarray, run({}, jax.random.split(jax.random.PRNGKey(s), 1), tgt))
+           for s in (0, 0, 1)]
+    for k in out[0]:
+        np.testing.assert_array_equal(out[0][k], out[1][k], err_msg=k)
+    assert not np.array_equal(out[0]["action"], out[2]["action"])  # the seed matters

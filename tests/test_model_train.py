@@ -187,3 +187,31 @@ def test_fused_bilstm_layer_equals_flax_bidirectional_lstm():
             [p["b"][d][j * H:(j + 1) * H] + 0.1 * (j + 1) for j in range(4)]))
     np.testing.assert_allclose(ours.apply({"params": p}, x), ref.apply({"params": rp}, x),
                                atol=1e-5)
+
+
+def test_pretrained_export_round_trip_and_corrupt_file(tmp_path):
+    from dlo_jax.model.pretrained import export, load_pretrained, round_weights
+    from dlo_jax.model.train import LoadedModel
+
+    cfg = ModelConfig(hidden=8, layers=1)
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(50, 3, 2)).astype(np.float32)
+    norm = fit_normalizer(x, x, rng.normal(size=(50, 8)).astype(np.float32))
+    params = init_params(cfg, 3, norm, jax.random.PRNGKey(0))
+    velocity, step, rollout = make_dynamics(cfg, 3, 0.02)
+    meta = {"model": {"kind": "bilstm", "hidden": 8, "layers": 1}, "n_nodes": 3, "dt": 0.02}
+    m = LoadedModel(params, cfg, 3, 0.02, step, rollout, velocity, meta)
+    for dtype in ("float32", "bfloat16"):
+        export(m, {"metrics": {}}, tmp_path, f"m_{dtype}", dtype)
+        back = load_pretrained(f"m_{dtype}", tmp_path)
+        want = round_weights(params["net"], dtype)
+        jax.tree_util.tree_map(lambda a, b: np.testing.assert_array_equal(a, b), back.params["net"], want)
+        s = ModelState(jnp.asarray(x[:4]), jnp.asarray(x[:4]), jnp.zeros((4, 8)))
+        tol = 0 if dtype == "float32" else 0.05
+        np.testing.assert_allclose(back.step(back.params, s, jnp.zeros((4, 8))).pos,
+                                   step(params, s, jnp.zeros((4, 8))).pos, atol=tol)
+    (tmp_path / "m_float32.npz").write_bytes(b"not a zip")
+    with pytest.raises(CheckpointError, match="m_float32"):
+        load_pretrained("m_float32", tmp_path)
+    with pytest.raises(CheckpointError, match="missing"):
+        load_pretrained("nope", tmp_path)

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from dlo_jax.config import DatasetConfig, SimConfig, config_hash, n_physics_steps, to_dict
+from dlo_jax import faults
 from dlo_jax.data import store
 from dlo_jax.sim import tcp_path
 from dlo_jax.sim.backends import Simulator, make_simulator, resolve_backend
@@ -86,9 +87,16 @@ def _new_manifest(sim, ds, h) -> dict:
 def generate(sim: SimConfig, ds: DatasetConfig, simulator: Simulator | None = None,
              progress: bool = True) -> dict:
     """Generates (or finishes, or reuses) the dataset; returns its figures."""
-    from tqdm.auto import tqdm
+    from dlo_jax.data.lock import exclusive
 
     root = dataset_dir(sim, ds)
+    with exclusive(root, "generate"):
+        return _generate(root, sim, ds, simulator, progress)
+
+
+def _generate(root, sim, ds, simulator, progress) -> dict:
+    from tqdm.auto import tqdm
+
     h = root.name.rsplit("-", 1)[1]
     man_path = root / store.MANIFEST
     if man_path.exists():
@@ -185,6 +193,7 @@ def _fill(root, man, sim, ds, simulator, progress, tqdm) -> None:
                 man["complete"] = True
                 man["finished"] = store.now()
             store.write_json_atomic(root / store.MANIFEST, man)
+            faults.point()
         bar.n = man["n_trajectories_done"]
         bar.set_postfix(rejected=man["n_rejected"],
                         steps_s=f"{man['sim_steps'] / max(man['sim_seconds'], 1e-9):.3g}")

@@ -23,6 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
+from dlo_jax import faults
+
 FORMAT_VERSION = 1
 MANIFEST = "manifest.json"
 FIELDS = ("traj_id", "waypoints", "capsule_pos", "tcp_pose", "tcp_vel")
@@ -81,10 +83,12 @@ def write_shard(root: Path, index: int, arrays: dict[str, np.ndarray]) -> dict:
             f.flush()
             os.fsync(f.fileno())
         files[k] = sha256(p)
+    faults.point()
     final = shards / name
     if final.exists():  # left by a run killed between rename and manifest update
         shutil.rmtree(final)
     os.replace(tmp, final)
+    faults.point()
     return {"index": index, "name": name, "n": int(len(arrays["traj_id"])), "sha256": files}
 
 

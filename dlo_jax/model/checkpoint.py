@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from dlo_jax import faults
 from dlo_jax.data.store import read_json, write_json_atomic
 
 
@@ -40,7 +41,7 @@ class Checkpoints:
     def _manager(self, name: str):
         import orbax.checkpoint as ocp
 
-        opts = ocp.CheckpointManagerOptions(max_to_keep=1, create=True)
+        opts = ocp.CheckpointManagerOptions(max_to_keep=2, create=True)
         return ocp.CheckpointManager((self.root / name).absolute(), options=opts)
 
     def claim(self, meta: dict) -> None:
@@ -71,29 +72,42 @@ class Checkpoints:
         m = self._manager("latest")
         m.save(epoch, args=ocp.args.StandardSave({"net": net, "opt": opt}))
         m.wait_until_finished()
+        faults.point()
         if best:
             b = self._manager("best")
             b.save(epoch, args=ocp.args.StandardSave({"net": net}))
             b.wait_until_finished()
+        faults.point()
         write_json_atomic(self.root / "state.json", info)  # the epoch counts once this lands
 
     def write_norm(self, norm) -> None:
         write_json_atomic(self.root / "norm.json", _norm_to_json(norm))
 
     def restore_latest(self, net, opt):
+        """The last committed epoch (the one state.json names; its write is the commit).
+
+        A run killed between the Orbax save and state.json leaves a newer, uncommitted step:
+        it is dropped here (the epoch is recomputed identically), which is why both
+        managers keep two steps: the committed one survives the uncommitted save."""
         import orbax.checkpoint as ocp
 
         info = self.info()
+        committed = info["epoch"]
+        for name in ("latest", "best"):
+            m = self._manager(name)
+            for step in m.all_steps():
+                if step > committed:
+                    m.delete(step)
+            m.wait_until_finished()
         m = self._manager("latest")
-        step = m.latest_step()
-        if step != info["epoch"]:
-            raise CheckpointError(f"{self.root / 'latest'}: holds epoch {step}, state.json says "
-                                  f"{info['epoch']}")
+        if committed not in m.all_steps():
+            raise CheckpointError(f"{self.root / 'latest'}: has no step {committed}, which "
+                                  f"state.json names (steps: {list(m.all_steps())})")
         target = jax.tree_util.tree_map(ocp.utils.to_shape_dtype_struct, {"net": net, "opt": opt})
         try:
-            r = m.restore(step, args=ocp.args.StandardRestore(target))
+            r = m.restore(committed, args=ocp.args.StandardRestore(target))
         except Exception as e:
-            raise CheckpointError(f"{self.root / 'latest' / str(step)}: cannot restore ({e})") from None
+            raise CheckpointError(f"{self.root / 'latest' / str(committed)}: cannot restore ({e})") from None
         return r["net"], r["opt"], info
 
     def restore_best_net(self, net_like):

@@ -20,6 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from dlo_jax import faults
 from dlo_jax.config import ConfigError, ModelConfig, TrainConfig
 from dlo_jax.model.checkpoint import CheckpointError, Checkpoints
 from dlo_jax.model.dynamics import init_params, make_dynamics
@@ -154,6 +155,7 @@ class Trainer:
         for s in range(0, self.n_batches, self.cfg.steps_per_call):
             carry, l = self._chunk(carry, batches[s:s + self.cfg.steps_per_call])
             losses.append(l)
+            faults.point()
             if on_chunk is not None:
                 on_chunk(min(s + self.cfg.steps_per_call, self.n_batches), l)
         return carry, float(jnp.mean(jnp.concatenate(losses)))
@@ -173,6 +175,13 @@ class Trainer:
 def train(model_cfg: ModelConfig, train_cfg: TrainConfig, state: dict, dt: float,
           ckpt_dir: Path, run_dir: Path, meta: dict, progress: bool = True) -> dict:
     """Trains (or resumes, or reuses) the model in ``ckpt_dir``; returns its figures."""
+    from dlo_jax.data.lock import exclusive
+
+    with exclusive(Path(ckpt_dir), "train"):
+        return _train(model_cfg, train_cfg, state, dt, Path(ckpt_dir), run_dir, meta, progress)
+
+
+def _train(model_cfg, train_cfg, state, dt, ckpt_dir, run_dir, meta, progress) -> dict:
     from tqdm.auto import tqdm
 
     ckpt = Checkpoints(ckpt_dir)
