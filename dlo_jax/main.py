@@ -28,13 +28,31 @@ def main(cfg: DictConfig):
     for name in ("absl", "jax._src.xla_bridge", "orbax"):
         logging.getLogger(name).setLevel(logging.WARNING)
     raw = OmegaConf.to_container(cfg, resolve=True)
+    out = HydraConfig.get().runtime.output_dir
     try:
-        figures = pipeline.run(raw, HydraConfig.get().runtime.output_dir)
+        pipeline.parse(raw)
+    except ConfigError as e:
+        _remove_fresh_run_dir(out)  # a rejected config leaves nothing behind
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(2)
+    try:
+        figures = pipeline.run(raw, out)
     except (ConfigError, DatasetError, CheckpointError) as e:
         print(f"error: {e}", file=sys.stderr)
         sys.exit(2)
     # sweepers minimise the returned value
     return figures.get("val_loss")
+
+
+def _remove_fresh_run_dir(path) -> None:
+    """Hydra made ``path`` (its .hydra/ and main.log) before calling us; if that is all it
+    holds, this run created it, and a run rejected before any work removes it again."""
+    import shutil
+    from pathlib import Path
+
+    p = Path(path)
+    if p.is_dir() and {c.name for c in p.iterdir()} <= {".hydra", "main.log"}:
+        shutil.rmtree(p, ignore_errors=True)
 
 
 if __name__ == "__main__":

@@ -25,7 +25,7 @@ def test_bad_value_exits_with_the_key_and_writes_nothing(tmp_path):
                  f"hydra.run.dir={tmp_path / 'run'}"], cwd=ROOT)
     assert r.returncode == 2
     assert "sim.backend='cuda'" in r.stderr and "allowed" in r.stderr
-    assert not (tmp_path / "c").exists() and not (tmp_path / "run" / "generate.json").exists()
+    assert not (tmp_path / "c").exists() and not (tmp_path / "run").exists()
 
 
 @pytest.mark.mjx
@@ -140,4 +140,4 @@ def test_bad_control_input_exits_before_any_work(tmp_path, override, key):
     r = run_cli(["+experiment=u_shape", override, f"dataset.cache_dir={cache}",
                  f"hydra.run.dir={tmp_path / 'run'}"], cwd=ROOT)
     assert r.returncode == 2 and key in r.stderr, r.stderr[-2000:]
-    assert not cache.exists() and not (tmp_path / "run" / "control.json").exists()
+    assert not cache.exists() and not (tmp_path / "run").exists()

@@ -207,3 +207,23 @@ def test_closed_loop_is_deterministic_for_a_seed():
     for k in out[0]:
         np.testing.assert_array_equal(out[0][k], out[1][k], err_msg=k)
     assert not np.array_equal(out[0]["action"], out[2]["action"])  # the seed matters
+
+
+def test_c_plant_early_stop_leaves_the_figures_unchanged():
+    from dlo_jax.control.plant import MujocoPlant
+    from tests.conftest import tiny_ds, tiny_sim
+
+    sim, ds = tiny_sim(), tiny_ds("/tmp")
+    plant = MujocoPlant(sim, ds.representation, DT)
+    c = cfg(n_samples=8, horizon=2, noise_window=8)
+    mp = make_mppi(c, rigid_step, {}, 2, DT, sim.tcp_height, (sim.clamp_vertex_x, 0.0), sim.reach)
+    start = plant.absolute_nodes(plant.init(1))
+    tgt = np.concatenate([start + [0.002, 0.0], start + [0.003, 0.001]]).astype(np.float32)
+    keys = jax.random.split(jax.random.PRNGKey(0), 2)
+    full = closed_loop.run_mujoco_batch(plant, mp, c, DT, 6, {}, keys, tgt)
+    short = closed_loop.run_mujoco_batch(plant, mp, c, DT, 6, {}, keys, tgt, stop_tol=0.02)
+    for k in full:
+        assert full[k].shape == short[k].shape, k
+    a, b = (closed_loop.summarize(t, c.dt, 0.02) for t in (full, short))
+    assert a["n_success"] == b["n_success"] == 2
+    np.testing.assert_array_equal(a["per_trial"]["time_s"], b["per_trial"]["time_s"])

@@ -10,7 +10,8 @@ model intervals, the TCP following the action through the tracking law.
   in parallel threads; a Python loop runs the control steps.
 
 Traces [B, T(+1), ...]: node errors at every check (t = 0, dt, ..., T dt), actions, the
-plant's health and the controller's non-finite events; ``summarize`` turns them into the
+TCP pose and joint positions after each control step, the plant's health and the
+controller's non-finite events; ``summarize`` turns them into the
 figures of ``control.json``.
 """
 from __future__ import annotations
@@ -42,6 +43,7 @@ def make_jax_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int):
 
             ps, _ = jax.lax.scan(interval, ps, None, length=n_sub)
             return (ps, cs), {"err": err, "action": u, "ok": ps.ok, "tcp": ps.tcp[:4],
+                              "qpos": ps.theta,
                               "all_nonfinite": info["all_nonfinite"],
                               "n_nonfinite": info["n_nonfinite"]}
 
@@ -55,8 +57,13 @@ def make_jax_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int):
 
 
 def run_mujoco_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int, params,
-                     keys, targets, progress: Callable | None = None) -> dict:
-    """The same traces with the C MuJoCo plant (threads) and a vmapped controller."""
+                     keys, targets, progress: Callable | None = None,
+                     stop_tol: float | None = None) -> dict:
+    """The same traces with the C MuJoCo plant (threads) and a vmapped controller.
+
+    ``stop_tol``: once every trial has succeeded (max node error <= stop_tol) or diverged,
+    the remaining steps are not simulated; their traces repeat the last entry, which
+    leaves every figure of ``summarize`` unchanged (on a CPU this is most of the time)."""
     n_sub = round(ctrl_cfg.dt / sample_dt)
     track = tracking.law(ctrl_cfg, sample_dt, np)
     B = len(targets)
@@ -64,9 +71,18 @@ def run_mujoco_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int
     cs = jax.vmap(mppi.init)(keys)
     ps = plant.init(B)
     tgt = jnp.asarray(targets)
-    out = {k: [] for k in ("err", "action", "ok", "tcp", "all_nonfinite", "n_nonfinite")}
+    out = {k: [] for k in ("err", "action", "ok", "tcp", "qpos", "all_nonfinite", "n_nonfinite")}
+    done = np.zeros(B, bool)
     for i in range(n_steps):
         out["err"].append(np.linalg.norm(plant.absolute_nodes(ps) - targets, axis=-1))
+        if stop_tol is not None:
+            done |= (out["err"][-1].max(-1) <= stop_tol) & ps.ok
+            done |= ~ps.ok
+            if done.all() and i > 0:
+                for k in out:
+                    out[k].extend([out[k][-1]] * (n_steps - i))
+                out["err"].pop()  # the final check is appended below, as after a full run
+                break
         obs = ModelState(jnp.asarray(ps.rel, jnp.float32), jnp.asarray(ps.vel, jnp.float32),
                          jnp.asarray(ps.tcp, jnp.float32))
         u, cs, info = command(cs, obs, tgt, params)
@@ -79,6 +95,7 @@ def run_mujoco_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int
         out["action"].append(u)
         out["ok"].append(ps.ok.copy())
         out["tcp"].append(ps.tcp[:, :4].copy())
+        out["qpos"].append(ps.theta[:, 1:1 + plant.nq].copy())
         out["all_nonfinite"].append(np.asarray(info["all_nonfinite"]))
         out["n_nonfinite"].append(np.asarray(info["n_nonfinite"]))
         if progress is not None:

@@ -11,11 +11,14 @@ PAPER = {"u_shape": {"success_rate": 0.93, "mean_time_s": 7.26},
 
 
 def write(summary: dict, traces: dict, targets: np.ndarray, run_dir: Path, dt: float,
-          tol: float, extra: dict) -> dict:
+          tol: float, extra: dict, n_qpos: int = 4) -> dict:
+    """Joint positions are large ([B, T, nq]): kept for the first ``n_qpos`` trials only."""
     run_dir.mkdir(parents=True, exist_ok=True)
     per = summary["per_trial"]
-    np.savez_compressed(run_dir / "traces.npz", targets=targets, dt=dt,
-                        **{k: np.asarray(v) for k, v in traces.items()})
+    arrays = {k: np.asarray(v) for k, v in traces.items()}
+    if "qpos" in arrays:
+        arrays["qpos"] = arrays["qpos"][:n_qpos]
+    np.savez_compressed(run_dir / "traces.npz", targets=targets, dt=dt, **arrays)
     with open(run_dir / "trials.csv", "w") as f:
         f.write("trial,success,time_s,reason,final_max_err_cm,nonfinite_events\n")
         for i in range(summary["n_trials"]):

@@ -108,7 +108,7 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
                 bar.refresh()
 
             tr = closed_loop.run_mujoco_batch(plant, mppi, ctrl, model.dt, n_steps, model.params,
-                                              k, g, tick)
+                                              k, g, tick, stop_tol=ev.success_tol)
         parts.append(tr)
         bar.n = sl.stop
         bar.refresh()
@@ -123,4 +123,14 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
              "controller": to_dict(ctrl), "eval": to_dict(ev), "target_tcp_poses": poses[:1].tolist(),
              "paper": report.PAPER.get(ev.task)}
     figures = report.write(summary, traces, tgt, run_dir, ctrl.dt, ev.success_tol, extra)
+    if ev.render and ev.render_trials:
+        from dlo_jax.control.render import render_trials
+        from dlo_jax.sim.model import build_model
+
+        k = min(ev.render_trials, n_trials)
+        q0 = np.broadcast_to(build_model(sim).qpos0, (k, 1, traces["qpos"].shape[-1]))
+        p0 = np.broadcast_to(np.array([0.0, 0.0, sim.tcp_height, 0.0]), (k, 1, 4))
+        figures["videos"] = render_trials(
+            sim, np.concatenate([q0, traces["qpos"][:k]], 1),
+            np.concatenate([p0, traces["tcp"][:k]], 1), tgt[:k], ctrl.dt, run_dir, k)
     return figures
