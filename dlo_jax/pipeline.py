@@ -74,6 +74,10 @@ def _train_stage(cfg: dict, run_dir: Path) -> dict:
     figures = train(cfg["model"], cfg["train"], state, ds.sample_dt, model_dir(cfg, meta),
                     run_dir, meta)
     figures["dataset_dir"] = gen["dataset_dir"]
+    from dlo_jax import plots
+
+    figures["curves_plot"] = plots.training_curves(run_dir / "metrics.jsonl",
+                                                   run_dir / "training_curves.png")
     ev = _evaluate(cfg, load_model(figures["checkpoint_dir"]), state, run_dir)
     figures["eval"] = ev
     return figures
@@ -126,6 +130,11 @@ def run(raw: dict, run_dir: str | Path) -> dict:
         from dlo_jax.data.generate import generate
 
         figures = generate(cfg["sim"], cfg["dataset"])
+        from dlo_jax import plots
+        from dlo_jax.data.store import load_dataset
+
+        figures["plot"] = plots.dataset_coverage(load_dataset(figures["dataset_dir"]),
+                                                 run_dir / "dataset_coverage.png")
     elif cfg["stage"] == "train":
         figures = _train_stage(cfg, run_dir)
     elif cfg["stage"] == "control":

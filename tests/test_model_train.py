@@ -215,3 +215,30 @@ def test_pretrained_export_round_trip_and_corrupt_file(tmp_path):
         load_pretrained("m_float32", tmp_path)
     with pytest.raises(CheckpointError, match="missing"):
         load_pretrained("nope", tmp_path)
+
+
+@pytest.mark.timeout(600)
+def test_shipped_model_loads_and_predicts_fresh_simulations():
+    """The shipped paper biLSTM, one step on 4 fresh trajectories (seed it never saw):
+    mean node error below 0.01 cm (its validation figure: 0.0006 cm)."""
+    import dataclasses
+
+    import dlo_jax
+    from dlo_jax.config import DatasetConfig, SimConfig
+    from dlo_jax.data.generate import record
+    from dlo_jax.data.representation import model_state
+    from dlo_jax.sim import tcp_path
+    from dlo_jax.sim.backends import MujocoSimulator
+
+    m = dlo_jax.load_pretrained()
+    assert m.cfg == ModelConfig() and m.n_nodes == 10 and m.meta["card"]["device"]
+    sim, ds = SimConfig(backend="mujoco"), DatasetConfig(n_trajectories=4, seed=12345)
+    ds = dataclasses.replace(ds, duration=1.0)
+    wp = tcp_path.sample_waypoints(ds, sim, np.arange(4))
+    rec = record(MujocoSimulator(sim, ds).simulate(wp), wp, sim, ds)
+    st = model_state(rec["capsule_pos"], rec["tcp_pose"], rec["tcp_vel"], ds.representation, m.dt)
+    s = ModelState(*(jnp.asarray(st[k][:, 5:-1]) for k in ("pos", "vel", "tcp")))
+    pred = jax.jit(m.step)(m.params, s, jnp.asarray(st["tcp"][:, 6:]))
+    err_cm = 100 * np.linalg.norm(np.asarray(pred.pos) - st["pos"][:, 6:], axis=-1).mean()
+    print(f"one-step error {err_cm:.5f} cm")
+    assert err_cm < 0.01, err_cm
