@@ -477,7 +477,7 @@ class EvalConfig:
 
     task: str = "u_shape"
     n_trials: int = 100
-    n_trials_cpu: int = 10  # trials when JAX has no GPU (0 = n_trials); the output says so
+    n_trials_cpu: int = 2  # trials when JAX has no GPU (0 = n_trials); the output says so
     max_time: float = 30.0  # [s] a trial fails if not within tolerance by then
     success_tol: float = 0.02  # [m] every tracked node within this of its target
     # U target = the equilibrium the cable settles in when the TCP moves (as in the data)

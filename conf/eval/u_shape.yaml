@@ -1,6 +1,6 @@
 task: u_shape
 n_trials: 100
-n_trials_cpu: 10       # without a GPU (0 = n_trials)
+n_trials_cpu: 2        # without a GPU (0 = n_trials): the paper biLSTM costs ~3 s per control step on 2 cores
 max_time: 30.0         # [s]
 success_tol: 0.02      # [m] every node within this of its target
 u_shape_pose: [0.3, 0.0, 1.0]   # TCP (x, y, psi) whose equilibrium is the U target

@@ -26,9 +26,13 @@ def render_trials(sim, qpos, tcp, targets, dt: float, run_dir: Path, n: int,
 
     if n <= 0:
         return []
+    import warnings
+
     m = build_model(sim)
     try:
-        renderer = mujoco.Renderer(m, height=size[1], width=size[0])
+        with warnings.catch_warnings():  # glfw warns on every call without a display
+            warnings.simplefilter("ignore")
+            renderer = mujoco.Renderer(m, height=size[1], width=size[0])
     except Exception as e:  # no GL context on this machine
         if not _warned:
             print(f"render: no rendering backend here ({type(e).__name__}: {e}); "
