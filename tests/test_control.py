@@ -1,5 +1,4 @@
 """MPPI, colored noise, the tracking law and closed-loop bookkeeping (tiny, CPU)."""
-import dataclasses
 
 import jax
 import jax.numpy as jnp

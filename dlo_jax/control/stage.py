@@ -8,6 +8,7 @@ compiled scan per batch; otherwise C MuJoCo steps the trials in threads.
 """
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 
@@ -41,7 +42,7 @@ def load_control_model(cfg: dict, run_dir: Path):
         m = load_pretrained()
         return m, f"the shipped pretrained model {m.meta['source']} (eval.model=pretrained or no GPU)"
     figures = _train_stage(cfg, run_dir)
-    (run_dir / "train.json").write_text(__import__("json").dumps(figures, indent=1))
+    (run_dir / "train.json").write_text(json.dumps(figures, indent=1))
     return load_model(figures["checkpoint_dir"]), f"trained here: {figures['checkpoint_dir']}"
 
 
