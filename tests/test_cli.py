@@ -128,6 +128,8 @@ def test_closed_loop_experiment_writes_control_json(tmp_path, task, backend):
     assert tr["err"].shape == (2, 11, 2) and tr["action"].shape == (2, 10, 4)
     assert np.isfinite(tr["err"]).all()
     assert "dlo_jax" in r.stdout and "paper" in r.stdout  # the console table
+    assert fig["videos"] == ["trial_000.gif", "trial_001.gif"]  # MuJoCo's renderer or matplotlib
+    assert (run / "trial_000.gif").stat().st_size > 1000
 
 
 @pytest.mark.parametrize("override, key", [

@@ -1,9 +1,10 @@
-"""Videos of closed-loop trials: MuJoCo's offscreen renderer, seen from above.
+"""Videos of closed-loop trials, seen from above, one frame per control step.
 
-Each control step is one frame: the cable at the recorded joint positions, the TCP (mocap)
-at its pose, and the target nodes as red spheres. Frames become a GIF (Pillow, which
-matplotlib brings). Without an OpenGL backend (no EGL or OSMesa: set MUJOCO_GL) the
-renderer cannot start; ``render_trials`` then says so once and returns no files.
+MuJoCo's offscreen renderer draws the cable at the recorded joint positions, the TCP
+(mocap) at its pose and the target nodes as red spheres. Without an OpenGL backend (no EGL
+or OSMesa: set MUJOCO_GL) it cannot start; ``render_trials`` then says so once and draws
+the same view with matplotlib instead (capsule centres from the joint positions), so a
+CPU-only machine still gets its video. Frames become a GIF (Pillow, which matplotlib brings).
 """
 from __future__ import annotations
 
@@ -35,11 +36,11 @@ def render_trials(sim, qpos, tcp, targets, dt: float, run_dir: Path, n: int,
             renderer = mujoco.Renderer(m, height=size[1], width=size[0])
     except Exception as e:  # no GL context on this machine
         if not _warned:
-            print(f"render: no rendering backend here ({type(e).__name__}: {e}); "
-                  "set MUJOCO_GL=egl or osmesa to get videos. Continuing without them.",
-                  file=sys.stderr)
+            print(f"render: no MuJoCo rendering backend here ({type(e).__name__}); set "
+                  "MUJOCO_GL=egl or osmesa for MuJoCo's renderer. Drawing the videos with "
+                  "matplotlib instead.", file=sys.stderr)
             _warned = True
-        return []
+        return _matplotlib_gifs(sim, qpos, tcp, targets, dt, run_dir, n)
     from PIL import Image
 
     d = mujoco.MjData(m)
@@ -70,4 +71,45 @@ def render_trials(sim, qpos, tcp, targets, dt: float, run_dir: Path, n: int,
                        duration=int(1000 * dt), loop=0)
         names.append(name)
     renderer.close()
+    return names
+
+
+def _matplotlib_gifs(sim, qpos, tcp, targets, dt: float, run_dir: Path, n: int,
+                     max_frames: int = 100) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    from dlo_jax.sim.model import capsule_centers, chain
+
+    ch = chain(sim)
+    names = []
+    for b in range(min(n, len(qpos))):
+        frames = np.unique(np.linspace(0, qpos.shape[1] - 1, min(max_frames, qpos.shape[1])).astype(int))
+        c = capsule_centers(np.asarray(qpos[b, frames], np.float64), ch)[..., :2]  # [F, N, 2]
+        fig, ax = plt.subplots(figsize=(4.5, 4.5))
+        ax.plot(targets[b, :, 0], targets[b, :, 1], "o", mfc="none", color="C3", label="target")
+        (line,) = ax.plot([], [], "-", lw=3, color="C0", label="cable")
+        (grip,) = ax.plot([], [], "s", color="k", label="TCP")
+        title = ax.set_title("")
+        lo = np.minimum(c.reshape(-1, 2).min(0), targets[b].min(0)) - 0.03
+        hi = np.maximum(c.reshape(-1, 2).max(0), targets[b].max(0)) + 0.03
+        ax.set(xlim=(lo[0], hi[0]), ylim=(lo[1], hi[1]), xlabel="x [m]", ylabel="y [m]")
+        ax.set_aspect("equal")
+        ax.legend(loc="upper left", fontsize=7)
+
+        def draw(k, _b=b, _c=c, _f=frames):
+            line.set_data(_c[k, :, 0], _c[k, :, 1])
+            grip.set_data([tcp[_b, _f[k], 0]], [tcp[_b, _f[k], 1]])
+            title.set_text(f"trial {_b}, t = {_f[k] * dt:.1f} s")
+            return line, grip, title
+
+        anim = FuncAnimation(fig, draw, frames=len(frames), blit=False)
+        name = f"trial_{b:03d}.gif"
+        step_s = dt * (frames[1] - frames[0]) if len(frames) > 1 else dt
+        anim.save(run_dir / name, writer=PillowWriter(fps=max(1, round(1 / step_s))))
+        plt.close(fig)
+        names.append(name)
     return names
