@@ -130,7 +130,9 @@ def run(raw: dict, run_dir: str | Path) -> dict:
         from dlo_jax.data.generate import generate
 
         figures = generate(cfg["sim"], cfg["dataset"])
-        from dlo_jax import plots
+        from dlo_jax import plots, sharding
+
+        figures["n_devices"] = sharding.n_devices() if figures["backend"] != "mujoco" else 1
         from dlo_jax.data.store import load_dataset
 
         figures["plot"] = plots.dataset_coverage(load_dataset(figures["dataset_dir"]),

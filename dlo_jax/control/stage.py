@@ -79,10 +79,13 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
                      (sim.clamp_vertex_x, 0.0), ds.reach_margin * sim.reach)
     n_steps = int(round(ev.max_time / ctrl.dt))
     keys = jax.random.split(jax.random.PRNGKey(ev.seed), n_trials)
-    B = min(ev.batch, n_trials)
+    from dlo_jax import sharding
+
+    B = sharding.round_up(min(ev.batch, n_trials))  # trials split over all local devices
     if plant_kind == "jax":
         from dlo_jax.control.plant import JaxPlant
 
+        params = sharding.put_replicated(model.params)
         run = closed_loop.make_jax_batch(JaxPlant(sim, ds.representation, model.dt), mppi,
                                          ctrl, model.dt, n_steps)
     else:
@@ -97,10 +100,11 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
         k, g = keys[sl], tgt[sl]
         if plant_kind == "jax":
             pad = B - len(g)  # one compiled shape for every batch
-            kp = jnp.concatenate([k, k[:pad]]) if pad else k
-            gp = np.concatenate([g, g[:pad]]) if pad else g
-            tr = jax.tree_util.tree_map(lambda x: np.asarray(x)[:len(g)],
-                                        run(model.params, kp, jnp.asarray(gp)))
+            kp = jnp.concatenate([k, jnp.repeat(k[-1:], pad, 0)]) if pad else k
+            gp = np.concatenate([g, np.repeat(g[-1:], pad, 0)]) if pad else g
+            tr = jax.tree_util.tree_map(
+                lambda x: np.asarray(x)[:len(g)],
+                run(params, *sharding.put_batch((kp, jnp.asarray(gp)))))
         else:
             base = bar.n
 
@@ -119,7 +123,7 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
     summary = closed_loop.summarize(traces, ctrl.dt, ev.success_tol)
     extra = {"task": ev.task, "model_source": source, "plant": plant_kind,
              "device": getattr(jax.devices()[0], "device_kind", str(jax.devices()[0])),
-             "trials_wall_s": wall, "targets_wall_s": t_targets,
+             "trials_wall_s": wall, "n_devices": sharding.n_devices() if plant_kind == "jax" else 1, "targets_wall_s": t_targets,
              "control_steps_per_trial": n_steps, "n_trials_requested": ev.n_trials,
              "controller": to_dict(ctrl), "eval": to_dict(ev), "target_tcp_poses": poses[:1].tolist(),
              "paper": report.PAPER.get(ev.task)}

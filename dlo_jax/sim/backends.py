@@ -146,10 +146,13 @@ def run_batched(fn, waypoints, max_batch: int, progress=None) -> np.ndarray:
     """Calls a jitted ``fn(waypoints [b, W+1, 4]) -> [b, S, nq]`` in equal-size batches.
 
     The last batch is padded by repeating its last trajectory, so ``fn`` compiles once
-    per call size. Waypoints take JAX's default float type (float32 unless x64 is on).
+    per call size; each batch is split over all local devices (``dlo_jax.sharding``).
+    Waypoints take JAX's default float type (float32 unless x64 is on).
     """
     import jax
     import jax.numpy as jnp
+
+    from dlo_jax import sharding
 
     wp = np.asarray(waypoints, dtype=jnp.zeros(()).dtype)
     B = len(wp)
@@ -157,7 +160,7 @@ def run_batched(fn, waypoints, max_batch: int, progress=None) -> np.ndarray:
         # XLA's CPU backend (jaxlib 0.10.2) hangs at 0 % CPU on these long vmapped scans
         # from batch 64 on (50 capsules, 5 s; 32 ran in 17 s): CPU calls stay at 32
         max_batch = min(max_batch, CPU_MAX_BATCH)
-    batch = min(max_batch, B)
+    batch = sharding.round_up(min(max_batch, B))
     out = []
     for i in range(0, B, batch):
         chunk = wp[i:i + batch]
@@ -167,7 +170,7 @@ def run_batched(fn, waypoints, max_batch: int, progress=None) -> np.ndarray:
         # float32 dots on the GPU default to TF32, with which the 50-capsule MJX chain
         # went non-finite (H100, jax 0.11.2); these models are small, full precision is cheap
         with jax.default_matmul_precision("highest"):
-            q = np.asarray(fn(jnp.asarray(chunk)))
+            q = np.asarray(fn(sharding.put_batch(jnp.asarray(chunk))))
         out.append(q[:len(chunk) - pad])
         if progress is not None:
             progress(min(i + batch, B) / B)
