@@ -28,6 +28,7 @@ def main(cfg: DictConfig):
     for name in ("absl", "jax._src.xla_bridge", "orbax"):
         logging.getLogger(name).setLevel(logging.WARNING)
     raw = OmegaConf.to_container(cfg, resolve=True)
+    _one_gpu_per_job()
     out = HydraConfig.get().runtime.output_dir
     try:
         pipeline.parse(raw)
@@ -42,6 +43,27 @@ def main(cfg: DictConfig):
         sys.exit(2)
     # sweepers minimise the returned value
     return figures.get("val_loss")
+
+
+def _one_gpu_per_job() -> None:
+    """``DLO_JAX_GPUS=0,1,2,3`` with a parallel multirun (hydra/launcher=local_gpus): job k
+    sees only GPU k mod 4. A joblib worker keeps the GPU of its first job (JAX starts once
+    per process), so with n_jobs = number of GPUs every worker holds its own."""
+    import os
+
+    gpus = os.environ.get("DLO_JAX_GPUS")
+    if not gpus or "CUDA_VISIBLE_DEVICES" in os.environ:
+        return
+    try:
+        from jax._src import xla_bridge
+
+        if xla_bridge.backends_are_initialized():
+            return
+    except (ImportError, AttributeError):
+        pass
+    ids = [g.strip() for g in gpus.split(",") if g.strip()]
+    num = HydraConfig.get().job.get("num") or 0
+    os.environ["CUDA_VISIBLE_DEVICES"] = ids[int(num) % len(ids)]
 
 
 def _remove_fresh_run_dir(path) -> None:
