@@ -25,7 +25,7 @@ def main(cfg: DictConfig):
     import logging
 
     # Orbax and JAX log every checkpoint operation at INFO; keep the run log readable
-    for name in ("absl", "jax._src.xla_bridge", "orbax"):
+    for name in ("absl", "jax._src.xla_bridge", "orbax", "matplotlib"):
         logging.getLogger(name).setLevel(logging.WARNING)
     raw = OmegaConf.to_container(cfg, resolve=True)
     _one_gpu_per_job()
