@@ -34,7 +34,8 @@ def main():
     figures = json.loads(Path(args.train_json).read_text())
     model = load_model(figures["checkpoint_dir"])
     meta = model.meta
-    state = load_dataset(meta["dataset_dir"]).model_state()
+    dataset = load_dataset(meta["dataset_dir"])
+    state = dataset.model_state()
     t = meta["train"]
     _, va = split_by_trajectory(state["pos"].shape[0], t["val_fraction"], t["seed"])
     val = {k: v[va] for k, v in state.items()}
@@ -44,6 +45,8 @@ def main():
         metrics[dtype], _ = evaluate.evaluate(params, model.rollout, val, 100, 150, t["seed"])
     d = jax.devices()[0]
     card = {
+        "data": {**dataset.manifest["config"], "hash": meta["dataset_hash"]},
+        "training_wall_s": figures.get("train_seconds_this_run"),
         "metrics": metrics[args.dtype],
         "metrics_float32": metrics["float32"],
         "train": {k: figures.get(k) for k in ("epochs", "val_loss", "samples_per_s",
