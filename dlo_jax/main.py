@@ -31,14 +31,9 @@ def main(cfg: DictConfig):
     _one_gpu_per_job()
     out = HydraConfig.get().runtime.output_dir
     try:
-        pipeline.parse(raw)
-    except ConfigError as e:
-        _remove_fresh_run_dir(out)  # a rejected config leaves nothing behind
-        print(f"error: {e}", file=sys.stderr)
-        sys.exit(2)
-    try:
-        figures = pipeline.run(raw, out)
+        figures = pipeline.run(raw, out)  # validates everything before any work
     except (ConfigError, DatasetError, CheckpointError) as e:
+        _remove_fresh_run_dir(out)  # a run rejected before it wrote anything leaves nothing
         print(f"error: {e}", file=sys.stderr)
         sys.exit(2)
     # sweepers minimise the returned value

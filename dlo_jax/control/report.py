@@ -1,7 +1,6 @@
 """Closed-loop results as files: control.json, traces.npz, trials.csv and PNG figures."""
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -86,6 +85,3 @@ def print_table(task: str, figures: dict) -> None:
         r = "-" if ref is None else f"{ref:.3g}"
         print(f"{name:28s} {o:>10s} {r:>10s}")
 
-
-def to_json(figures: dict, path: Path) -> None:
-    path.write_text(json.dumps(figures, indent=1, default=float))

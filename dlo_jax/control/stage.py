@@ -51,6 +51,7 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
 
     sim, ds, ctrl, ev = cfg["sim"], cfg["dataset"], cfg["controller"], cfg["eval"]
     n_nodes = ds.representation.n_nodes
+    sample_dt = ds.record_every * sim.timestep
     # every cheap check before the model, the targets or any trial
     n_trials = ev.n_trials
     if not _on_gpu() and ev.n_trials_cpu:
@@ -58,10 +59,9 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
     backend = resolve_backend(sim)
     plant_kind = "jax" if backend == "jax" else "mujoco"
     model, source = load_control_model(cfg, run_dir)
-    if model.n_nodes != n_nodes or abs(model.dt - ds.record_every * sim.timestep) > 1e-9:
+    if model.n_nodes != n_nodes or abs(model.dt - sample_dt) > 1e-9:
         raise ConfigError(f"model ({source}): {model.n_nodes} nodes at {model.dt:g} s does not "
-                          f"match dataset.representation.n_nodes={n_nodes} at "
-                          f"{ds.record_every * sim.timestep:g} s")
+                          f"match dataset.representation.n_nodes={n_nodes} at {sample_dt:g} s")
     print(f"control: model = {source}")
     if n_trials < ev.n_trials:
         print(f"control: no GPU, so {n_trials} of eval.n_trials={ev.n_trials} trials "
