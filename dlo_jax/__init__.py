@@ -7,19 +7,30 @@ import os as _os
 
 
 def _cpu_xla_flags() -> None:
-    """Small CPU programs (the tests, the CPU demo) ran ~300x faster without XLA's CPU
-    fusion emitters (jaxlib 0.10, an 8-capsule mjx.kinematics). jaxlib 0.11 no longer
-    knows the flag and aborts on it, so it is set for 0.10 only, before JAX starts its
-    backend; a user's own XLA_FLAGS are kept."""
+    """XLA CPU flags for jaxlib 0.10, set before JAX starts its backend (a user's own
+    XLA_FLAGS win; jaxlib 0.11 aborts on flags it does not know, so 0.10 only):
+
+    * no fusion emitters: small CPU programs (the tests, the CPU demo) ran ~300x faster
+      (an 8-capsule mjx.kinematics: 303 ms -> 0.9 ms per call);
+    * no concurrency-optimized scheduler: with it, vmapped programs of nested while loops
+      (the closed loop with the simulator as MPPI's model: H 5 x 10 model steps x 20
+      physics steps per sample) compiled and then waited forever at 0 % CPU on 2 cores;
+      without it they run.
+    """
     import importlib.metadata as md
 
     try:
         major, minor = (int(x) for x in md.version("jaxlib").split(".")[:2])
     except Exception:
         return
+    if (major, minor) >= (0, 11):
+        return
     flags = _os.environ.get("XLA_FLAGS", "")
-    if (major, minor) < (0, 11) and "xla_cpu_use_fusion_emitters" not in flags:
-        _os.environ["XLA_FLAGS"] = (flags + " --xla_cpu_use_fusion_emitters=false").strip()
+    for name, value in (("xla_cpu_use_fusion_emitters", "false"),
+                        ("xla_cpu_enable_concurrency_optimized_scheduler", "false")):
+        if name not in flags:
+            flags = f"{flags} --{name}={value}".strip()
+    _os.environ["XLA_FLAGS"] = flags
 
 
 _cpu_xla_flags()

@@ -211,7 +211,7 @@ class SimConfig:
 # ------------------------------------------------------------------------- dataset
 
 
-PROTOCOLS = ("target", "waypoints")
+PROTOCOLS = ("target", "waypoints", "tracking")
 
 
 @dataclass(frozen=True)
@@ -258,6 +258,11 @@ class DatasetConfig:
     reach_margin: float = 0.99  # targets must stay within this fraction of the reach
     max_grip_error: float = 0.005  # [m] reject if the gripped capsule leaves the TCP
     max_speed: float = 5.0  # [m/s] reject if any capsule moves faster
+    # "tracking" protocol only: the TCP follows each waypoint, held for move_time, through
+    # the controller's tracking law with these constants (see dlo_jax/sim/tcp_path.py)
+    track_time_constant: float = 0.1  # [s]
+    track_max_speed: float = 0.4  # [m/s]
+    track_max_angular_speed: float = 1.5  # [rad/s]
     representation: RepresentationConfig = field(default_factory=RepresentationConfig)
     cache_dir: str = "~/.cache/dlo_jax"
 
@@ -265,7 +270,8 @@ class DatasetConfig:
         for k in ("n_trajectories", "record_every", "shard_size", "n_waypoints"):
             if getattr(self, k) < 1:
                 _fail(f"{p}.{k}", getattr(self, k), "must be an integer >= 1")
-        for k in ("duration", "move_time", "max_grip_error", "max_speed"):
+        for k in ("duration", "move_time", "max_grip_error", "max_speed", "track_time_constant",
+                  "track_max_speed", "track_max_angular_speed"):
             _positive(f"{p}.{k}", getattr(self, k))
         if self.protocol not in PROTOCOLS:
             _fail(f"{p}.protocol", self.protocol, f"allowed: {', '.join(PROTOCOLS)}")

@@ -160,3 +160,50 @@ def test_batched_backends_simulate_only_the_shards_still_needed(cache):
 
     fig = generate(sim, ds, simulator=Counting(sim, ds), progress=False)
     assert fig["n_trajectories"] == 6 and Counting.seen == 8  # two shards of 4
+
+
+def test_tracking_path_moves_at_the_speed_limit_towards_each_target():
+    """Hand-computed: with a 20 ms time constant the tracking law asks for more than
+    max_speed, so the TCP moves 0.4 m/s x 20 ms = 8 mm per sample straight at the target
+    and stops on it (the first target after 7.5 samples, before the switch at 0.2 s);
+    velocities are those of the interval ending at each sample."""
+    from dlo_jax.sim import tcp_path
+
+    sim = tiny_sim()
+    ds = tiny_ds(None, protocol="tracking", n_waypoints=2, move_time=0.2, duration=0.4,
+                 track_time_constant=0.02, track_max_speed=0.4)
+    wp = np.array([[[0, 0, 0.15, 0], [0.06, 0, 0.15, 0], [0.06, 0.04, 0.15, 0]]])
+    knots = tcp_path.tracking_knots(wp, ds, sim)  # [1, 21, 4]
+    s = np.arange(11)
+    np.testing.assert_allclose(knots[0, :11, 0], np.minimum(0.008 * s, 0.06), atol=1e-12)
+    # from t = 0.2 s on the second target: 5 intervals of 8 mm in y
+    np.testing.assert_allclose(knots[0, 10:16, 1], np.minimum(0.008 * np.arange(6), 0.04), atol=1e-12)
+    np.testing.assert_allclose(knots[0, 15:, :2], [[0.06, 0.04]] * 6, atol=1e-12)
+    prepare, path = tcp_path.make_path(ds, sim)
+    pose, vel = path(np.array([0.0, 0.02, 0.03, 0.2]), prepare(wp))
+    np.testing.assert_allclose(pose[0, :, 0], [0, 0.008, 0.012, 0.06], atol=1e-12)
+    np.testing.assert_allclose(vel[0, :, 0], [0, 0.4, 0.4, 0], atol=1e-9)
+
+
+def test_tracking_protocol_dataset_follows_its_knots(cache):
+    from dlo_jax.sim import tcp_path
+
+    sim = tiny_sim()
+    ds = tiny_ds(cache, protocol="tracking", n_waypoints=4, move_time=0.1, duration=0.4,
+                 n_trajectories=3)
+    data = load_dataset(generate(sim, ds, progress=False)["dataset_dir"])
+    knots = tcp_path.tracking_knots(data.waypoints.astype(np.float64), ds, sim)
+    np.testing.assert_allclose(data.tcp_pose, knots, atol=1e-6)
+    assert np.abs(np.diff(knots, axis=1)).max() > 1e-3  # it moves
+    # the gripped capsule stays on the TCP along the way
+    np.testing.assert_allclose(data.capsule_pos[:, :, 0], data.tcp_pose[:, :, :3], atol=2e-3)
+
+
+def test_tracking_fields_stay_out_of_other_protocols_hashes(cache):
+    import dataclasses
+
+    sim = tiny_sim()
+    ds = tiny_ds(cache)
+    assert dataset_dir(sim, ds) == dataset_dir(sim, dataclasses.replace(ds, track_max_speed=1.0))
+    tr = tiny_ds(cache, protocol="tracking")
+    assert dataset_dir(sim, tr) != dataset_dir(sim, dataclasses.replace(tr, track_max_speed=1.0))

@@ -27,8 +27,15 @@ from dlo_jax.control.mppi import MPPI
 from dlo_jax.model.dynamics import ModelState
 
 
-def make_jax_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int):
-    """-> jitted f(params, keys [B, 2], targets [B, n, 2]) -> traces (one program)."""
+def make_jax_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int,
+                   observe: Callable | None = None):
+    """-> jitted f(params, keys [B, 2], targets [B, n, 2]) -> traces (one program).
+
+    ``observe``: plant state -> the controller's observation (default: the model's
+    ``ModelState``; ``control.oracle`` passes the full plant state)."""
+    if observe is None:
+        def observe(ps):
+            return ModelState(ps.rel, ps.vel, ps.tcp)
     n_sub = round(ctrl_cfg.dt / sample_dt)
     track = tracking.law(ctrl_cfg, sample_dt, jnp)
 
@@ -36,7 +43,7 @@ def make_jax_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int):
         def control(carry, _):
             ps, cs = carry
             err = jnp.linalg.norm(plant.absolute_nodes(ps) - target, axis=-1)
-            u, cs, info = mppi.command(cs, ModelState(ps.rel, ps.vel, ps.tcp), target, params)
+            u, cs, info = mppi.command(cs, observe(ps), target, params)
 
             def interval(ps, _):
                 return plant.advance(ps, track(ps.tcp, u)), None

@@ -4,9 +4,12 @@
   (minimum-jerk, ``move_time``), from the rest pose to ``eval.u_shape_pose`` = (x, y, psi)
   and holds it until the end of ``dataset.duration``; the default (0.3, 0, 1 rad) brings
   the TCP 0.19 m towards the clamp, so the 0.5 m cable buckles into a U bulging to +y.
-* random goals: final shapes of trajectories of the paper protocol drawn with their own
-  seed (``eval.goal_seed``) and ids from 10^6 on, so none of them is in a training set
-  (held out by construction) and every one was reached by the simulator.
+* random goals: final shapes of trajectories of the paper protocol (one target, reached
+  along a minimum-jerk path; the dataset's own ``move_time`` if its protocol is
+  ``target``, else the paper's 2 s) in the dataset's box, drawn with their own seed
+  (``eval.goal_seed``) and ids from 10^6 on, so none of them is in a training set (held
+  out by construction), every one was reached by the simulator, and models trained on
+  other protocols are judged on the same goals.
 Both return absolute node positions [B, n, 2] and the TCP poses [B, 4] that made them.
 """
 from __future__ import annotations
@@ -39,6 +42,9 @@ def u_shape(sim: SimConfig, ds: DatasetConfig, ev: EvalConfig):
 
 def random_goals(sim: SimConfig, ds: DatasetConfig, ev: EvalConfig, n: int):
     ds1 = dataclasses.replace(ds, seed=ev.goal_seed)
+    if ds.protocol != "target":
+        ds1 = dataclasses.replace(ds1, protocol="target", n_waypoints=1,
+                                  move_time=DatasetConfig.move_time)
     wp = tcp_path.sample_waypoints(ds1, sim, HELD_OUT_ID0 + np.arange(n))
     return _final_nodes(sim, ds1, wp), wp[:, -1]
 

@@ -27,6 +27,9 @@ def content_configs(sim: SimConfig, ds: DatasetConfig) -> dict:
     sim = dataclasses.replace(sim, backend=resolve_backend(sim), n_threads=0, mjx_batch=0)
     d = to_dict(ds)
     d.pop("cache_dir")
+    if ds.protocol != "tracking":  # unused there: the hashes of earlier datasets stay valid
+        for k in ("track_time_constant", "track_max_speed", "track_max_angular_speed"):
+            d.pop(k)
     return {"sim": to_dict(sim), "dataset": d}
 
 
@@ -40,7 +43,8 @@ def record(qpos: np.ndarray, waypoints: np.ndarray, sim: SimConfig, ds: DatasetC
     ch = chain(sim)
     S = qpos.shape[1]
     t = np.arange(S) * ds.record_every * sim.timestep
-    pose, vel = tcp_path.pose_and_velocity(t, waypoints, ds.move_time)
+    prepare, path = tcp_path.make_path(ds, sim)
+    pose, vel = path(t, prepare(waypoints))
     return {
         "capsule_pos": capsule_centers(qpos, ch).astype(np.float32),
         "tcp_pose": pose.astype(np.float32),

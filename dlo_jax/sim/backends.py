@@ -70,7 +70,8 @@ class MujocoSimulator:
         self._ctrl_spec = mujoco.mjtState.mjSTATE_MOCAP_POS | mujoco.mjtState.mjSTATE_MOCAP_QUAT
 
     def simulate(self, waypoints, progress=None):
-        wp = np.asarray(waypoints, dtype=np.float64)
+        prepare, path = tcp_path.make_path(self.ds, self.sim)
+        wp = np.asarray(prepare(waypoints), dtype=np.float64)
         B, R = len(wp), self.ds.record_every
         S = n_samples(self.ds, self.sim)
         dt = self.sim.timestep
@@ -79,7 +80,7 @@ class MujocoSimulator:
         out[:, 0] = self.model.qpos0
         for s in range(S - 1):
             t = (s * R + np.arange(1, R + 1)) * dt  # pose each step moves towards
-            pose, _ = tcp_path.pose_and_velocity(t, wp, self.ds.move_time)  # [B, R, 4]
+            pose, _ = path(t, wp)  # [B, R, 4]
             ctrl = np.concatenate([pose[..., :3], tcp_path.mocap_quat(pose[..., 3])], -1)
             states, _ = self._rollout.rollout(
                 self.model, self._datas, state, ctrl, control_spec=self._ctrl_spec,
@@ -113,13 +114,14 @@ class MjxSimulator:
         self.nq = model.nq
         mx = mjx.put_model(model)
         R, S = ds.record_every, n_samples(ds, sim)
-        dt, move_time = sim.timestep, ds.move_time
+        dt = sim.timestep
+        self._prepare, path = tcp_path.make_path(ds, sim)
         k_over_l = stiffness(sim) if sim.model == "spatial" else None
         d0 = mjx.make_data(mx)
 
         def one(wp):  # wp [W+1, 4] -> qpos [S, nq]
             def substep(d, k):
-                pose, _ = tcp_path.pose_and_velocity((k + 1) * dt, wp, move_time, jnp)
+                pose, _ = path((k + 1) * dt, wp, jnp)
                 d = d.replace(mocap_pos=pose[None, :3],
                               mocap_quat=tcp_path.mocap_quat(pose[3], jnp)[None])
                 if k_over_l is not None:
@@ -136,14 +138,15 @@ class MjxSimulator:
         self._fn = jax.jit(jax.vmap(one))
 
     def simulate(self, waypoints, progress=None):
-        return run_batched(self._fn, waypoints, self.sim.mjx_batch, progress)
+        return run_batched(self._fn, self._prepare(waypoints), self.sim.mjx_batch, progress)
 
 
 CPU_MAX_BATCH = 32
 
 
 def run_batched(fn, waypoints, max_batch: int, progress=None) -> np.ndarray:
-    """Calls a jitted ``fn(waypoints [b, W+1, 4]) -> [b, S, nq]`` in equal-size batches.
+    """Calls a jitted ``fn(path inputs [b, ...]) -> [b, S, nq]`` in equal-size batches
+    (the inputs: waypoints [b, W+1, 4], or TCP knots [b, S, 4] for ``tracking``).
 
     The last batch is padded by repeating its last trajectory, so ``fn`` compiles once
     per call size; each batch is split over all local devices (``dlo_jax.sharding``).

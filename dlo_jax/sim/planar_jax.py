@@ -173,11 +173,12 @@ class JaxPlanarSimulator:
         self.nq = params.m
         step = make_step(params)
         R, S = ds.record_every, n_samples(ds, sim)
-        dt, move_time = sim.timestep, ds.move_time
+        dt = sim.timestep
+        self._prepare, path = tcp_path.make_path(ds, sim)
 
         def one(wp):  # [W+1, 4] -> [S, m]
             def substep(state, k):
-                pose, _ = tcp_path.pose_and_velocity((k + 1) * dt, wp, move_time, jnp)
+                pose, _ = path((k + 1) * dt, wp, jnp)
                 return step(*state, jnp.stack([pose[0], pose[1], pose[3]])), None
 
             def sample(state, s):
@@ -193,4 +194,4 @@ class JaxPlanarSimulator:
     def simulate(self, waypoints, progress=None):
         from dlo_jax.sim.backends import run_batched
 
-        return run_batched(self._fn, waypoints, self.sim.mjx_batch, progress)
+        return run_batched(self._fn, self._prepare(waypoints), self.sim.mjx_batch, progress)

@@ -1,9 +1,19 @@
-"""TCP trajectories: random waypoint poses joined by minimum-jerk segments.
+"""TCP trajectories from random waypoint poses.
 
-A pose is (x, y, z, psi). A trajectory starts at the rest pose (0, 0, h, 0), moves to
-waypoint 1 in ``move_time`` along s(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5 (zero velocity
-and acceleration at both ends), then to waypoint 2, ..., and holds the last one until
-``duration``. The paper's protocol is one waypoint. Works on numpy and jax.numpy.
+A pose is (x, y, z, psi). A trajectory starts at the rest pose (0, 0, h, 0).
+
+* ``target`` (the paper's) and ``waypoints``: the TCP moves to waypoint 1 in ``move_time``
+  along s(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5 (zero velocity and acceleration at both
+  ends), then to waypoint 2, ..., and holds the last one until ``duration``.
+* ``tracking``: each waypoint is a commanded target held for ``move_time`` (the last one
+  until the end) and the TCP follows it through the controller's tracking law
+  (``dlo_jax/control/tracking.py``, constants ``dataset.track_*``) evaluated per sample
+  interval and moved linearly inside it, exactly as the closed-loop plant moves it: data
+  whose TCP motion (speed-limited, abrupt turns) is what MPPI commands.
+
+``make_path(ds, sim)`` -> (prepare, path): ``prepare(waypoints [B, W+1, 4])`` -> the path's
+inputs (the waypoints, or for ``tracking`` the TCP poses at the sample times [B, S, 4]),
+``path(t, inputs, xp)`` -> (pose, vel) [B, ..., 4]. Works on numpy and jax.numpy.
 """
 from __future__ import annotations
 
@@ -43,6 +53,57 @@ def pose_and_velocity(t, waypoints, move_time: float, xp=np):
     s = s[..., None]
     ds = ds[..., None]
     return a + (b - a) * s, (b - a) * ds
+
+
+def tracking_knots(waypoints, ds: DatasetConfig, sim: SimConfig) -> np.ndarray:
+    """``tracking``: [B, W+1, 4] waypoints -> TCP poses at the S sample times [B, S, 4]."""
+    from dlo_jax.config import n_samples
+    from dlo_jax.control.tracking import tcp_next
+
+    wp = np.asarray(waypoints, np.float64)
+    B, S = len(wp), n_samples(ds, sim)
+    delta = ds.record_every * sim.timestep
+    out = np.empty((B, S, 4))
+    state = np.concatenate([wp[:, 0], np.zeros((B, 4))], -1)
+    out[:, 0] = wp[:, 0]
+    for s in range(S - 1):  # the target commanded during interval s
+        w = min(int(s * delta / ds.move_time + 1e-9) + 1, wp.shape[1] - 1)
+        state = tcp_next(state, wp[:, w], delta, ds.track_time_constant, ds.track_max_speed,
+                         ds.track_max_angular_speed)
+        out[:, s + 1] = state[:, :4]
+    return out
+
+
+def knot_pose_and_velocity(t, knots, delta: float, xp=np):
+    """Poses [B, S, 4] at t = 0, delta, ... joined linearly: pose and velocity at t, as
+    ``pose_and_velocity`` (the velocity at a knot is that of the interval ending there)."""
+    S = knots.shape[-2]
+    t = xp.asarray(t)
+    seg = xp.clip(xp.ceil(t / delta - 1e-6) - 1, 0, S - 2).astype(np.int32)
+    frac = xp.clip(t / delta - seg, 0.0, 1.0)[..., None]
+    a = xp.take(knots, seg, axis=-2)
+    b = xp.take(knots, seg + 1, axis=-2)
+    vel = xp.where((t > 0)[..., None], (b - a) / delta, 0.0)
+    return a + (b - a) * frac, vel
+
+
+def make_path(ds: DatasetConfig, sim: SimConfig):
+    """-> (prepare, path) for the dataset's protocol (see the module docstring)."""
+    if ds.protocol == "tracking":
+        delta = ds.record_every * sim.timestep
+
+        def prepare(waypoints):
+            return tracking_knots(waypoints, ds, sim)
+
+        def path(t, knots, xp=np):
+            return knot_pose_and_velocity(t, knots, delta, xp)
+    else:
+        def prepare(waypoints):
+            return np.asarray(waypoints)
+
+        def path(t, wp, xp=np):
+            return pose_and_velocity(t, wp, ds.move_time, xp)
+    return prepare, path
 
 
 def mocap_quat(psi, xp=np):
