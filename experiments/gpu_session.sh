@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # Device calls; results under $OUT (at most 8 files come back: keep them few).
 #   diag   MJX vs C at full size (float32 vs float64) + the model benchmark (all kinds)
+#   tracking  train the paper biLSTM on the tracking dataset ($2 s of training), then
+#          closed-loop U-shape / random goals side by side with the shipped paper-data model
 #   main   model benchmark (biLSTM) -> epochs that fit; full paper dataset; paper-config
 #          training (rollout_steps=$2); export of the shipped model; u_shape and
 #          random_goals with the trained model; MPPI latency
@@ -13,6 +15,24 @@ if [ "$part" = diag ]; then
     timeout 110 python3 experiments/diag_mjx.py --variant $v --n 4 --duration 1.0 2>&1 | grep -v -i warp | tail -3
   done
   timeout 200 python3 experiments/bench_model.py --out "$OUT" 2>&1 | grep '^{'
+  exit
+fi
+if [ "$part" = tracking ]; then
+  budget=${2:-180}
+  # the paper epoch takes ~14-16 s on an H100/H200 (RESULTS.md); the remaining time is eval
+  epochs=$(( budget / 17 )); [ $epochs -lt 1 ] && epochs=1
+  ( time timeout $((budget + 150)) python3 -m dlo_jax.main +experiment=train dataset=tracking \
+      train.epochs=$epochs sim.backend=jax sim.mjx_batch=10000 dataset.cache_dir=/tmp/cache \
+      hydra.run.dir=/tmp/trk ) 2>&1 | grep -v -i warp | tail -12 | tee -a $log
+  cp /tmp/trk/train.json "$OUT/train_tracking.json"
+  ck=$(python3 -c "import json; print(json.load(open('/tmp/trk/train.json'))['checkpoint_dir'])")
+  timeout 200 python3 experiments/tune_controller.py --model pretrained --trials 100 \
+      --out "$OUT" 2>&1 | grep -v -i warp | tail -3 | tee -a $log
+  timeout 250 python3 experiments/tune_controller.py --model "$ck" --trials 100 --out "$OUT" \
+      --variants '[{"name": "paper_sim"}, {"name": "K100", "n_samples": 100}]' 2>&1 \
+      | grep -v -i warp | tail -4 | tee -a $log
+  timeout 200 python3 experiments/tune_controller.py --model "$ck" --trials 1000 \
+      --task random_goals --out "$OUT" 2>&1 | grep -v -i warp | tail -3 | tee -a $log
   exit
 fi
 k=${2:-1}; budget=${3:-250}

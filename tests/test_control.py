@@ -226,3 +226,36 @@ def test_c_plant_early_stop_leaves_the_figures_unchanged():
     a, b = (closed_loop.summarize(t, c.dt, 0.02) for t in (full, short))
     assert a["n_success"] == b["n_success"] == 2
     np.testing.assert_array_equal(a["per_trial"]["time_s"], b["per_trial"]["time_s"])
+
+
+def test_oracle_predicts_exactly_what_the_plant_then_does():
+    """With the simulator as MPPI's model, the cost of a sequence is the cost of what the
+    plant does when the sequence is applied (tiny 6-capsule cable, jax plant)."""
+    from dlo_jax.config import RepresentationConfig
+    from dlo_jax.control.oracle import make_oracle
+    from dlo_jax.control.plant import JaxPlant
+    from tests.conftest import tiny_sim
+
+    sim = tiny_sim()
+    rep = RepresentationConfig(n_nodes=2, stride=2, offset=1)
+    plant = JaxPlant(sim, rep, DT)
+    step, observe = make_oracle(plant)
+    c = cfg(horizon=3, r=(1.0,), q=(10.0,), terminal_weight=2.0)
+    mp = make_mppi(c, step, jnp.zeros(()), 2, DT, sim.tcp_height, (0.05, 0.0), 0.05)
+    ps = plant.init()
+    target = plant.absolute_nodes(ps) + jnp.asarray([0.01, 0.005])
+    V = mp.clip(jnp.asarray([[[0.01, 0.0, 0.15, 0.1], [0.02, 0.01, 0.15, 0.2],
+                              [0.02, 0.01, 0.15, 0.2]]], jnp.float32))
+    s = float(mp.costs(observe(ps), target, V)[0])
+    track = tracking.law(c, DT, jnp)
+    shape, prev, by_hand = [], ps.tcp[:4], 0.0
+    for u in V[0]:
+        for _ in range(round(c.dt / DT)):
+            ps = plant.advance(ps, track(ps.tcp, u))
+        e = plant.absolute_nodes(ps) - target
+        shape.append(0.5 * 10.0 * float(jnp.sum(e * e)))
+        by_hand += 0.5 * float(jnp.sum((u - prev) ** 2))
+        prev = u
+    by_hand += sum(shape[:-1]) + 2.0 * shape[-1]
+    assert bool(ps.ok) and shape[-1] > 0
+    assert s == pytest.approx(by_hand, rel=1e-5)
