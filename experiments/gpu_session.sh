@@ -3,6 +3,8 @@
 #   diag   MJX vs C at full size (float32 vs float64) + the model benchmark (all kinds)
 #   tracking  train the paper biLSTM on the tracking dataset ($2 s of training), then
 #          closed-loop U-shape / random goals side by side with the shipped paper-data model
+#   speed  model and MPPI benchmarks with default XLA flags and with CUDA-graph command
+#          buffers for while loops (latency-bound recurrences); flax's biLSTM once
 #   main   model benchmark (biLSTM) -> epochs that fit; full paper dataset; paper-config
 #          training (rollout_steps=$2); export of the shipped model; u_shape and
 #          random_goals with the trained model; MPPI latency
@@ -15,6 +17,20 @@ if [ "$part" = diag ]; then
     timeout 110 python3 experiments/diag_mjx.py --variant $v --n 4 --duration 1.0 2>&1 | grep -v -i warp | tail -3
   done
   timeout 200 python3 experiments/bench_model.py --out "$OUT" 2>&1 | grep '^{'
+  exit
+fi
+if [ "$part" = speed ]; then
+  cb="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,WHILE,CONDITIONAL"
+  for v in default cmdbuf; do
+    f=""; [ $v = cmdbuf ] && f="$cb"
+    echo "== XLA_FLAGS=$f" | tee -a $log
+    XLA_FLAGS="$f" timeout 150 python3 experiments/bench_mppi.py --out "$OUT/$v" --reps 10 \
+        --dt 0.02 2>&1 | grep '^{' | tee -a $log
+    XLA_FLAGS="$f" timeout 120 python3 experiments/bench_model.py --out "$OUT/$v" \
+        --kinds bilstm 2>&1 | grep '^{' | tee -a $log
+  done
+  timeout 120 python3 experiments/bench_model.py --out "$OUT/flax" --kinds bilstm_flax 2>&1 \
+      | grep '^{' | tee -a $log
   exit
 fi
 if [ "$part" = tracking ]; then
