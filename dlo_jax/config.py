@@ -367,6 +367,9 @@ class TrainConfig:
     max_val_samples: int = 100_000
     eval_rollouts: int = 100
     eval_horizon: int = 150
+    # start from another model's weights and normalisation (fine-tuning): null (fresh),
+    # "pretrained" (the shipped dlo_jax/pretrained/bilstm_paper) or a checkpoint directory
+    init_from: typing.Optional[str] = None
 
     def validate(self, p: str = "train") -> None:
         for k in ("epochs", "batch_size", "rollout_steps", "steps_per_call",
@@ -378,6 +381,8 @@ class TrainConfig:
             _fail(f"{p}.weight_decay", self.weight_decay, "must be a finite number >= 0")
         if not 0 < self.val_fraction < 1:
             _fail(f"{p}.val_fraction", self.val_fraction, "must be in (0, 1)")
+        if self.init_from is not None and not isinstance(self.init_from, str):
+            _fail(f"{p}.init_from", self.init_from, "null, 'pretrained' or a checkpoint directory")
 
     @classmethod
     def from_dict(cls, d, prefix: str = "train"):

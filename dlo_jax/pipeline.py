@@ -37,6 +37,10 @@ def parse(raw: dict) -> dict:
         raise ConfigError(f"checkpoint={ckpt!r}: expected a path or null")
     if ckpt is not None and not (Path(ckpt).expanduser() / "config.json").exists():
         raise ConfigError(f"checkpoint={ckpt!r}: no model checkpoint there (no config.json)")
+    if stage in ("train", "control") and train.init_from is not None:
+        from dlo_jax.model.train import load_init
+
+        load_init(train, model, ds.representation.n_nodes, sample_dt)  # raises naming the key
     return {"stage": stage, "sim": sim, "dataset": ds, "model": model, "train": train,
             "checkpoint": ckpt, "controller": controller, "eval": ev}
 
@@ -46,6 +50,12 @@ def model_meta(cfg: dict, dataset_hash: str, n_nodes: int, dt: float) -> dict:
     train = to_dict(cfg["train"])
     for k in ("eval_rollouts", "eval_horizon", "steps_per_call", "max_val_samples"):
         train.pop(k)
+    if train["init_from"] is None:  # fresh init: the hashes of earlier checkpoints stay valid
+        train.pop("init_from")
+    else:  # the starting weights by content, not by path
+        from dlo_jax.model.train import load_init
+
+        train["init_from"] = load_init(cfg["train"], cfg["model"], n_nodes, dt).meta["hash"]
     key = {"model": to_dict(cfg["model"]), "train": train, "dataset_hash": dataset_hash,
            "n_nodes": n_nodes, "dt": dt}
     return {**key, "hash": config_hash(key)}

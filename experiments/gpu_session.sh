@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Device calls; results under $OUT (at most 8 files come back: keep them few).
 #   diag   MJX vs C at full size (float32 vs float64) + the model benchmark (all kinds)
-#   tracking  train the paper biLSTM on the tracking dataset ($2 s of training), then
+#   tracking  fine-tune the shipped paper biLSTM on the tracking dataset ($2 s of training), then
 #          closed-loop U-shape / random goals side by side with the shipped paper-data model
 #   speed  model and MPPI benchmarks with default XLA flags and with CUDA-graph command
 #          buffers for while loops (latency-bound recurrences); flax's biLSTM once
@@ -37,7 +37,7 @@ if [ "$part" = tracking ]; then
   budget=${2:-180}
   # the paper epoch takes ~14-16 s on an H100/H200 (RESULTS.md); the remaining time is eval
   epochs=$(( budget / 17 )); [ $epochs -lt 1 ] && epochs=1
-  ( time timeout $((budget + 150)) python3 -m dlo_jax.main +experiment=train dataset=tracking \
+  ( time timeout $((budget + 150)) python3 -m dlo_jax.main +experiment=train dataset=tracking train.init_from=pretrained \
       train.epochs=$epochs sim.backend=jax sim.mjx_batch=10000 dataset.cache_dir=/tmp/cache \
       hydra.run.dir=/tmp/trk ) 2>&1 | grep -v -i warp | tail -12 | tee -a $log
   cp /tmp/trk/train.json "$OUT/train_tracking.json"

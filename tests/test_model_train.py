@@ -242,3 +242,38 @@ def test_shipped_model_loads_and_predicts_fresh_simulations():
     err_cm = 100 * np.linalg.norm(np.asarray(pred.pos) - st["pos"][:, 6:], axis=-1).mean()
     print(f"one-step error {err_cm:.5f} cm")
     assert err_cm < 0.01, err_cm
+
+
+def test_fine_tuning_starts_from_the_source_weights_and_normalisation(tmp_path):
+    from dlo_jax.model.train import Trainer, load_init
+
+    st = synthetic_state()
+    one = TrainConfig(**{**TRAIN.__dict__, "epochs": 1})
+    train(SMALL, one, st, DT, tmp_path / "src", tmp_path / "run_src", _meta(), progress=False)
+    src = load_model(tmp_path / "src")
+    other = synthetic_state(seed=3)  # other data: a fresh fit would give other statistics
+    ft = TrainConfig(**{**one.__dict__, "init_from": str(tmp_path / "src")})
+    tr = Trainer(SMALL, ft, other, DT, init=load_init(ft, SMALL, 3, DT))
+    net, _ = tr.init()
+    for x, y in zip(jax.tree_util.tree_leaves(net), jax.tree_util.tree_leaves(src.params["net"])):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    np.testing.assert_array_equal(tr.norm.vel_std, src.params["norm"].vel_std)
+    fresh = Trainer(SMALL, one, other, DT)
+    assert not np.allclose(fresh.norm.vel_std, src.params["norm"].vel_std)
+    # fine-tuning on the source's own data lowers its loss from where it was
+    out = train(SMALL, TrainConfig(**{**ft.__dict__, "lr": 1e-3}), st, DT, tmp_path / "ft",
+                tmp_path / "run_ft", _meta("ft"), progress=False)
+    assert out["val_loss"] < json.loads((tmp_path / "run_src" / "metrics.jsonl").read_text()
+                                        .splitlines()[-1])["val_loss"]
+
+
+def test_bad_init_from_names_the_key(tmp_path):
+    from dlo_jax.model.train import load_init
+
+    with pytest.raises(ConfigError, match="train.init_from.*config.json"):
+        load_init(TrainConfig(init_from=str(tmp_path / "nothing")), SMALL, 3, DT)
+    # the shipped model is a 3 x 256 biLSTM of 10 nodes, not this one
+    with pytest.raises(ConfigError, match="train.init_from='pretrained'.*10 nodes"):
+        load_init(TrainConfig(init_from="pretrained"), SMALL, 3, DT)
+    with pytest.raises(ConfigError, match="train.init_from"):
+        TrainConfig.from_dict({"init_from": 3})

@@ -10,3 +10,4 @@ steps_per_call: 200    # minibatches per jitted call
 max_val_samples: 100000
 eval_rollouts: 100     # open-loop evaluation: 100 rollouts of 150 steps (3 s)
 eval_horizon: 150
+init_from: null        # fine-tune: "pretrained" (the shipped model) or a checkpoint directory

@@ -82,18 +82,38 @@ def make_loss(velocity, k: int, dt: float):
     return loss
 
 
+def load_init(train_cfg: TrainConfig, model_cfg: ModelConfig, n_nodes: int, dt: float):
+    """``train.init_from`` -> the LoadedModel to start from; a clear error if it cannot be
+    (missing, or another architecture, node count or sample interval)."""
+    from dlo_jax.model.pretrained import DEFAULT_NAME, load_pretrained
+
+    src = train_cfg.init_from
+    try:
+        m = load_pretrained(DEFAULT_NAME) if src == "pretrained" else load_model(src)
+    except CheckpointError as e:
+        raise ConfigError(f"train.init_from={src!r}: {e}") from None
+    if m.cfg != model_cfg or m.n_nodes != n_nodes or abs(m.dt - dt) > 1e-9:
+        raise ConfigError(f"train.init_from={src!r}: a {m.cfg} model of {m.n_nodes} nodes at "
+                          f"{m.dt:g} s; this run trains {model_cfg} on {n_nodes} nodes at {dt:g} s")
+    return m
+
+
 class Trainer:
-    """Holds the compiled pieces for one (model, train, data) configuration."""
+    """Holds the compiled pieces for one (model, train, data) configuration.
+
+    ``init``: a LoadedModel to start from (``train.init_from``): its weights, and its
+    normalisation, which its weights were trained under, replace the fresh ones."""
 
     def __init__(self, model_cfg: ModelConfig, train_cfg: TrainConfig, state: dict,
-                 dt: float, data_path=None):
+                 dt: float, data_path=None, init=None):
         _check_data(state, train_cfg, data_path)
-        self.model_cfg, self.cfg, self.dt = model_cfg, train_cfg, dt
+        self.model_cfg, self.cfg, self.dt, self._init = model_cfg, train_cfg, dt, init
         n, T, self.n_nodes = state["pos"].shape[:3]
         self.tr_idx, self.va_idx = split_by_trajectory(n, train_cfg.val_fraction, train_cfg.seed)
         k = train_cfg.rollout_steps
-        self.norm = fit_normalizer(state["pos"][self.tr_idx], state["vel"][self.tr_idx],
-                                   state["tcp"][self.tr_idx])
+        self.norm = (init.params["norm"] if init is not None else
+                     fit_normalizer(state["pos"][self.tr_idx], state["vel"][self.tr_idx],
+                                    state["tcp"][self.tr_idx]))
         # the training split on the device, in full: [N_train, T, ...]
         self.data = {f: jnp.asarray(state[f][self.tr_idx]) for f in ("pos", "vel", "tcp")}
         self.val = {f: jnp.asarray(state[f][self.va_idx]) for f in ("pos", "vel", "tcp")}
@@ -140,9 +160,12 @@ class Trainer:
         return self._val_fn(net, self.val, self.norm, ids)
 
     def init(self):
-        key = jax.random.PRNGKey(self.cfg.seed)
-        params = init_params(self.model_cfg, self.n_nodes, self.norm, key)
-        return params["net"], self.tx.init(params["net"])
+        if self._init is not None:
+            net = jax.tree_util.tree_map(jnp.asarray, self._init.params["net"])
+        else:
+            key = jax.random.PRNGKey(self.cfg.seed)
+            net = init_params(self.model_cfg, self.n_nodes, self.norm, key)["net"]
+        return net, self.tx.init(net)
 
     def epoch_batches(self, epoch: int) -> np.ndarray:
         key = jax.random.fold_in(jax.random.PRNGKey(self.cfg.seed), epoch)
@@ -186,7 +209,9 @@ def _train(model_cfg, train_cfg, state, dt, ckpt_dir, run_dir, meta, progress) -
 
     ckpt = Checkpoints(ckpt_dir)
     ckpt.claim(meta)  # raises if ckpt_dir holds another config
-    trainer = Trainer(model_cfg, train_cfg, state, dt, meta.get("dataset_dir"))
+    init = (load_init(train_cfg, model_cfg, state["pos"].shape[2], dt)
+            if train_cfg.init_from is not None else None)
+    trainer = Trainer(model_cfg, train_cfg, state, dt, meta.get("dataset_dir"), init)
     ckpt.write_norm(trainer.norm)
     net, opt = trainer.init()
     start, best, history = 0, math.inf, []
