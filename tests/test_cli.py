@@ -102,7 +102,9 @@ def test_multirun_sweep_and_report(tmp_path):
     assert len((sweep / "sweep_results.csv").read_text().splitlines()) == 3
 
 
+# the control experiments fine-tune on the tracking dataset; here: tiny, from scratch
 TINY_CONTROL = ["eval.model=train", "eval.n_trials=2", "eval.max_time=0.4",
+                "train.init_from=null", "dataset.n_waypoints=1",
                 "controller.n_samples=8",
                 "controller.horizon=2", "controller.dt=0.04", "controller.noise_window=8"]
 

@@ -1,5 +1,11 @@
 # @package _global_
 # Closed-loop control to 1000 random reachable goals (paper: 20.5 %, 13.3 s).
+# Model as in u_shape: the paper biLSTM fine-tuned on the tracking dataset; the goals are
+# final shapes of paper-protocol trajectories whatever the training data.
 stage: control
 defaults:
   - override /eval: random_goals
+  - override /dataset: tracking
+train:
+  init_from: pretrained
+  epochs: 10

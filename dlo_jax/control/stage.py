@@ -28,19 +28,23 @@ def _on_gpu() -> bool:
 
 def load_control_model(cfg: dict, run_dir: Path):
     """-> (LoadedModel, description of where it came from)."""
-    from dlo_jax.model.pretrained import PRETRAINED_DIR, DEFAULT_NAME, load_pretrained
+    from dlo_jax.data.generate import content_configs
+    from dlo_jax.model.pretrained import DEFAULT_NAME, load_pretrained, shipped_for
     from dlo_jax.model.train import load_model
     from dlo_jax.pipeline import _train_stage
 
     if cfg["checkpoint"] is not None:
         return load_model(cfg["checkpoint"]), f"checkpoint {cfg['checkpoint']}"
     src = cfg["eval"].model
-    shipped = (PRETRAINED_DIR / f"{DEFAULT_NAME}.npz").exists()
+    # the shipped model of this dataset and architecture, else the paper's
+    name = shipped_for(content_configs(cfg["sim"], cfg["dataset"])["dataset"], cfg["model"])
     if src == "auto":
-        src = "train" if (_on_gpu() or not shipped) else "pretrained"
+        src = "train" if _on_gpu() else "pretrained"
     if src == "pretrained":
-        m = load_pretrained()
-        return m, f"the shipped pretrained model {m.meta['source']} (eval.model=pretrained or no GPU)"
+        m = load_pretrained(name or DEFAULT_NAME)
+        why = "" if name else f" (none ships for dataset={cfg['dataset'].name} and this model)"
+        return m, (f"the shipped pretrained model {m.meta['source']}{why} "
+                   "(eval.model=pretrained or no GPU)")
     figures = _train_stage(cfg, run_dir)
     (run_dir / "train.json").write_text(json.dumps(figures, indent=1))
     return load_model(figures["checkpoint_dir"]), f"trained here: {figures['checkpoint_dir']}"

@@ -8,7 +8,10 @@ A shipped model is two files in ``dlo_jax/pretrained/``:
                        normalisation statistics, rollout metrics (1/50/150 steps) of the
                        stored weights and of the float32 ones, training time and device
 
-``load_pretrained()`` rebuilds the dynamics from them without Hydra or Orbax.
+``load_pretrained()`` rebuilds the dynamics from them without Hydra or Orbax;
+``shipped_for(dataset, model)`` names the shipped model trained on that dataset config
+with that architecture (``bilstm_paper``: the paper's data; ``bilstm_tracking``: the
+tracking protocol, fine-tuned from ``bilstm_paper``).
 """
 from __future__ import annotations
 
@@ -25,6 +28,23 @@ from dlo_jax.model.checkpoint import CheckpointError, _norm_from_json, _norm_to_
 
 PRETRAINED_DIR = Path(__file__).resolve().parents[1] / "pretrained"
 DEFAULT_NAME = "bilstm_paper"
+
+
+def shipped_for(dataset_content: dict, model_cfg: ModelConfig, directory=None) -> str | None:
+    """The shipped model whose card's dataset config equals ``dataset_content`` (the
+    dataset as ``data.generate.content_configs`` gives it: no cache_dir) and whose
+    architecture is ``model_cfg``; None if there is none."""
+    root = Path(directory) if directory is not None else PRETRAINED_DIR
+    for c in sorted(root.glob("*.card.json")):
+        try:
+            card = json.loads(c.read_text())
+            same = (card["data"]["dataset"] == dataset_content
+                    and ModelConfig(**card["model_meta"]["model"]) == model_cfg)
+        except (KeyError, TypeError, json.JSONDecodeError):
+            continue
+        if same:
+            return c.name[:-len(".card.json")]
+    return None
 
 
 def _flatten(tree, prefix=""):
