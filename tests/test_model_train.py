@@ -277,3 +277,25 @@ def test_bad_init_from_names_the_key(tmp_path):
         load_init(TrainConfig(init_from="pretrained"), SMALL, 3, DT)
     with pytest.raises(ConfigError, match="train.init_from"):
         TrainConfig.from_dict({"init_from": 3})
+
+
+def test_the_shipped_model_is_chosen_by_dataset_config_and_architecture():
+    from pathlib import Path
+
+    import yaml
+
+    from dlo_jax.config import DatasetConfig, SimConfig
+    from dlo_jax.data.generate import content_configs
+    from dlo_jax.model.pretrained import shipped_for
+
+    conf = Path(__file__).resolve().parents[1] / "conf" / "dataset"
+    sim = SimConfig()
+
+    def content(name, **kw):
+        d = {**yaml.safe_load((conf / f"{name}.yaml").read_text()), **kw}
+        return content_configs(sim, DatasetConfig.from_dict(d, sim))["dataset"]
+
+    assert shipped_for(content("paper"), ModelConfig()) == "bilstm_paper"
+    assert shipped_for(content("tracking"), ModelConfig()) == "bilstm_tracking"
+    assert shipped_for(content("tracking", seed=1), ModelConfig()) is None
+    assert shipped_for(content("paper"), SMALL) is None
