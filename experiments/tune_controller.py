@@ -11,7 +11,6 @@ success rate, times, final errors, wall time) and prints a table as it goes.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import os
 import sys
