@@ -38,9 +38,9 @@ def parse(raw: dict) -> dict:
     if ckpt is not None and not (Path(ckpt).expanduser() / "config.json").exists():
         raise ConfigError(f"checkpoint={ckpt!r}: no model checkpoint there (no config.json)")
     if stage in ("train", "control") and train.init_from is not None:
-        from dlo_jax.model.train import load_init
+        from dlo_jax.model.train import init_meta
 
-        load_init(train, model, ds.representation.n_nodes, sample_dt)  # raises naming the key
+        init_meta(train, model, ds.representation.n_nodes, sample_dt)  # raises naming the key
     return {"stage": stage, "sim": sim, "dataset": ds, "model": model, "train": train,
             "checkpoint": ckpt, "controller": controller, "eval": ev}
 
@@ -53,9 +53,9 @@ def model_meta(cfg: dict, dataset_hash: str, n_nodes: int, dt: float) -> dict:
     if train["init_from"] is None:  # fresh init: the hashes of earlier checkpoints stay valid
         train.pop("init_from")
     else:  # the starting weights by content, not by path
-        from dlo_jax.model.train import load_init
+        from dlo_jax.model.train import init_meta
 
-        train["init_from"] = load_init(cfg["train"], cfg["model"], n_nodes, dt).meta["hash"]
+        train["init_from"] = init_meta(cfg["train"], cfg["model"], n_nodes, dt)["hash"]
     key = {"model": to_dict(cfg["model"]), "train": train, "dataset_hash": dataset_hash,
            "n_nodes": n_nodes, "dt": dt}
     return {**key, "hash": config_hash(key)}

@@ -31,10 +31,16 @@ from dlo_jax.control.plant import JaxPlant  # noqa: E402
 
 
 def load_preset(name: str) -> dict:
+    """``conf/controller/NAME.yaml`` as Hydra composes it: its ``defaults`` presets first,
+    then its own keys."""
     import yaml  # hydra-core depends on PyYAML
 
     p = Path(__file__).resolve().parents[1] / "conf" / "controller" / f"{name}.yaml"
-    return yaml.safe_load(p.read_text())
+    own = yaml.safe_load(p.read_text())
+    out = {}
+    for base in own.pop("defaults", []):
+        out.update(load_preset(base))
+    return {**out, **own}
 
 
 def main():

@@ -36,11 +36,11 @@ def load_control_model(cfg: dict, run_dir: Path):
     if cfg["checkpoint"] is not None:
         return load_model(cfg["checkpoint"]), f"checkpoint {cfg['checkpoint']}"
     src = cfg["eval"].model
-    # the shipped model of this dataset and architecture, else the paper's
-    name = shipped_for(content_configs(cfg["sim"], cfg["dataset"])["dataset"], cfg["model"])
     if src == "auto":
         src = "train" if _on_gpu() else "pretrained"
     if src == "pretrained":
+        # the shipped model of this dataset and architecture, else the paper's
+        name = shipped_for(content_configs(cfg["sim"], cfg["dataset"])["dataset"], cfg["model"])
         m = load_pretrained(name or DEFAULT_NAME)
         why = "" if name else f" (none ships for dataset={cfg['dataset'].name} and this model)"
         return m, (f"the shipped pretrained model {m.meta['source']}{why} "

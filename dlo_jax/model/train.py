@@ -82,20 +82,41 @@ def make_loss(velocity, k: int, dt: float):
     return loss
 
 
-def load_init(train_cfg: TrainConfig, model_cfg: ModelConfig, n_nodes: int, dt: float):
-    """``train.init_from`` -> the LoadedModel to start from; a clear error if it cannot be
-    (missing, or another architecture, node count or sample interval)."""
-    from dlo_jax.model.pretrained import DEFAULT_NAME, load_pretrained
+def init_meta(train_cfg: TrainConfig, model_cfg: ModelConfig, n_nodes: int, dt: float) -> dict:
+    """``train.init_from`` -> the starting model's meta (its config.json, or the shipped
+    card's ``model_meta``), read without its weights and checked against this run: a
+    clear error if it is missing or another architecture, node count or sample interval."""
+    from dlo_jax.data.store import read_json
+    from dlo_jax.model.pretrained import DEFAULT_NAME, PRETRAINED_DIR
 
     src = train_cfg.init_from
+    shipped = src == "pretrained"
+    path = (PRETRAINED_DIR / f"{DEFAULT_NAME}.card.json" if shipped
+            else Path(src).expanduser() / "config.json")
     try:
-        m = load_pretrained(DEFAULT_NAME) if src == "pretrained" else load_model(src)
+        meta = read_json(path, CheckpointError, "missing; is it a model checkpoint?")
+        meta = meta["model_meta"] if shipped else meta
+        m_cfg, m_nodes, m_dt = ModelConfig(**meta["model"]), meta["n_nodes"], meta["dt"]
     except CheckpointError as e:
         raise ConfigError(f"train.init_from={src!r}: {e}") from None
-    if m.cfg != model_cfg or m.n_nodes != n_nodes or abs(m.dt - dt) > 1e-9:
-        raise ConfigError(f"train.init_from={src!r}: a {m.cfg} model of {m.n_nodes} nodes at "
-                          f"{m.dt:g} s; this run trains {model_cfg} on {n_nodes} nodes at {dt:g} s")
-    return m
+    except (KeyError, TypeError) as e:
+        raise ConfigError(f"train.init_from={src!r}: {path} lacks {e}") from None
+    if m_cfg != model_cfg or m_nodes != n_nodes or abs(m_dt - dt) > 1e-9:
+        raise ConfigError(f"train.init_from={src!r}: a {m_cfg} model of {m_nodes} nodes at "
+                          f"{m_dt:g} s; this run trains {model_cfg} on {n_nodes} nodes at {dt:g} s")
+    return meta
+
+
+def load_init(train_cfg: TrainConfig, model_cfg: ModelConfig, n_nodes: int, dt: float):
+    """``train.init_from`` -> the LoadedModel to start from (checked by ``init_meta``)."""
+    from dlo_jax.model.pretrained import DEFAULT_NAME, load_pretrained
+
+    init_meta(train_cfg, model_cfg, n_nodes, dt)
+    src = train_cfg.init_from
+    try:
+        return load_pretrained(DEFAULT_NAME) if src == "pretrained" else load_model(src)
+    except CheckpointError as e:
+        raise ConfigError(f"train.init_from={src!r}: {e}") from None
 
 
 class Trainer:
