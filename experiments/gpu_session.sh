@@ -3,7 +3,8 @@
 #   diag   MJX vs C at full size (float32 vs float64) + the model benchmark (all kinds)
 #   tracking  fine-tune the shipped paper biLSTM on the tracking dataset ($2 s of training), then
 #          closed-loop U-shape / random goals side by side with the shipped paper-data model
-#   speed  model and MPPI benchmarks with default XLA flags and with CUDA-graph command
+#   speed  (written, not run yet as a whole) model and MPPI benchmarks with default XLA
+#          flags and with CUDA-graph command
 #          buffers for while loops (latency-bound recurrences); flax's biLSTM once
 #   main   model benchmark (biLSTM) -> epochs that fit; full paper dataset; paper-config
 #          training (rollout_steps=$2); export of the shipped model; u_shape and
