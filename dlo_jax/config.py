@@ -396,6 +396,7 @@ class TrainConfig:
 
 WARM_STARTS = ("zero", "hold")
 TEMPERATURES = ("fixed", "adaptive")
+MODEL_DTYPES = ("float32", "bfloat16")
 
 
 @dataclass(frozen=True)
@@ -430,6 +431,9 @@ class ControllerConfig:
     time_constant: float = 0.1  # [s]
     max_speed: float = 0.4  # [m/s] linear, about the data's fastest minimum-jerk move
     max_angular_speed: float = 1.5  # [rad/s]
+    # arithmetic of the K x H model rollouts (weights stay float32): bfloat16 halves
+    # their memory traffic on a GPU; on a CPU it is emulated and slower
+    model_dtype: str = "float32"
     seed: int = 0
 
     def validate(self, p: str = "controller") -> None:
@@ -444,6 +448,8 @@ class ControllerConfig:
                   f"allowed: {', '.join(TEMPERATURES)}")
         if self.warm_start not in WARM_STARTS:
             _fail(f"{p}.warm_start", self.warm_start, f"allowed: {', '.join(WARM_STARTS)}")
+        if self.model_dtype not in MODEL_DTYPES:
+            _fail(f"{p}.model_dtype", self.model_dtype, f"allowed: {', '.join(MODEL_DTYPES)}")
         if len(self.noise_std) != 4 or not all(_is_num(s) and math.isfinite(s) and s >= 0
                                                for s in self.noise_std):
             _fail(f"{p}.noise_std", list(self.noise_std),

@@ -27,6 +27,7 @@ import jax.numpy as jnp  # noqa: E402
 
 from dlo_jax.config import ModelConfig, TrainConfig  # noqa: E402
 from dlo_jax.model.dynamics import ModelState, make_dynamics  # noqa: E402
+from dlo_jax.model.networks import BiLSTM  # noqa: E402
 from dlo_jax.model.train import Trainer  # noqa: E402
 
 
@@ -51,14 +52,23 @@ class FlaxBiLSTM(nn.Module):
         return nn.Dense(2)(x)
 
 
-def use_network(kind):
-    """``bilstm_flax`` swaps in the reference network; other kinds are the package's."""
+VARIANTS = {  # label -> network built instead of the package's for that kind
+    "bilstm_flax": lambda cfg, n, dtype="float32": FlaxBiLSTM(cfg.hidden, cfg.layers),
+    # autodiff through the node loop instead of the hand-written backward pass
+    "bilstm_autodiff": lambda cfg, n, dtype="float32": BiLSTM(cfg.hidden, cfg.layers, dtype,
+                                                              manual_vjp=False),
+    # bfloat16 arithmetic in training too (float32 weights and optimizer)
+    "bilstm_bf16": lambda cfg, n, dtype="float32": BiLSTM(cfg.hidden, cfg.layers, "bfloat16"),
+}
+
+
+def use_network(label):
+    """Swaps in the network of a ``VARIANTS`` label; other labels are the package's kinds."""
     import dlo_jax.model.dynamics as dyn
     from dlo_jax.model.networks import make_network
 
-    dyn.make_network = ((lambda cfg, n: FlaxBiLSTM(cfg.hidden, cfg.layers))
-                        if kind == "bilstm_flax" else make_network)
-    return "bilstm" if kind == "bilstm_flax" else kind
+    dyn.make_network = VARIANTS.get(label, make_network)
+    return "bilstm" if label in VARIANTS else label
 
 
 def median_time(f, reps):
@@ -75,7 +85,10 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", default=os.environ.get("OUT", "bench_out"))
     ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--kinds", default="bilstm,bilstm_flax,mlp")
+    ap.add_argument("--kinds", default="bilstm,bilstm_autodiff,bilstm_flax,mlp",
+                    help=f"package kinds (bilstm, mlp) or variants: {', '.join(VARIANTS)}")
+    ap.add_argument("--latency", default="all",
+                    help="labels whose step / rollout latency is timed too (all | none | a,b)")
     args = ap.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -116,6 +129,8 @@ def main():
                              "paper_50_epochs_min": 50 * paper_epoch / rate / 60})
         save()
         print(json.dumps(res["train"][-1]), flush=True)
+        if args.latency != "all" and label not in args.latency.split(","):
+            continue
         velocity, step, rollout = make_dynamics(cfg, 10, 0.02)
         params = {"net": carry[0], "norm": tr.norm}
         jstep = jax.jit(step)

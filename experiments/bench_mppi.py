@@ -9,6 +9,7 @@ and dt = 0.2 s (paper_sim: ten).
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import sys
@@ -35,6 +36,7 @@ def main():
     ap.add_argument("--H", default="5,8")
     ap.add_argument("--dt", default="0.02,0.2")
     ap.add_argument("--kinds", default="bilstm")
+    ap.add_argument("--dtypes", default="float32", help="controller.model_dtype values")
     ap.add_argument("--reps", type=int, default=20)
     args = ap.parse_args()
     out = Path(args.out)
@@ -49,35 +51,35 @@ def main():
     for kind in args.kinds.split(","):
         mcfg = ModelConfig(kind=kind) if kind == "bilstm" else ModelConfig(kind="mlp", hidden=512)
         params = init_params(mcfg, n, norm, jax.random.PRNGKey(0))
-        _, step, _ = make_dynamics(mcfg, n, 0.02)
         obs = ModelState(jnp.zeros((n, 2)) + jnp.arange(n)[:, None] * 0.05, jnp.zeros((n, 2)),
                          jnp.zeros((8,)).at[2].set(0.15))
         target = obs.pos + 0.05
-        for dt in (float(v) for v in args.dt.split(",")):
-            for H in (int(v) for v in args.H.split(",")):
-                for K in (int(v) for v in args.K.split(",")):
-                    c = ControllerConfig(n_samples=K, horizon=H, dt=dt)
-                    mp = make_mppi(c, step, params, n, 0.02, 0.15)
-                    cmd = jax.jit(mp.command)
-                    st = mp.init(jax.random.PRNGKey(1))
-                    t0 = time.perf_counter()
-                    u, st, _ = cmd(st, obs, target, params)
-                    jax.block_until_ready(u)
-                    compile_s = time.perf_counter() - t0
-                    ts = []
-                    for _ in range(args.reps):
-                        t0 = time.perf_counter()
-                        u, st, _ = cmd(st, obs, target, params)
-                        jax.block_until_ready(u)
-                        ts.append(time.perf_counter() - t0)
-                    row = {"kind": kind, "K": K, "H": H, "dt": dt,
-                           "model_steps_per_call": H * round(dt / 0.02),
-                           "step_ms_median": 1e3 * float(np.median(ts)),
-                           "step_ms_p90": 1e3 * float(np.percentile(ts, 90)),
-                           "compile_s": compile_s}
-                    res["rows"].append(row)
-                    (out / "bench_mppi.json").write_text(json.dumps(res, indent=1))
-                    print(json.dumps(row), flush=True)
+        for dtype, dt, H, K in itertools.product(
+                args.dtypes.split(","), (float(v) for v in args.dt.split(",")),
+                (int(v) for v in args.H.split(",")), (int(v) for v in args.K.split(","))):
+            _, step, _ = make_dynamics(mcfg, n, 0.02, dtype)
+            c = ControllerConfig(n_samples=K, horizon=H, dt=dt, model_dtype=dtype)
+            mp = make_mppi(c, step, params, n, 0.02, 0.15)
+            cmd = jax.jit(mp.command)
+            st = mp.init(jax.random.PRNGKey(1))
+            t0 = time.perf_counter()
+            u, st, _ = cmd(st, obs, target, params)
+            jax.block_until_ready(u)
+            compile_s = time.perf_counter() - t0
+            ts = []
+            for _ in range(args.reps):
+                t0 = time.perf_counter()
+                u, st, _ = cmd(st, obs, target, params)
+                jax.block_until_ready(u)
+                ts.append(time.perf_counter() - t0)
+            row = {"kind": kind, "model_dtype": dtype, "K": K, "H": H, "dt": dt,
+                   "model_steps_per_call": H * round(dt / 0.02),
+                   "step_ms_median": 1e3 * float(np.median(ts)),
+                   "step_ms_p90": 1e3 * float(np.percentile(ts, 90)),
+                   "compile_s": compile_s}
+            res["rows"].append(row)
+            (out / "bench_mppi.json").write_text(json.dumps(res, indent=1))
+            print(json.dumps(row), flush=True)
 
 
 if __name__ == "__main__":

@@ -3,9 +3,10 @@
 #   diag   MJX vs C at full size (float32 vs float64) + the model benchmark (all kinds)
 #   tracking  fine-tune the shipped paper biLSTM on the tracking dataset ($2 s of training), then
 #          closed-loop U-shape / random goals side by side with the shipped paper-data model
-#   speed  (written, not run yet as a whole) model and MPPI benchmarks with default XLA
-#          flags and with CUDA-graph command
-#          buffers for while loops (latency-bound recurrences); flax's biLSTM once
+#   speed  training throughput of the biLSTM variants (and with CUDA-graph command
+#          buffers), MPPI latency in bf16 and float32, bf16's effect on U-shape success
+#   closed_loop [dtype_exp] [dtype_goals]  paper_exp on 100 U-shapes; controller=tuned
+#          on 1000 random goals (shipped tracking model)
 #   main   model benchmark (biLSTM) -> epochs that fit; full paper dataset; paper-config
 #          training (rollout_steps=$2); export of the shipped model; u_shape and
 #          random_goals with the trained model; MPPI latency
@@ -21,17 +22,32 @@ if [ "$part" = diag ]; then
   exit
 fi
 if [ "$part" = speed ]; then
+  # training throughput: hand-written backward (default) vs autodiff vs bf16 vs flax's
+  # cells; then the default once more with CUDA-graph command buffers for while loops
+  timeout 240 python3 experiments/bench_model.py --out "$OUT" --latency bilstm \
+      --kinds bilstm,bilstm_autodiff,bilstm_bf16,bilstm_flax 2>&1 | grep '^{' | tee -a $log
   cb="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,WHILE,CONDITIONAL"
-  for v in default cmdbuf; do
-    f=""; [ $v = cmdbuf ] && f="$cb"
-    echo "== XLA_FLAGS=$f" | tee -a $log
-    XLA_FLAGS="$f" timeout 150 python3 experiments/bench_mppi.py --out "$OUT/$v" --reps 10 \
-        --dt 0.02 2>&1 | grep '^{' | tee -a $log
-    XLA_FLAGS="$f" timeout 120 python3 experiments/bench_model.py --out "$OUT/$v" \
-        --kinds bilstm 2>&1 | grep '^{' | tee -a $log
-  done
-  timeout 120 python3 experiments/bench_model.py --out "$OUT/flax" --kinds bilstm_flax 2>&1 \
-      | grep '^{' | tee -a $log
+  XLA_FLAGS="$cb" timeout 90 python3 experiments/bench_model.py --out "$OUT/cmdbuf" \
+      --kinds bilstm --latency none 2>&1 | grep '^{' | tee -a $log
+  # MPPI latency: the bf16 grid, float32 beside it where it matters
+  timeout 200 python3 experiments/bench_mppi.py --out "$OUT" --reps 10 --dt 0.02 \
+      --dtypes bfloat16,float32 2>&1 | grep '^{' | tee -a $log
+  # closed loop: does bf16 change success? (shipped tracking model, 100 U-shape trials)
+  timeout 200 python3 experiments/tune_controller.py --model pretrained:bilstm_tracking \
+      --trials 100 --out "$OUT" --variants '[{"name": "paper_sim"},
+      {"name": "tuned", "temperature_mode": "adaptive"},
+      {"name": "tuned bf16", "temperature_mode": "adaptive", "model_dtype": "bfloat16"}]' \
+      2>&1 | grep -v -i warp | tail -4 | tee -a $log
+  exit
+fi
+if [ "$part" = closed_loop ]; then
+  # the paper's experiment preset on the U-shape; the best settings on 1000 random goals
+  timeout 300 python3 experiments/tune_controller.py --model pretrained:bilstm_tracking \
+      --trials 100 --preset paper_exp --out "$OUT" --variants "[{\"name\": \"paper_exp ${2:-float32}\", \"model_dtype\": \"${2:-float32}\"}]" \
+      2>&1 | grep -v -i warp | tail -2 | tee -a $log
+  timeout 280 python3 experiments/tune_controller.py --model pretrained:bilstm_tracking \
+      --trials 1000 --task random_goals --preset tuned --out "$OUT" --variants \
+      "[{\"name\": \"tuned ${3:-float32}\", \"model_dtype\": \"${3:-float32}\"}]" 2>&1 | grep -v -i warp | tail -2 | tee -a $log
   exit
 fi
 if [ "$part" = tracking ]; then

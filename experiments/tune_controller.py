@@ -27,6 +27,7 @@ import jax.numpy as jnp  # noqa: E402
 from dlo_jax.config import ControllerConfig, DatasetConfig, EvalConfig, SimConfig, to_dict  # noqa: E402
 from dlo_jax.control import closed_loop, targets  # noqa: E402
 from dlo_jax.control.mppi import make_mppi  # noqa: E402
+from dlo_jax.control.stage import controller_step  # noqa: E402
 from dlo_jax.control.plant import JaxPlant  # noqa: E402
 
 
@@ -46,7 +47,8 @@ def load_preset(name: str) -> dict:
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", default=os.environ.get("OUT", "tune_out"))
-    ap.add_argument("--model", default="pretrained", help="oracle | pretrained | checkpoint dir")
+    ap.add_argument("--model", default="pretrained", help="oracle | pretrained (the paper-data model) | "
+                    "pretrained:NAME (a shipped model, e.g. bilstm_tracking) | checkpoint dir")
     ap.add_argument("--task", default="u_shape", choices=("u_shape", "random_goals"))
     ap.add_argument("--trials", type=int, default=8)
     ap.add_argument("--max-time", type=float, default=30.0)
@@ -69,17 +71,17 @@ def main():
         tgt = np.repeat(tgt, args.trials, 0)
     else:
         tgt, _ = targets.random_goals(sim, ds, ev, args.trials)
-    observe = None
+    observe, m = None, None
     if args.model == "oracle":
         from dlo_jax.control.oracle import make_oracle
 
         step, observe = make_oracle(plant)
         params = jnp.zeros(())
     else:
-        if args.model == "pretrained":
-            from dlo_jax.model.pretrained import load_pretrained
+        if args.model.split(":")[0] == "pretrained":
+            from dlo_jax.model.pretrained import DEFAULT_NAME, load_pretrained
 
-            m = load_pretrained()
+            m = load_pretrained(args.model.partition(":")[2] or DEFAULT_NAME)
         else:
             from dlo_jax.model.train import load_model
 
@@ -96,7 +98,8 @@ def main():
         v = dict(v)
         name = v.pop("name", json.dumps(v))
         cfg = ControllerConfig.from_dict({**base, **v})
-        mppi = make_mppi(cfg, step, params, n, sample_dt, sim.tcp_height,
+        vstep = step if m is None else controller_step(m, cfg)  # in controller.model_dtype
+        mppi = make_mppi(cfg, vstep, params, n, sample_dt, sim.tcp_height,
                          (sim.clamp_vertex_x, 0.0), ds.reach_margin * sim.reach)
         n_steps = int(round(args.max_time / cfg.dt))
         run = closed_loop.make_jax_batch(plant, mppi, cfg, sample_dt, n_steps, observe)
@@ -111,7 +114,7 @@ def main():
         mt = f"{s['mean_time_s']:.2f}" if s["mean_time_s"] is not None else "-"
         print(f"{name:28s} {100 * s['success_rate']:7.1f}% {mt:>7s} "
               f"{s['final_max_err_cm_mean']:10.1f} cm {wall:6.1f}s", flush=True)
-        (out / f"tune_{args.task}_{Path(args.model).name}.json").write_text(json.dumps(res, indent=1))
+        (out / f"tune_{args.task}_{Path(args.model).name.replace(':', '_')}.json").write_text(json.dumps(res, indent=1))
 
 
 if __name__ == "__main__":

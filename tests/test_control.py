@@ -161,6 +161,7 @@ def test_summary_counts_success_time_and_failure_reasons():
     ({"temperature_mode": "hot"}, "controller.temperature_mode"),
     ({"r": (1.0, 2.0)}, "controller.r"), ({"noise_window": 2}, "controller.noise_window"),
     ({"psi_bounds": (-4.0, 1.0)}, "controller.psi_bounds"),
+    ({"model_dtype": "float16"}, "controller.model_dtype"),
 ])
 def test_bad_controller_values_name_the_key(kw, key):
     with pytest.raises(ConfigError, match=key.replace(".", r"\.")):

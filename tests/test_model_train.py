@@ -189,6 +189,42 @@ def test_fused_bilstm_layer_equals_flax_bidirectional_lstm():
                                atol=1e-5)
 
 
+def test_hand_written_backward_equals_autodiff():
+    """The biLSTM's custom VJP gives autodiff's gradients (weights and inputs)."""
+    from dlo_jax.model.networks import BiLSTM
+
+    x = jax.random.normal(jax.random.PRNGKey(0), (3, 5, 12))
+    manual, auto = BiLSTM(6, 2), BiLSTM(6, 2, manual_vjp=False)
+    p = manual.init(jax.random.PRNGKey(1), x)
+
+    def grads(m):  # a loss that weighs every output differently
+        w = jnp.linspace(-1.0, 2.0, 3 * 5 * 2).reshape(3, 5, 2)
+        return jax.grad(lambda p, x: jnp.sum(w * jnp.sin(m.apply(p, x))), (0, 1))(p, x)
+
+    g_manual, g_auto = grads(manual), grads(auto)
+    assert jax.tree.structure(g_manual) == jax.tree.structure(g_auto)
+    for a, b in zip(jax.tree.leaves(g_manual), jax.tree.leaves(g_auto)):
+        assert float(jnp.max(jnp.abs(b))) > 0  # the comparison is not of zeros
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6)
+
+
+@pytest.mark.parametrize("kind", ["bilstm", "mlp"])
+def test_bfloat16_compute_is_close_to_float32_and_returns_float32(kind):
+    st = synthetic_state()
+    norm = fit_normalizer(st["pos"], st["vel"], st["tcp"])
+    cfg = ModelConfig(kind=kind, hidden=16, layers=2)
+    params = init_params(cfg, 3, norm, jax.random.PRNGKey(0))
+    pos, vel, tcp = (jnp.asarray(st[k][:8, 5]) for k in ("pos", "vel", "tcp"))
+    v32 = make_dynamics(cfg, 3, DT)[0](params, pos, vel, tcp)
+    v16 = make_dynamics(cfg, 3, DT, "bfloat16")[0](params, pos, vel, tcp)
+    assert v16.dtype == jnp.float32
+    # bf16 keeps 8 bits of mantissa: a few parts in a thousand of the output's scale
+    scale = float(jnp.max(jnp.abs(v32)))
+    assert 0 < float(jnp.max(jnp.abs(v16 - v32))) < 2e-2 * scale
+    with pytest.raises(ValueError, match="float16"):
+        make_dynamics(cfg, 3, DT, "float16")
+
+
 def test_pretrained_export_round_trip_and_corrupt_file(tmp_path):
     from dlo_jax.model.pretrained import export, load_pretrained, round_weights
     from dlo_jax.model.train import LoadedModel

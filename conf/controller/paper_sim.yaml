@@ -19,4 +19,5 @@ psi_bounds: [-1.0, 1.0]
 time_constant: 0.1     # [s] TCP tracking law
 max_speed: 0.4         # [m/s]
 max_angular_speed: 1.5 # [rad/s]
+model_dtype: float32   # rollouts' arithmetic: float32 | bfloat16 (GPU)
 seed: 0

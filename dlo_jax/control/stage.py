@@ -50,6 +50,15 @@ def load_control_model(cfg: dict, run_dir: Path):
     return load_model(figures["checkpoint_dir"]), f"trained here: {figures['checkpoint_dir']}"
 
 
+def controller_step(model, ctrl):
+    """The model step MPPI rolls out: ``model.step`` in ``controller.model_dtype``."""
+    if ctrl.model_dtype == "float32":
+        return model.step
+    from dlo_jax.model.dynamics import make_dynamics
+
+    return make_dynamics(model.cfg, model.n_nodes, model.dt, ctrl.model_dtype)[1]
+
+
 def control_stage(cfg: dict, run_dir: Path) -> dict:
     from tqdm.auto import tqdm
 
@@ -79,7 +88,7 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
     targets.check_target(tgt, n_nodes, sim)
     t_targets = time.perf_counter() - t0
 
-    mppi = make_mppi(ctrl, model.step, model.params, n_nodes, model.dt, sim.tcp_height,
+    mppi = make_mppi(ctrl, controller_step(model, ctrl), model.params, n_nodes, model.dt, sim.tcp_height,
                      (sim.clamp_vertex_x, 0.0), ds.reach_margin * sim.reach)
     n_steps = int(round(ev.max_time / ctrl.dt))
     keys = jax.random.split(jax.random.PRNGKey(ev.seed), n_trials)

@@ -25,9 +25,13 @@ class ModelState:
     tcp: jnp.ndarray  # [..., 8]
 
 
-def make_dynamics(cfg: ModelConfig, n_nodes: int, dt: float):
-    """Returns (velocity, step, rollout), pure functions of (params, ...)."""
-    net = make_network(cfg, n_nodes)
+def make_dynamics(cfg: ModelConfig, n_nodes: int, dt: float, compute_dtype: str = "float32"):
+    """Returns (velocity, step, rollout), pure functions of (params, ...).
+
+    ``compute_dtype`` (float32 | bfloat16) is the network's arithmetic; the weights and
+    the state stay float32, so any checkpoint runs in either (the controller's
+    ``controller.model_dtype``)."""
+    net = make_network(cfg, n_nodes, compute_dtype)
 
     def velocity(params, pos, vel, tcp_next):
         """Predicted node velocities at t+1, [..., n, 2]."""

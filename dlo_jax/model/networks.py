@@ -49,42 +49,112 @@ class Normalizer:
 
 
 
+def _cell_gates(g):
+    """Pre-activations [..., 4H] (any dtype) -> activated gates i, f, g, o in float32."""
+    i, f, gg, o = jnp.split(g.astype(jnp.float32), 4, axis=-1)
+    return nn.sigmoid(i), nn.sigmoid(f), jnp.tanh(gg), nn.sigmoid(o)
+
+
+def _recurrence_fwd(gx, wh):
+    """The node loop of a fused biLSTM layer, saving what the hand-written backward needs.
+
+    gx [n, 2, B, 4H]: input projections (direction 1 already reversed), wh [2, H, 4H].
+    -> hs [n, 2, B, H] in gx's dtype; residuals: h_prev, c_prev, c [n, 2, B, H], gates
+    (i, f, g, o) [n, 2, B, H] each. The cell state stays float32 whatever the dtype.
+    """
+    _, D, B, G = gx.shape
+    dt = gx.dtype
+
+    def cell(carry, g_in):  # g_in [2, B, 4H]
+        h, c = carry
+        i, f, gg, o = _cell_gates(g_in + jnp.einsum("dbh,dhg->dbg", h, wh))
+        c_new = f * c + i * gg
+        h_new = (o * jnp.tanh(c_new)).astype(dt)
+        return (h_new, c_new), (h_new, (h, c, c_new, i, f, gg, o))
+
+    zeros = jnp.zeros((D, B, G // 4), jnp.float32)
+    _, (hs, res) = jax.lax.scan(cell, (zeros.astype(dt), zeros), gx, unroll=True)
+    return hs, res
+
+
+@jax.custom_vjp
+def fused_recurrence(gx, wh):
+    """hs [n, 2, B, H] = the LSTM recurrence over nodes for both directions at once.
+
+    Same maths as autodiff through the loop, but the backward pass keeps only the
+    inherently sequential part (one ``[2, B, 4H] x [2, 4H, H]`` matmul and one
+    elementwise kernel per node) inside the loop; the weight gradient is a single matmul
+    over all nodes afterwards instead of one accumulation per node. At the paper's batch
+    of 128 the layer is bound by kernel count, so this is what makes training faster.
+    """
+    return _recurrence_fwd(gx, wh)[0]
+
+
+def _fused_fwd(gx, wh):
+    hs, res = _recurrence_fwd(gx, wh)
+    return hs, (res, wh)
+
+
+def _fused_bwd(saved, dhs):
+    (h_prev, c_prev, c, i, f, gg, o), wh = saved
+    whT = jnp.swapaxes(wh, 1, 2)  # [2, 4H, H]
+
+    def back(carry, xs):
+        dh_next, dc_next = carry  # from node t+1 (in walking order)
+        dh_out, c_p, c_t, i_t, f_t, g_t, o_t = xs
+        dh = dh_out.astype(jnp.float32) + dh_next
+        tc = jnp.tanh(c_t)
+        dc = dc_next + dh * o_t * (1 - tc * tc)
+        dg = jnp.concatenate([dc * g_t * i_t * (1 - i_t), dc * c_p * f_t * (1 - f_t),
+                              dc * i_t * (1 - g_t * g_t), dh * tc * o_t * (1 - o_t)], -1)
+        dh_prev = jnp.einsum("dbg,dgh->dbh", dg.astype(whT.dtype), whT,
+                             preferred_element_type=jnp.float32)
+        return (dh_prev, dc * f_t), dg
+
+    zeros = jnp.zeros(c.shape[1:], jnp.float32)
+    _, dg = jax.lax.scan(back, (zeros, zeros), (dhs, c_prev, c, i, f, gg, o),
+                         reverse=True, unroll=True)
+    # one matmul over every node for the recurrent weights: sum_t h_{t-1}^T dg_t
+    dwh = jnp.einsum("ndbh,ndbg->dhg", h_prev.astype(jnp.float32), dg).astype(wh.dtype)
+    return dg.astype(h_prev.dtype), dwh
+
+
+fused_recurrence.defvjp(_fused_fwd, _fused_bwd)
+
+
 class FusedBiLSTMLayer(nn.Module):
     """One bidirectional LSTM layer, both directions in a single recurrence.
 
     The same maths as ``nn.Bidirectional(nn.RNN(LSTMCell), nn.RNN(LSTMCell))`` (gates
     i, f, g, o; c' = f c + i g; h' = o tanh c'), arranged for a GPU: the input projection
     of every node is one matmul outside the loop, the two directions share each step's
-    batched matmul ``[2, B, H] x [2, H, 4H]``, and the 10-node loop is unrolled. With the
-    batch of 128 the layer is latency bound, so fewer, larger kernels are what makes it fast.
-    Parameters: ``wx [2, F, 4H]``, ``wh [2, H, 4H]``, ``b [2, 4H]`` (direction 0 runs from
-    node 1 to n, direction 1 back).
+    batched matmul ``[2, B, H] x [2, H, 4H]``, the 10-node loop is unrolled, and the
+    backward pass is written by hand (``fused_recurrence``; ``manual_vjp=False`` lets
+    autodiff differentiate the loop instead, for comparison).
+    Parameters (float32): ``wx [2, F, 4H]``, ``wh [2, H, 4H]``, ``b [2, 4H]`` (direction 0
+    runs from node 1 to n, direction 1 back). ``dtype`` is the compute dtype of matmuls
+    and activations (bfloat16 halves the memory traffic of big controller batches); the
+    cell state and the gate nonlinearities stay float32.
     """
     hidden: int
+    dtype: str = "float32"
+    manual_vjp: bool = True
 
     @nn.compact
     def __call__(self, x):  # [B, n, F] -> [B, n, 2H]
-        H, F = self.hidden, x.shape[-1]
+        H, F, dt = self.hidden, x.shape[-1], jnp.dtype(self.dtype)
         init_x = nn.initializers.lecun_normal(in_axis=-2, out_axis=-1, batch_axis=(0,))
         init_h = nn.initializers.orthogonal(column_axis=-1)
         wx = self.param("wx", init_x, (2, F, 4 * H))
         wh = self.param("wh", lambda k, s: jnp.stack([init_h(k1, s[1:]) for k1 in
                                                       jax.random.split(k, 2)]), (2, H, 4 * H))
         b = self.param("b", nn.initializers.zeros_init(), (2, 4 * H))
-        gx = jnp.einsum("bnf,dfg->dnbg", x, wx) + b[:, None, None, :]  # [2, n, B, 4H]
-        gx = jnp.stack([gx[0], gx[1, ::-1]])  # direction 1 walks the nodes backwards
-
-        def cell(carry, g_in):  # g_in [2, B, 4H]
-            h, c = carry
-            g = g_in + jnp.einsum("dbh,dhg->dbg", h, wh)
-            i, f, gg, o = jnp.split(g, 4, axis=-1)
-            c = nn.sigmoid(f) * c + nn.sigmoid(i) * jnp.tanh(gg)
-            h = nn.sigmoid(o) * jnp.tanh(c)
-            return (h, c), h
-
-        zeros = jnp.zeros((2, x.shape[0], H), x.dtype)
-        _, hs = jax.lax.scan(cell, (zeros, zeros), jnp.swapaxes(gx, 0, 1), unroll=True)
-        # hs [n, 2, B, H]: put direction 1 back in node order, concatenate the directions
+        gx = (jnp.einsum("bnf,dfg->ndbg", x.astype(dt), wx.astype(dt))
+              + b[None, :, None, :].astype(dt))  # [n, 2, B, 4H]
+        gx = jnp.stack([gx[:, 0], gx[::-1, 1]], 1)  # direction 1 walks the nodes backwards
+        rec = fused_recurrence if self.manual_vjp else (lambda g, w: _recurrence_fwd(g, w)[0])
+        hs = rec(gx, wh.astype(dt))  # [n, 2, B, H]
+        # put direction 1 back in node order, concatenate the directions
         out = jnp.concatenate([hs[:, 0], hs[::-1, 1]], axis=-1)  # [n, B, 2H]
         return jnp.swapaxes(out, 0, 1)
 
@@ -92,31 +162,41 @@ class FusedBiLSTMLayer(nn.Module):
 class BiLSTM(nn.Module):
     hidden: int
     layers: int
+    dtype: str = "float32"
+    manual_vjp: bool = True
 
     @nn.compact
-    def __call__(self, x):  # [B, n, F] -> [B, n, 2]
+    def __call__(self, x):  # [B, n, F] -> [B, n, 2] (float32)
         for i in range(self.layers):
-            x = FusedBiLSTMLayer(self.hidden, name=f"bilstm{i}")(x)
-        return nn.Dense(2, name="head")(x)
+            x = FusedBiLSTMLayer(self.hidden, self.dtype, self.manual_vjp, name=f"bilstm{i}")(x)
+        return nn.Dense(2, dtype=self.dtype, name="head")(x).astype(jnp.float32)
 
 
 class MLP(nn.Module):
     hidden: int
     layers: int
     n_nodes: int
+    dtype: str = "float32"
 
     @nn.compact
     def __call__(self, x):  # [B, n, F] -> [B, n, 2]
         shape = x.shape
         h = x.reshape(shape[:-2] + (-1,))
         for i in range(self.layers):
-            h = nn.gelu(nn.Dense(self.hidden, name=f"dense{i}")(h))
-        return nn.Dense(self.n_nodes * 2, name="head")(h).reshape(shape[:-1] + (2,))
+            h = nn.gelu(nn.Dense(self.hidden, dtype=self.dtype, name=f"dense{i}")(h))
+        out = nn.Dense(self.n_nodes * 2, dtype=self.dtype, name="head")(h)
+        return out.astype(jnp.float32).reshape(shape[:-1] + (2,))
 
 
-def make_network(cfg: ModelConfig, n_nodes: int) -> nn.Module:
+COMPUTE_DTYPES = ("float32", "bfloat16")
+
+
+def make_network(cfg: ModelConfig, n_nodes: int, dtype: str = "float32") -> nn.Module:
+    """``dtype``: compute dtype (weights stay float32, so checkpoints are the same)."""
+    if dtype not in COMPUTE_DTYPES:
+        raise ValueError(f"compute dtype {dtype!r}: allowed: {', '.join(COMPUTE_DTYPES)}")
     if cfg.kind == "bilstm":
-        return BiLSTM(cfg.hidden, cfg.layers)
+        return BiLSTM(cfg.hidden, cfg.layers, dtype)
     if cfg.kind == "mlp":
-        return MLP(cfg.hidden, cfg.layers, n_nodes)
+        return MLP(cfg.hidden, cfg.layers, n_nodes, dtype)
     raise ValueError(f"model.kind={cfg.kind!r}: allowed: bilstm, mlp")
