@@ -5,6 +5,8 @@
 #          closed-loop U-shape / random goals side by side with the shipped paper-data model
 #   speed  training throughput of the biLSTM variants (and with CUDA-graph command
 #          buffers), MPPI latency in bf16 and float32, bf16's effect on U-shape success
+#   rollout_steps [epochs] [k]  fine-tune the shipped paper model on the full paper
+#          dataset with rollout_steps=1 and =k side by side
 #   closed_loop [dtype_exp] [dtype_goals]  paper_exp on 100 U-shapes; controller=tuned
 #          on 1000 random goals (shipped tracking model)
 #   main   model benchmark (biLSTM) -> epochs that fit; full paper dataset; paper-config
@@ -29,18 +31,23 @@ if [ "$part" = speed ]; then
   cb="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,WHILE,CONDITIONAL"
   XLA_FLAGS="$cb" timeout 90 python3 experiments/bench_model.py --out "$OUT/cmdbuf" \
       --kinds bilstm --latency none 2>&1 | grep '^{' | tee -a $log
-  # MPPI latency: the bf16 grid, float32 beside it where it matters
-  timeout 200 python3 experiments/bench_mppi.py --out "$OUT" --reps 10 --dt 0.02 \
-      --dtypes bfloat16,float32 2>&1 | grep '^{' | tee -a $log
-  # closed loop: does bf16 change success? (shipped tracking model, 100 U-shape trials)
-  timeout 200 python3 experiments/tune_controller.py --model pretrained:bilstm_tracking \
+  # MPPI latency: the bf16 grid, float32 beside it at the sizes that matter
+  timeout 110 python3 experiments/bench_mppi.py --out "$OUT" --reps 10 --dt 0.02 \
+      --dtypes bfloat16 2>&1 | grep '^{' | tee -a $log
+  timeout 50 python3 experiments/bench_mppi.py --out "$OUT/f32" --reps 10 --dt 0.02 --H 8 \
+      --K 1024,4096 2>&1 | grep '^{' | tee -a $log
+  # the jax backend (articulated-body solves) vs the threaded C rollout, and agreement
+  timeout 110 python3 experiments/bench_sim.py --out "$OUT" --parts jax,c,agree \
+      --agree-backends jax 2>&1 | grep '^{\|^agreement' | cut -c1-400 | tee -a $log
+  exit
+fi
+if [ "$part" = closed_loop ]; then
+  # does bf16 change success? (shipped tracking model, 100 U-shape trials)
+  timeout 150 python3 experiments/tune_controller.py --model pretrained:bilstm_tracking \
       --trials 100 --out "$OUT" --variants '[{"name": "paper_sim"},
       {"name": "tuned", "temperature_mode": "adaptive"},
       {"name": "tuned bf16", "temperature_mode": "adaptive", "model_dtype": "bfloat16"}]' \
       2>&1 | grep -v -i warp | tail -4 | tee -a $log
-  exit
-fi
-if [ "$part" = closed_loop ]; then
   # the paper's experiment preset on the U-shape; the best settings on 1000 random goals
   timeout 300 python3 experiments/tune_controller.py --model pretrained:bilstm_tracking \
       --trials 100 --preset paper_exp --out "$OUT" --variants "[{\"name\": \"paper_exp ${2:-float32}\", \"model_dtype\": \"${2:-float32}\"}]" \
@@ -48,6 +55,20 @@ if [ "$part" = closed_loop ]; then
   timeout 280 python3 experiments/tune_controller.py --model pretrained:bilstm_tracking \
       --trials 1000 --task random_goals --preset tuned --out "$OUT" --variants \
       "[{\"name\": \"tuned ${3:-float32}\", \"model_dtype\": \"${3:-float32}\"}]" 2>&1 | grep -v -i warp | tail -2 | tee -a $log
+  exit
+fi
+if [ "$part" = rollout_steps ]; then
+  # k-step loss on the full paper dataset: the shipped paper model fine-tuned for $2
+  # epochs with rollout_steps=1 and with rollout_steps=$3, same start, same data
+  e=${2:-2}; k=${3:-5}
+  ( time timeout 100 python3 -m dlo_jax.main +experiment=generate sim.backend=jax sim.mjx_batch=10000 \
+      dataset.cache_dir=/tmp/cache hydra.run.dir=/tmp/gen ) 2>&1 | grep -v -i warp | tail -3 | tee -a $log
+  for r in 1 $k; do
+    ( time timeout 400 python3 -m dlo_jax.main +experiment=train train.init_from=pretrained \
+        train.epochs=$e train.rollout_steps=$r dataset.cache_dir=/tmp/cache hydra.run.dir=/tmp/k$r ) \
+        2>&1 | grep -v -i warp | tail -9 | tee -a $log
+    cp /tmp/k$r/train.json "$OUT/train_paper_k$r.json"
+  done
   exit
 fi
 if [ "$part" = tracking ]; then

@@ -6,7 +6,9 @@ the same quantities have closed forms over the whole chain at once (cumulative s
 this module computes exactly what MuJoCo's Euler step computes for ``planar_xml``:
 
 * kinematics: phi = cumsum(theta), capsule centres p and joint anchors v;
-* mass matrix M_ij = sum_{b >= max(i,j)} [m (p_b - v_i).(p_b - v_j) + I_zz] + armature;
+* mass matrix M_ij = sum_{b >= max(i,j)} [m (p_b - v_i).(p_b - v_j) + I_zz] + armature,
+  never formed: every solve with it (and with M + h D) is the articulated-body recursion
+  over the chain (``chain_solve``, O(m)), where a dense batched Cholesky cost O(m^3);
 * bias (RNE at zero acceleration): with Omega = cumsum(omega), the centre accelerations
   a_b = L/2 (2 sum_{a<b} Omega_a^2 u_a + Omega_b^2 u_b) and tau_i = sum_{b>=i} (p_b - v_i) x m a_b;
 * the grip weld's three non-trivial rows (x, y, rotation z), with MuJoCo's soft-constraint
@@ -83,9 +85,6 @@ def make_step(p: PlanarParams):
     import jax.numpy as jnp
 
     m, half = p.m, 0.5 * p.seg
-    idx = np.arange(m)
-    kmax = np.maximum(idx[:, None], idx[None, :])  # max(i, j)
-    count = (m - idx).astype(np.float32)  # bodies at or below joint k
     dmin, dmax, width, mid, power = p.solimp
 
     def suffix(x):
@@ -102,6 +101,13 @@ def make_step(p: PlanarParams):
         imp = jnp.clip(dmin + y * (dmax - dmin), dmin, dmax)
         return jnp.where(x > 1.0, dmax, imp)
 
+    def body_inertia(c):  # capsule centres [m, 2] -> spatial inertias [m, 3, 3]
+        mc = p.mass * c
+        row0 = jnp.stack([p.izz + jnp.sum(mc * c, -1), -mc[:, 1], mc[:, 0]], -1)
+        zero, mass = jnp.zeros_like(c[:, 0]), jnp.full_like(c[:, 0], p.mass)
+        return jnp.stack([row0, jnp.stack([-mc[:, 1], mass, zero], -1),
+                          jnp.stack([mc[:, 0], zero, mass], -1)], -2)
+
     def step(theta, omega, tcp):
         dtype = theta.dtype
         phi = jnp.cumsum(theta)
@@ -109,14 +115,10 @@ def make_step(p: PlanarParams):
         u_all = jnp.concatenate([jnp.asarray([[1.0, 0.0]], dtype), u], 0)
         p_c = jnp.asarray(p.clamp, dtype) - jnp.cumsum(half * (u_all[:-1] + u_all[1:]), 0)
         v = p_c + half * u  # joint anchors (vertex towards the clamp)
-        # mass matrix
-        s1 = suffix(p_c)  # [m, 2]
-        s2 = suffix(jnp.sum(p_c * p_c, -1))  # [m]
-        vv = v @ v.T
-        s1v = s1 @ v.T  # [k, i] = S1_k . v_i
-        k = kmax
-        M = p.mass * (s2[k] - s1v[k, idx[None, :]] - s1v[k, idx[:, None]] + count[k] * vv) \
-            + p.izz * count[k] + p.armature * jnp.eye(m, dtype=dtype)
+        # the chain's planar spatial quantities (omega, v_x, v_y at the origin), for the
+        # O(m) articulated-body solves below instead of the dense mass matrix
+        S = jnp.stack([jnp.ones((m,), dtype), v[:, 1], -v[:, 0]], -1)  # [m, 3] joint axes
+        Ib = body_inertia(p_c)  # [m, 3, 3]
         # bias forces (Coriolis and centrifugal)
         Om = jnp.cumsum(omega)
         c = (Om * Om)[:, None] * u
@@ -134,26 +136,51 @@ def make_step(p: PlanarParams):
         R = jnp.maximum(invw * (1 - imp) / imp, mujoco.mjMINVAL)
         aref = -p.b * (J @ omega) - p.k * imp * pos
         # constrained acceleration with M, then the Euler step with M + h D
-        L = jnp.linalg.cholesky(M)
-        solve = lambda Lf, x: _cho_solve(Lf, x)  # noqa: E731
-        a0 = solve(L, qfrc)
-        MiJt = solve(L, J.T)  # [m, 3]
+        arm = jnp.full((m,), p.armature, dtype)
+        sol = chain_solve(S, Ib, arm, jnp.concatenate([qfrc[:, None], J.T], 1))  # [m, 4]
+        a0, MiJt = sol[:, 0], sol[:, 1:]
         A = J @ MiJt + jnp.diag(R)
         lam = jnp.linalg.solve(A, aref - J @ a0)
         qfrc_total = qfrc + J.T @ lam
-        LE = jnp.linalg.cholesky(M + p.dt * p.damping * jnp.eye(m, dtype=dtype))
-        qacc = solve(LE, qfrc_total)
+        qacc = chain_solve(S, Ib, arm + p.dt * p.damping, qfrc_total[:, None])[:, 0]
         omega = omega + p.dt * qacc
         return theta + p.dt * omega, omega
 
     return step
 
 
-def _cho_solve(L, b):
-    import jax.scipy.linalg as jsl
+def chain_solve(S, Ib, d, rhs):
+    """x = (M + diag d)^-1 rhs for a serial chain, in O(m): the articulated-body recursion.
 
-    y = jsl.solve_triangular(L, b, lower=True)
-    return jsl.solve_triangular(L.T, y, lower=False)
+    M_ij = S_i^T (sum_{b >= max(i, j)} Ib_b) S_j is the joint-space mass matrix of a chain
+    whose joint i (motion subspace ``S [m, 3]``) carries bodies i .. m-1 (inertias
+    ``Ib [m, 3, 3]``, all in one frame); ``d [m]`` adds to its diagonal (armature, h *
+    damping); ``rhs [m, r]``. The backward sweep (tip to root) folds each body's
+    articulated inertia into its parent's; the forward sweep (root to tip) passes the
+    accelerations out. Both sweeps are unrolled: for a batch of chains every operation is
+    elementwise over the batch, so XLA fuses them into few kernels, where a batched dense
+    Cholesky of the [m, m] matrix is a solver call per step.
+    """
+    import jax.numpy as jnp
+
+    m = S.shape[0]
+    IA = jnp.zeros_like(Ib[0])  # articulated inertia handed to the parent [3, 3]
+    pA = jnp.zeros((3, rhs.shape[1]), rhs.dtype)  # and its bias force [3, r]
+    Us, Ds, us = [None] * m, [None] * m, [None] * m
+    for i in range(m - 1, -1, -1):
+        Ii = Ib[i] + IA
+        U = Ii @ S[i]  # [3]
+        D = S[i] @ U + d[i]
+        u = rhs[i] - S[i] @ pA  # [r]
+        IA = Ii - jnp.outer(U, U) / D
+        pA = pA + jnp.outer(U, u) / D
+        Us[i], Ds[i], us[i] = U, D, u
+    a = jnp.zeros_like(pA)  # spatial acceleration of the parent (the clamp: 0) [3, r]
+    x = [None] * m
+    for i in range(m):
+        x[i] = (us[i] - Us[i] @ a) / Ds[i]
+        a = a + jnp.outer(S[i], x[i])
+    return jnp.stack(x)
 
 
 class JaxPlanarSimulator:
