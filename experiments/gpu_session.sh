@@ -3,6 +3,7 @@
 #   diag   MJX vs C at full size (float32 vs float64) + the model benchmark (all kinds)
 #   tracking  fine-tune the shipped paper biLSTM on the tracking dataset ($2 s of training), then
 #          closed-loop U-shape / random goals side by side with the shipped paper-data model
+#   short  the essentials of speed and closed_loop in one call (when device time is short)
 #   speed  training throughput of the biLSTM variants (and with CUDA-graph command
 #          buffers), MPPI latency in bf16 and float32, bf16's effect on U-shape success
 #   rollout_steps [epochs] [k]  fine-tune the shipped paper model on the full paper
@@ -21,6 +22,25 @@ if [ "$part" = diag ]; then
     timeout 110 python3 experiments/diag_mjx.py --variant $v --n 4 --duration 1.0 2>&1 | grep -v -i warp | tail -3
   done
   timeout 200 python3 experiments/bench_model.py --out "$OUT" 2>&1 | grep '^{'
+  exit
+fi
+if [ "$part" = short ]; then
+  # the essentials of speed + closed_loop in one call, most important first
+  timeout 100 python3 experiments/bench_model.py --out "$OUT" --latency none \
+      --kinds bilstm,bilstm_autodiff 2>&1 | grep '^{' | cut -c1-300 | tee -a $log
+  timeout 70 python3 experiments/bench_mppi.py --out "$OUT" --reps 10 --dt 0.02 --H 8 \
+      --K 1024,4096 --dtypes bfloat16,float32 2>&1 | grep '^{' | tee -a $log
+  timeout 80 python3 experiments/bench_sim.py --out "$OUT" --parts jax,c 2>&1 \
+      | grep '^{' | cut -c1-300 | tee -a $log
+  timeout 100 python3 experiments/tune_controller.py --model pretrained:bilstm_tracking \
+      --trials 100 --preset tuned --out "$OUT" --variants '[{"name": "tuned"},
+      {"name": "tuned bf16", "model_dtype": "bfloat16"}]' 2>&1 | grep -v -i warp | tail -3 | tee -a $log
+  timeout 150 python3 experiments/tune_controller.py --model pretrained:bilstm_tracking \
+      --trials 1000 --task random_goals --preset tuned --out "$OUT" --variants \
+      '[{"name": "tuned"}]' 2>&1 | grep -v -i warp | tail -2 | tee -a $log
+  timeout 200 python3 experiments/tune_controller.py --model pretrained:bilstm_tracking \
+      --trials 100 --preset paper_exp --out "$OUT/exp" --variants \
+      '[{"name": "paper_exp bf16", "model_dtype": "bfloat16"}]' 2>&1 | grep -v -i warp | tail -2 | tee -a $log
   exit
 fi
 if [ "$part" = speed ]; then
