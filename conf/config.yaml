@@ -11,6 +11,9 @@ defaults:
 
 stage: generate
 checkpoint: null   # eval_model: a model directory; null = the one trained for this config
+# true: jax.distributed.initialize() first; one process per host shares the dataset
+# directory (dataset.cache_dir on a shared filesystem), stage=generate only
+distributed: false
 
 hydra:
   run:

@@ -17,13 +17,20 @@ STAGES = ("generate", "train", "eval_model", "control")
 
 def parse(raw: dict) -> dict:
     """Validates the whole config before any work; raises ConfigError naming the key."""
-    known = {"stage", "sim", "dataset", "model", "train", "checkpoint", "controller", "eval"}
+    known = {"stage", "sim", "dataset", "model", "train", "checkpoint", "controller", "eval",
+             "distributed"}
     for k in raw:
         if k not in known:
             raise ConfigError(f"{k}={raw[k]!r}: unknown top-level key (known: {sorted(known)})")
     stage = raw.get("stage", "generate")
     if stage not in STAGES:
         raise ConfigError(f"stage={stage!r}: allowed: {', '.join(STAGES)}")
+    distributed = raw.get("distributed", False)
+    if not isinstance(distributed, bool):
+        raise ConfigError(f"distributed={distributed!r}: expected true or false")
+    if distributed and stage != "generate":
+        raise ConfigError(f"distributed=true: only stage=generate runs over several processes "
+                          f"(this is stage={stage})")
     sim = SimConfig.from_dict(raw.get("sim"))
     ds = DatasetConfig.from_dict(raw.get("dataset"), sim)
     model = ModelConfig.from_dict(raw.get("model"))
@@ -42,7 +49,7 @@ def parse(raw: dict) -> dict:
 
         init_meta(train, model, ds.representation.n_nodes, sample_dt)  # raises naming the key
     return {"stage": stage, "sim": sim, "dataset": ds, "model": model, "train": train,
-            "checkpoint": ckpt, "controller": controller, "eval": ev}
+            "checkpoint": ckpt, "controller": controller, "eval": ev, "distributed": distributed}
 
 
 def model_meta(cfg: dict, dataset_hash: str, n_nodes: int, dt: float) -> dict:
@@ -133,6 +140,12 @@ def enable_compilation_cache(cache_dir: str) -> None:
 def run(raw: dict, run_dir: str | Path) -> dict:
     cfg = parse(raw)
     run_dir = Path(run_dir)
+    if cfg["distributed"]:
+        import jax
+
+        # one process per host (SLURM, Kubernetes, ... are detected by JAX); each
+        # simulates its share of the shards into the shared dataset directory
+        jax.distributed.initialize()
     enable_compilation_cache(cfg["dataset"].cache_dir)
     t0 = time.perf_counter()
     run_dir.mkdir(parents=True, exist_ok=True)

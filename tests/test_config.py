@@ -38,6 +38,8 @@ BAD = [
     ({"dataset": {"n_trajectories": "many"}}, "dataset.n_trajectories"),
     ({"stage": "fly"}, "stage"),
     ({"colour": "red"}, "colour"),
+    ({"distributed": "yes"}, "distributed"),
+    ({"distributed": True, "stage": "train"}, "distributed"),
 ]
 
 

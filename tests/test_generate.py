@@ -207,3 +207,68 @@ def test_tracking_fields_stay_out_of_other_protocols_hashes(cache):
     assert dataset_dir(sim, ds) == dataset_dir(sim, dataclasses.replace(ds, track_max_speed=1.0))
     tr = tiny_ds(cache, protocol="tracking")
     assert dataset_dir(sim, tr) != dataset_dir(sim, dataclasses.replace(tr, track_max_speed=1.0))
+
+
+def _multi_ds(cache):
+    # 10 of 12 ids in the first 4 shards, 3 of them rejected: a 5th shard is needed
+    return tiny_ds(cache, n_trajectories=10, shard_size=3)
+
+
+NAN_IDS = {1, 4, 7}
+
+
+def _same_dataset(a, b):
+    for k in ("traj_id", "waypoints", "capsule_pos", "tcp_pose", "tcp_vel"):
+        np.testing.assert_array_equal(getattr(a, k), getattr(b, k))
+    for k in ("rejected", "rejected_ids", "n_trajectories_done"):
+        assert a.manifest[k] == b.manifest[k], k
+    assert [e["n"] for e in a.manifest["shards"]] == [e["n"] for e in b.manifest["shards"]]
+
+
+def test_processes_sharing_a_dataset_build_the_one_process_dataset(cache, tmp_path, monkeypatch):
+    """Two processes (run one after the other here): a missing peer is a clear error, a
+    rerun resumes from the staged shards, and the result is the one-process dataset."""
+    import dlo_jax.data.generate as gen
+
+    sim, ds = tiny_sim(), _multi_ds(cache)
+    ref = generate(sim, _multi_ds(tmp_path / "one"), progress=False,
+                   simulator=Faulty(sim, ds, nan_ids=NAN_IDS))
+    monkeypatch.setattr(gen, "STAGING_TIMEOUT_S", 0.5)
+    with pytest.raises(DatasetError, match=r"00001\.npy \(shard 1, staged by process 1\)"):
+        generate(sim, ds, simulator=Faulty(sim, ds, nan_ids=NAN_IDS), progress=False, process=(0, 2))
+    root = dataset_dir(sim, ds)
+    assert sorted(p.name for p in (root / "staging").glob("*.npy")) == ["00000.npy", "00002.npy"]
+    with pytest.raises(DatasetError, match="complete manifest of process 0"):
+        generate(sim, ds, simulator=Faulty(sim, ds, nan_ids=NAN_IDS), progress=False, process=(1, 2))
+    fig = generate(sim, ds, simulator=Faulty(sim, ds, nan_ids=NAN_IDS), progress=False, process=(0, 2))
+    assert fig["n_trajectories"] == 10 and fig["n_rejected"] == 3 and fig["n_processes"] == 2
+    assert fig["n_shards"] == 5 and not (root / "staging").exists()
+    _same_dataset(load_dataset(root), load_dataset(ref["dataset_dir"]))
+    again = generate(sim, ds, progress=False, process=(1, 2))
+    assert again["reused"]
+
+
+@pytest.mark.timeout(600)
+def test_two_concurrent_processes_generate_one_dataset(cache, tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    repo = str(Path(__file__).resolve().parents[1])
+    code = """
+import sys; sys.path.insert(0, {repo!r})
+from tests.conftest import tiny_sim
+from tests.test_generate import Faulty, NAN_IDS, _multi_ds
+from dlo_jax.data.generate import generate
+sim, ds = tiny_sim(), _multi_ds({cache!r})
+generate(sim, ds, simulator=Faulty(sim, ds, nan_ids=NAN_IDS), progress=False, process=({i}, 2))
+"""
+    procs = [subprocess.Popen([sys.executable, "-c", code.format(repo=repo, cache=str(cache), i=i)])
+             for i in (1, 0)]
+    assert [p.wait(timeout=500) for p in procs] == [0, 0]
+    sim = tiny_sim()
+    ref = generate(sim, _multi_ds(tmp_path / "one"), progress=False,
+                   simulator=Faulty(sim, _multi_ds(tmp_path / "one"), nan_ids=NAN_IDS))
+    one, two = load_dataset(ref["dataset_dir"]), load_dataset(dataset_dir(sim, _multi_ds(cache)))
+    assert two.manifest["n_processes"] == 2
+    _same_dataset(two, one)

@@ -5,6 +5,7 @@ content; rerunning the same command skips the shards its manifest lists and cont
 Trajectory ``i`` depends only on (seed, i), so a shard recomputed after a kill is the
 one that would have been written. A trajectory that goes non-finite, loses its grip or
 moves faster than ``dataset.max_speed`` is rejected and counted, never written.
+Several processes (hosts) can share one dataset directory: see ``generate``.
 """
 from __future__ import annotations
 
@@ -89,18 +90,32 @@ def _new_manifest(sim, ds, h) -> dict:
 
 
 def generate(sim: SimConfig, ds: DatasetConfig, simulator: Simulator | None = None,
-             progress: bool = True) -> dict:
-    """Generates (or finishes, or reuses) the dataset; returns its figures."""
+             progress: bool = True, process: tuple[int, int] | None = None) -> dict:
+    """Generates (or finishes, or reuses) the dataset; returns its figures.
+
+    ``process = (index, count)`` (default: ``jax.process_index()``, ``jax.process_count()``,
+    i.e. one process unless ``jax.distributed`` was initialised): with several processes
+    sharing the dataset directory (one per host), each simulates the shards ``g`` with
+    ``g % count == index`` into ``staging/``, and process 0 assembles them in shard order
+    exactly as one process would have (same rejections, same truncation of the last
+    shard), writes the manifest, and the others wait for it.
+    """
     from dlo_jax.data.lock import exclusive
 
+    if process is None:
+        import jax
+
+        process = (jax.process_index(), jax.process_count())
+    index, count = process
     root = dataset_dir(sim, ds)
+    if count > 1:
+        return _generate_multi(root, sim, ds, simulator, progress, index, count)
     with exclusive(root, "generate"):
         return _generate(root, sim, ds, simulator, progress)
 
 
-def _generate(root, sim, ds, simulator, progress) -> dict:
-    from tqdm.auto import tqdm
-
+def _open_manifest(root, sim, ds) -> dict:
+    """The directory's manifest (a new one if there is none); another config's: an error."""
     h = root.name.rsplit("-", 1)[1]
     man_path = root / store.MANIFEST
     if man_path.exists():
@@ -109,20 +124,17 @@ def _generate(root, sim, ds, simulator, progress) -> dict:
             raise store.DatasetError(
                 f"{man_path}: holds a dataset of another config (hash {man.get('config_hash')}, "
                 f"expected {h}); not overwriting it")
-    else:
-        root.mkdir(parents=True, exist_ok=True)
-        man = _new_manifest(sim, ds, h)
-        store.write_json_atomic(man_path, man)
-    reused = man["complete"]
-    t_start = time.perf_counter()
-    if not reused:
-        store.clean_temporaries(root)
-        if simulator is None:
-            simulator = make_simulator(sim, ds)
-        _fill(root, man, sim, ds, simulator, progress, tqdm)
+        return man
+    root.mkdir(parents=True, exist_ok=True)
+    man = _new_manifest(sim, ds, h)
+    store.write_json_atomic(man_path, man)
+    return man
+
+
+def _figures(root, man, reused, elapsed) -> dict:
     return {
         "dataset_dir": str(root),
-        "config_hash": h,
+        "config_hash": man["config_hash"],
         "n_trajectories": man["n_trajectories_done"],
         "n_rejected": man["n_rejected"],
         "rejected": man["rejected"],
@@ -131,19 +143,119 @@ def _generate(root, sim, ds, simulator, progress) -> dict:
         "model": man["config"]["sim"]["model"],
         "steps_per_second": man["sim_steps"] / max(man["sim_seconds"], 1e-9),
         "sim_seconds": man["sim_seconds"],
-        "elapsed_s": time.perf_counter() - t_start,
+        "elapsed_s": elapsed,
         "reused": reused,
+        "n_processes": man.get("n_processes", 1),
     }
 
 
-def _fill(root, man, sim, ds, simulator, progress, tqdm) -> None:
+def _generate(root, sim, ds, simulator, progress, source=None) -> dict:
+    from tqdm.auto import tqdm
+
+    man = _open_manifest(root, sim, ds)
+    reused = man["complete"]
+    t_start = time.perf_counter()
+    if not reused:
+        store.clean_temporaries(root)
+        if simulator is None:
+            simulator = make_simulator(sim, ds)
+        if source is None:
+            def source(ids, wp, tick):
+                return simulator.simulate(wp, progress=tick)
+        _fill(root, man, sim, ds, simulator.backend, source, progress, tqdm)
+    return _figures(root, man, reused, time.perf_counter() - t_start)
+
+
+STAGING = "staging"
+STAGING_TIMEOUT_S = 24 * 3600.0  # how long a process waits for another one's work
+
+
+def _staged(root, g) -> Path:
+    return root / STAGING / f"{g:05d}.npy"
+
+
+def _wait_for(ready, what: str) -> None:
+    deadline = time.monotonic() + STAGING_TIMEOUT_S
+    while not ready():
+        if time.monotonic() > deadline:
+            raise store.DatasetError(f"{what} did not arrive within {STAGING_TIMEOUT_S:g} s "
+                                     "(did a process die?)")
+        time.sleep(0.2)
+
+
+def _generate_multi(root, sim, ds, simulator, progress, index, count) -> dict:
+    """``generate`` with ``count`` processes sharing ``root`` (see there)."""
+    from dlo_jax.data.lock import exclusive
+
+    t_start = time.perf_counter()
+    man_path = root / store.MANIFEST
+    done = set()
+    if man_path.exists():  # else process 0 writes it below
+        man = _open_manifest(root, sim, ds)
+        if man["complete"]:
+            return _figures(root, man, True, 0.0)
+        done = {e["index"] for e in man["shards"]}
+    # the shards one process needs if nothing is rejected; process 0 simulates any more
+    n_first = -(-ds.n_trajectories // ds.shard_size)
+    mine = [g for g in range(index, n_first, count)
+            if g not in done and not _staged(root, g).exists()]
+    if simulator is None:
+        simulator = make_simulator(sim, ds)
+    per_call = max(1, sim.mjx_batch // ds.shard_size) if simulator.backend in ("mjx", "jax") else 1
+    (root / STAGING).mkdir(parents=True, exist_ok=True)
+    for a in range(0, len(mine), per_call):
+        group = mine[a:a + per_call]
+        ids = np.concatenate([np.arange(g * ds.shard_size, (g + 1) * ds.shard_size) for g in group])
+        qpos = simulator.simulate(tcp_path.sample_waypoints(ds, sim, ids))
+        for j, g in enumerate(group):  # atomically: a staged file is always whole
+            path = _staged(root, g)
+            tmp = path.with_name(f".{path.name}.tmp{index}")
+            with open(tmp, "wb") as f:
+                np.save(f, qpos[j * ds.shard_size:(j + 1) * ds.shard_size])
+            tmp.replace(path)
+            faults.point()
+    if index != 0:  # process 0 assembles the dataset; wait for its manifest
+        def complete():
+            return man_path.exists() and store.read_manifest(root).get("complete", False)
+
+        _wait_for(complete, f"{man_path}: the complete manifest of process 0")
+        return {**_figures(root, store.read_manifest(root), False, 0.0),
+                "elapsed_s": time.perf_counter() - t_start}
+
+    def source(ids, wp, tick):
+        """qpos of shard-aligned ``ids``: staged by their process, beyond that simulated."""
+        out = []
+        for g in np.unique(ids // ds.shard_size):
+            sel = ids // ds.shard_size == g
+            if g >= n_first:
+                out.append(simulator.simulate(wp[sel]))
+                continue
+            path = _staged(root, int(g))
+            _wait_for(path.exists, f"{path} (shard {g}, staged by process {g % count})")
+            out.append(np.load(path))
+        return np.concatenate(out)
+
+    with exclusive(root, "generate"):
+        fig = _generate(root, sim, ds, simulator, progress, source)
+        man = store.read_manifest(root)
+        man["n_processes"] = count
+        store.write_json_atomic(man_path, man)
+    import shutil
+
+    shutil.rmtree(root / STAGING, ignore_errors=True)
+    return {**fig, "n_processes": count, "elapsed_s": time.perf_counter() - t_start}
+
+
+def _fill(root, man, sim, ds, backend, source, progress, tqdm) -> None:
+    """Simulates (``source(ids, waypoints, tick) -> qpos``) and writes the shards still
+    missing, in shard order, until ``n_trajectories`` are accepted."""
     done = {e["index"] for e in man["shards"]}
     steps = n_physics_steps(ds, sim)
     per_call = 1
-    if simulator.backend in ("mjx", "jax"):  # fill the device: several shards per call
+    if backend in ("mjx", "jax"):  # fill the device: several shards per call
         per_call = max(1, sim.mjx_batch // ds.shard_size)
     bar = tqdm(total=ds.n_trajectories, initial=man["n_trajectories_done"], unit="traj",
-               desc=f"generate {ds.name} ({simulator.backend}, {sim.model})",
+               desc=f"generate {ds.name} ({backend}, {sim.model})",
                disable=None if progress else True, smoothing=0.1)
     s = 0
     while man["n_trajectories_done"] < ds.n_trajectories:
@@ -164,7 +276,7 @@ def _fill(root, man, sim, ds, simulator, progress, tqdm) -> None:
             bar.refresh()
 
         t0 = time.perf_counter()
-        qpos = simulator.simulate(wp, progress=tick)
+        qpos = source(ids, wp, tick)
         man["sim_seconds"] += time.perf_counter() - t0
         man["sim_steps"] += int(len(ids) * steps)
         rec = record(qpos, wp, sim, ds)
