@@ -11,9 +11,14 @@ defaults:
 
 stage: generate
 checkpoint: null   # eval_model: a model directory; null = the one trained for this config
-# true: jax.distributed.initialize() first; one process per host shares the dataset
-# directory (dataset.cache_dir on a shared filesystem), stage=generate only
-distributed: false
+# Generation over several processes (hosts) sharing dataset.cache_dir (stage=generate):
+# enabled=true calls jax.distributed.initialize() first. Under Slurm, Open MPI or on Cloud
+# TPU leave the rest null; elsewhere give all three (process_id differs per process).
+distributed:
+  enabled: false
+  coordinator_address: null   # host:port of process 0
+  num_processes: null
+  process_id: null
 
 hydra:
   run:

@@ -25,12 +25,7 @@ def parse(raw: dict) -> dict:
     stage = raw.get("stage", "generate")
     if stage not in STAGES:
         raise ConfigError(f"stage={stage!r}: allowed: {', '.join(STAGES)}")
-    distributed = raw.get("distributed", False)
-    if not isinstance(distributed, bool):
-        raise ConfigError(f"distributed={distributed!r}: expected true or false")
-    if distributed and stage != "generate":
-        raise ConfigError(f"distributed=true: only stage=generate runs over several processes "
-                          f"(this is stage={stage})")
+    distributed = _distributed(raw.get("distributed"), stage)
     sim = SimConfig.from_dict(raw.get("sim"))
     ds = DatasetConfig.from_dict(raw.get("dataset"), sim)
     model = ModelConfig.from_dict(raw.get("model"))
@@ -50,6 +45,36 @@ def parse(raw: dict) -> dict:
         init_meta(train, model, ds.representation.n_nodes, sample_dt)  # raises naming the key
     return {"stage": stage, "sim": sim, "dataset": ds, "model": model, "train": train,
             "checkpoint": ckpt, "controller": controller, "eval": ev, "distributed": distributed}
+
+
+def _distributed(d, stage: str) -> dict | None:
+    """``distributed`` -> keyword arguments of ``jax.distributed.initialize`` or None."""
+    d = dict(d or {})
+    known = {"enabled", "coordinator_address", "num_processes", "process_id"}
+    for k in d:
+        if k not in known:
+            raise ConfigError(f"distributed.{k}={d[k]!r}: unknown key (known: {sorted(known)})")
+    enabled = d.pop("enabled", False)
+    if not isinstance(enabled, bool):
+        raise ConfigError(f"distributed.enabled={enabled!r}: expected true or false")
+    if not enabled:
+        return None
+    if stage != "generate":
+        raise ConfigError(f"distributed.enabled=true: only stage=generate runs over several "
+                          f"processes (this is stage={stage})")
+    addr, n, i = d.get("coordinator_address"), d.get("num_processes"), d.get("process_id")
+    if addr is None:  # Slurm, Open MPI, Cloud TPU: JAX finds all three itself
+        if n is not None or i is not None:
+            raise ConfigError("distributed.coordinator_address=None: give it with "
+                              "distributed.num_processes and distributed.process_id, or none")
+        return {}
+    if not isinstance(addr, str) or ":" not in addr:
+        raise ConfigError(f"distributed.coordinator_address={addr!r}: expected host:port of process 0")
+    if not (isinstance(n, int) and n >= 1):
+        raise ConfigError(f"distributed.num_processes={n!r}: expected an integer >= 1")
+    if not (isinstance(i, int) and 0 <= i < n):
+        raise ConfigError(f"distributed.process_id={i!r}: expected an integer in [0, {n})")
+    return {"coordinator_address": addr, "num_processes": n, "process_id": i}
 
 
 def model_meta(cfg: dict, dataset_hash: str, n_nodes: int, dt: float) -> dict:
@@ -140,12 +165,12 @@ def enable_compilation_cache(cache_dir: str) -> None:
 def run(raw: dict, run_dir: str | Path) -> dict:
     cfg = parse(raw)
     run_dir = Path(run_dir)
-    if cfg["distributed"]:
+    if cfg["distributed"] is not None:
         import jax
 
-        # one process per host (SLURM, Kubernetes, ... are detected by JAX); each
-        # simulates its share of the shards into the shared dataset directory
-        jax.distributed.initialize()
+        # one process per host; each simulates its share of the shards into the shared
+        # dataset directory (before any JAX computation, as JAX requires)
+        jax.distributed.initialize(**cfg["distributed"])
     enable_compilation_cache(cfg["dataset"].cache_dir)
     t0 = time.perf_counter()
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -153,6 +178,11 @@ def run(raw: dict, run_dir: str | Path) -> dict:
         from dlo_jax.data.generate import generate
 
         figures = generate(cfg["sim"], cfg["dataset"])
+        if cfg["distributed"] is not None:
+            import jax
+
+            if jax.process_index() != 0:  # process 0 writes the run's files
+                return figures
         from dlo_jax import plots, sharding
 
         figures["n_devices"] = sharding.n_devices() if figures["backend"] != "mujoco" else 1

@@ -145,3 +145,39 @@ def test_bad_control_input_exits_before_any_work(tmp_path, override, key):
                  f"hydra.run.dir={tmp_path / 'run'}"], cwd=ROOT)
     assert r.returncode == 2 and key in r.stderr, r.stderr[-2000:]
     assert not cache.exists() and not (tmp_path / "run").exists()
+
+
+@pytest.mark.timeout(600)
+def test_generation_over_two_jax_distributed_processes(tmp_path):
+    """Two CLI processes joined by jax.distributed build the dataset one process builds."""
+    import socket
+    import subprocess
+    import sys
+
+    import numpy as np
+
+    from dlo_jax import load_dataset
+
+    with socket.socket() as s:
+        s.bind(("localhost", 0))
+        port = s.getsockname()[1]
+    base = ["+experiment=generate", "dataset=small", *TINY_OVERRIDES, "dataset.n_trajectories=10",
+            "dataset.shard_size=3"]
+    dist = ["distributed.enabled=true", f"distributed.coordinator_address=localhost:{port}",
+            "distributed.num_processes=2"]
+    procs = [subprocess.Popen(
+        [sys.executable, "-m", "dlo_jax.main", *base, *dist, f"distributed.process_id={i}",
+         f"dataset.cache_dir={tmp_path / 'shared'}", f"hydra.run.dir={tmp_path / f'run{i}'}"],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for i in (0, 1)]
+    outs = [p.communicate(timeout=500) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], outs[0][1][-2000:] + outs[1][1][-2000:]
+    fig = json.loads((tmp_path / "run0" / "generate.json").read_text())
+    assert fig["n_processes"] == 2 and fig["n_trajectories"] == 10
+    assert not (tmp_path / "run1" / "generate.json").exists()  # process 0 writes the run's files
+    r = run_cli([*base, f"dataset.cache_dir={tmp_path / 'one'}", f"hydra.run.dir={tmp_path / 'one_run'}"],
+                cwd=ROOT)
+    assert r.returncode == 0, r.stderr[-3000:]
+    one = load_dataset(json.loads((tmp_path / "one_run" / "generate.json").read_text())["dataset_dir"])
+    two = load_dataset(fig["dataset_dir"])
+    np.testing.assert_array_equal(two.traj_id, one.traj_id)
+    np.testing.assert_array_equal(two.capsule_pos, one.capsule_pos)

@@ -38,8 +38,12 @@ BAD = [
     ({"dataset": {"n_trajectories": "many"}}, "dataset.n_trajectories"),
     ({"stage": "fly"}, "stage"),
     ({"colour": "red"}, "colour"),
-    ({"distributed": "yes"}, "distributed"),
-    ({"distributed": True, "stage": "train"}, "distributed"),
+    ({"distributed": {"enabled": "yes"}}, "distributed.enabled"),
+    ({"distributed": {"enabled": True}, "stage": "train"}, "distributed.enabled"),
+    ({"distributed": {"nodes": 2}}, "distributed.nodes"),
+    ({"distributed": {"enabled": True, "num_processes": 2}}, "distributed.coordinator_address"),
+    ({"distributed": {"enabled": True, "coordinator_address": "h:1", "num_processes": 2,
+                      "process_id": 2}}, "distributed.process_id"),
 ]
 
 

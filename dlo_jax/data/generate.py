@@ -189,12 +189,12 @@ def _generate_multi(root, sim, ds, simulator, progress, index, count) -> dict:
 
     t_start = time.perf_counter()
     man_path = root / store.MANIFEST
-    done = set()
+    done, prior_seconds = set(), 0.0
     if man_path.exists():  # else process 0 writes it below
         man = _open_manifest(root, sim, ds)
         if man["complete"]:
             return _figures(root, man, True, 0.0)
-        done = {e["index"] for e in man["shards"]}
+        done, prior_seconds = {e["index"] for e in man["shards"]}, man["sim_seconds"]
     # the shards one process needs if nothing is rejected; process 0 simulates any more
     n_first = -(-ds.n_trajectories // ds.shard_size)
     mine = [g for g in range(index, n_first, count)
@@ -236,14 +236,17 @@ def _generate_multi(root, sim, ds, simulator, progress, index, count) -> dict:
         return np.concatenate(out)
 
     with exclusive(root, "generate"):
-        fig = _generate(root, sim, ds, simulator, progress, source)
+        _generate(root, sim, ds, simulator, progress, source)
+        # the time inside _fill is mostly loading staged shards: the simulation time of
+        # a distributed run is process 0's wall time, staging included
         man = store.read_manifest(root)
         man["n_processes"] = count
+        man["sim_seconds"] = prior_seconds + time.perf_counter() - t_start
         store.write_json_atomic(man_path, man)
     import shutil
 
     shutil.rmtree(root / STAGING, ignore_errors=True)
-    return {**fig, "n_processes": count, "elapsed_s": time.perf_counter() - t_start}
+    return _figures(root, man, False, time.perf_counter() - t_start)
 
 
 def _fill(root, man, sim, ds, backend, source, progress, tqdm) -> None:
