@@ -70,9 +70,9 @@ def _distributed(d, stage: str) -> dict | None:
         return {}
     if not isinstance(addr, str) or ":" not in addr:
         raise ConfigError(f"distributed.coordinator_address={addr!r}: expected host:port of process 0")
-    if not (isinstance(n, int) and n >= 1):
+    if not (isinstance(n, int) and not isinstance(n, bool) and n >= 1):
         raise ConfigError(f"distributed.num_processes={n!r}: expected an integer >= 1")
-    if not (isinstance(i, int) and 0 <= i < n):
+    if not (isinstance(i, int) and not isinstance(i, bool) and 0 <= i < n):
         raise ConfigError(f"distributed.process_id={i!r}: expected an integer in [0, {n})")
     return {"coordinator_address": addr, "num_processes": n, "process_id": i}
 
