@@ -3,13 +3,13 @@
 #   diag   MJX vs C at full size (float32 vs float64) + the model benchmark (all kinds)
 #   tracking  fine-tune the shipped paper biLSTM on the tracking dataset ($2 s of training), then
 #          closed-loop U-shape / random goals side by side with the shipped paper-data model
-#   short  the essentials of speed and closed_loop in one call (when device time is short)
-#   speed  training throughput of the biLSTM variants (and with CUDA-graph command
-#          buffers), MPPI latency in bf16 and float32, bf16's effect on U-shape success
+#   short  the essentials in one call: training throughput (hand-written vs autodiff
+#          backward), MPPI latency bf16 vs float32, jax backend vs C, U-shape success in
+#          float32 vs bf16, 1000 random goals (controller=tuned), paper_exp on the U-shape
+#   speed  the fuller benchmarks: all biLSTM variants (and CUDA-graph command buffers),
+#          the whole bf16 MPPI grid, the simulator with its agreement check
 #   rollout_steps [epochs] [k]  fine-tune the shipped paper model on the full paper
 #          dataset with rollout_steps=1 and =k side by side
-#   closed_loop [dtype_exp] [dtype_goals]  paper_exp on 100 U-shapes; controller=tuned
-#          on 1000 random goals (shipped tracking model)
 #   main   model benchmark (biLSTM) -> epochs that fit; full paper dataset; paper-config
 #          training (rollout_steps=$2); export of the shipped model; u_shape and
 #          random_goals with the trained model; MPPI latency
@@ -59,22 +59,6 @@ if [ "$part" = speed ]; then
   # the jax backend (articulated-body solves) vs the threaded C rollout, and agreement
   timeout 110 python3 experiments/bench_sim.py --out "$OUT" --parts jax,c,agree \
       --agree-backends jax 2>&1 | grep '^{\|^agreement' | cut -c1-400 | tee -a $log
-  exit
-fi
-if [ "$part" = closed_loop ]; then
-  # does bf16 change success? (shipped tracking model, 100 U-shape trials)
-  timeout 150 python3 experiments/tune_controller.py --model pretrained:bilstm_tracking \
-      --trials 100 --out "$OUT" --variants '[{"name": "paper_sim"},
-      {"name": "tuned", "temperature_mode": "adaptive"},
-      {"name": "tuned bf16", "temperature_mode": "adaptive", "model_dtype": "bfloat16"}]' \
-      2>&1 | grep -v -i warp | tail -4 | tee -a $log
-  # the paper's experiment preset on the U-shape; the best settings on 1000 random goals
-  timeout 300 python3 experiments/tune_controller.py --model pretrained:bilstm_tracking \
-      --trials 100 --preset paper_exp --out "$OUT" --variants "[{\"name\": \"paper_exp ${2:-float32}\", \"model_dtype\": \"${2:-float32}\"}]" \
-      2>&1 | grep -v -i warp | tail -2 | tee -a $log
-  timeout 280 python3 experiments/tune_controller.py --model pretrained:bilstm_tracking \
-      --trials 1000 --task random_goals --preset tuned --out "$OUT" --variants \
-      "[{\"name\": \"tuned ${3:-float32}\", \"model_dtype\": \"${3:-float32}\"}]" 2>&1 | grep -v -i warp | tail -2 | tee -a $log
   exit
 fi
 if [ "$part" = rollout_steps ]; then

@@ -40,12 +40,17 @@ def _meta(h="abc"):
     return {"hash": h, "model": SMALL.__dict__, "n_nodes": 3, "dt": DT}
 
 
-@pytest.mark.parametrize("kind", ["bilstm", "mlp"])
-def test_model_shapes_and_rollout(kind):
+def _fresh_model(kind, hidden):
+    """Synthetic data, and a 2-layer model of it (3 nodes) with its normaliser."""
     st = synthetic_state()
     norm = fit_normalizer(st["pos"], st["vel"], st["tcp"])
-    cfg = ModelConfig(kind=kind, hidden=8, layers=2)
-    params = init_params(cfg, 3, norm, jax.random.PRNGKey(0))
+    cfg = ModelConfig(kind=kind, hidden=hidden, layers=2)
+    return st, cfg, init_params(cfg, 3, norm, jax.random.PRNGKey(0))
+
+
+@pytest.mark.parametrize("kind", ["bilstm", "mlp"])
+def test_model_shapes_and_rollout(kind):
+    st, cfg, params = _fresh_model(kind, 8)
     velocity, step, rollout = make_dynamics(cfg, 3, DT)
     pos, vel, tcp = (jnp.asarray(st[k][:4, 0]) for k in ("pos", "vel", "tcp"))
     assert velocity(params, pos, vel, tcp).shape == (4, 3, 2)
@@ -210,10 +215,7 @@ def test_hand_written_backward_equals_autodiff():
 
 @pytest.mark.parametrize("kind", ["bilstm", "mlp"])
 def test_bfloat16_compute_is_close_to_float32_and_returns_float32(kind):
-    st = synthetic_state()
-    norm = fit_normalizer(st["pos"], st["vel"], st["tcp"])
-    cfg = ModelConfig(kind=kind, hidden=16, layers=2)
-    params = init_params(cfg, 3, norm, jax.random.PRNGKey(0))
+    st, cfg, params = _fresh_model(kind, 16)
     pos, vel, tcp = (jnp.asarray(st[k][:8, 5]) for k in ("pos", "vel", "tcp"))
     v32 = make_dynamics(cfg, 3, DT)[0](params, pos, vel, tcp)
     v16 = make_dynamics(cfg, 3, DT, "bfloat16")[0](params, pos, vel, tcp)

@@ -201,11 +201,11 @@ def _generate_multi(root, sim, ds, simulator, progress, index, count) -> dict:
             if g not in done and not _staged(root, g).exists()]
     if simulator is None:
         simulator = make_simulator(sim, ds)
-    per_call = max(1, sim.mjx_batch // ds.shard_size) if simulator.backend in ("mjx", "jax") else 1
+    per_call = _shards_per_call(sim, ds, simulator.backend)
     (root / STAGING).mkdir(parents=True, exist_ok=True)
     for a in range(0, len(mine), per_call):
         group = mine[a:a + per_call]
-        ids = np.concatenate([np.arange(g * ds.shard_size, (g + 1) * ds.shard_size) for g in group])
+        ids = _shard_ids(group, ds.shard_size)
         qpos = simulator.simulate(tcp_path.sample_waypoints(ds, sim, ids))
         for j, g in enumerate(group):  # atomically: a staged file is always whole
             path = _staged(root, g)
@@ -249,14 +249,22 @@ def _generate_multi(root, sim, ds, simulator, progress, index, count) -> dict:
     return _figures(root, man, False, time.perf_counter() - t_start)
 
 
+def _shards_per_call(sim, ds, backend: str) -> int:
+    """Batched backends fill the device: several shards per simulator call."""
+    return max(1, sim.mjx_batch // ds.shard_size) if backend in ("mjx", "jax") else 1
+
+
+def _shard_ids(group, shard_size: int) -> np.ndarray:
+    """Trajectory ids of the shards in ``group``, in order."""
+    return np.concatenate([np.arange(g * shard_size, (g + 1) * shard_size) for g in group])
+
+
 def _fill(root, man, sim, ds, backend, source, progress, tqdm) -> None:
     """Simulates (``source(ids, waypoints, tick) -> qpos``) and writes the shards still
     missing, in shard order, until ``n_trajectories`` are accepted."""
     done = {e["index"] for e in man["shards"]}
     steps = n_physics_steps(ds, sim)
-    per_call = 1
-    if backend in ("mjx", "jax"):  # fill the device: several shards per call
-        per_call = max(1, sim.mjx_batch // ds.shard_size)
+    per_call = _shards_per_call(sim, ds, backend)
     bar = tqdm(total=ds.n_trajectories, initial=man["n_trajectories_done"], unit="traj",
                desc=f"generate {ds.name} ({backend}, {sim.model})",
                disable=None if progress else True, smoothing=0.1)
@@ -270,7 +278,7 @@ def _fill(root, man, sim, ds, backend, source, progress, tqdm) -> None:
             if s not in done:
                 group.append(s)
             s += 1
-        ids = np.concatenate([np.arange(g * ds.shard_size, (g + 1) * ds.shard_size) for g in group])
+        ids = _shard_ids(group, ds.shard_size)
         wp = tcp_path.sample_waypoints(ds, sim, ids)
         base = bar.n
 

@@ -59,8 +59,9 @@ def _recurrence_fwd(gx, wh):
     """The node loop of a fused biLSTM layer, saving what the hand-written backward needs.
 
     gx [n, 2, B, 4H]: input projections (direction 1 already reversed), wh [2, H, 4H].
-    -> hs [n, 2, B, H] in gx's dtype; residuals: h_prev, c_prev, c [n, 2, B, H], gates
-    (i, f, g, o) [n, 2, B, H] each. The cell state stays float32 whatever the dtype.
+    -> hs [n, 2, B, H] in gx's dtype; residuals: the cell states c and the gates
+    (i, f, g, o), [n, 2, B, H] each (the previous h and c are hs and c shifted by a node).
+    The cell state stays float32 whatever the dtype.
     """
     _, D, B, G = gx.shape
     dt = gx.dtype
@@ -70,7 +71,7 @@ def _recurrence_fwd(gx, wh):
         i, f, gg, o = _cell_gates(g_in + jnp.einsum("dbh,dhg->dbg", h, wh))
         c_new = f * c + i * gg
         h_new = (o * jnp.tanh(c_new)).astype(dt)
-        return (h_new, c_new), (h_new, (h, c, c_new, i, f, gg, o))
+        return (h_new, c_new), (h_new, (c_new, i, f, gg, o))
 
     zeros = jnp.zeros((D, B, G // 4), jnp.float32)
     _, (hs, res) = jax.lax.scan(cell, (zeros.astype(dt), zeros), gx, unroll=True)
@@ -84,19 +85,25 @@ def fused_recurrence(gx, wh):
     Same maths as autodiff through the loop, but the backward pass keeps only the
     inherently sequential part (one ``[2, B, 4H] x [2, 4H, H]`` matmul and one
     elementwise kernel per node) inside the loop; the weight gradient is a single matmul
-    over all nodes afterwards instead of one accumulation per node. At the paper's batch
-    of 128 the layer is bound by kernel count, so this is what makes training faster.
+    over all nodes afterwards instead of one accumulation per node. Aimed at the paper's
+    batch of 128, where the layer is a chain of small kernels (its GPU effect is measured
+    by ``experiments/bench_model.py --kinds bilstm,bilstm_autodiff``).
     """
     return _recurrence_fwd(gx, wh)[0]
 
 
 def _fused_fwd(gx, wh):
     hs, res = _recurrence_fwd(gx, wh)
-    return hs, (res, wh)
+    return hs, (hs, res, wh)
+
+
+def _shift(x):  # [n, ...] -> the value before each node: zeros, x[0], .., x[n-2]
+    return jnp.concatenate([jnp.zeros_like(x[:1]), x[:-1]], 0)
 
 
 def _fused_bwd(saved, dhs):
-    (h_prev, c_prev, c, i, f, gg, o), wh = saved
+    hs, (c, i, f, gg, o), wh = saved
+    h_prev, c_prev = _shift(hs), _shift(c)
     whT = jnp.swapaxes(wh, 1, 2)  # [2, 4H, H]
 
     def back(carry, xs):
