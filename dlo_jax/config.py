@@ -148,7 +148,7 @@ INTEGRATORS = ("Euler", "implicitfast")
 @dataclass(frozen=True)
 class SimConfig:
     model: str = "planar"
-    # auto: on a GPU jax (planar) or mjx (spatial); on a CPU mujoco
+    # auto: jax for planar on a GPU, else mujoco (see backends.resolve_backend)
     backend: str = "auto"
     timestep: float = 0.001  # [s]
     tcp_height: float = 0.15  # [m]

@@ -1,7 +1,8 @@
 """Diagnose MJX vs C MuJoCo at full size on one device: per-sample deviation.
 
     python experiments/diag_mjx.py --variant f32|f64 [--n 4 --duration 1.0]
-Prints one JSON line: max deviation [mm] per recorded sample and the grip error.
+Prints one JSON line: max deviation [mm] per recorded sample and per trajectory, the grip
+error, and MJX trajectory i vs C trajectory j at the last sample.
 """
 import argparse
 import json
@@ -42,8 +43,14 @@ pm = capsule_centers(np.asarray(q, np.float64), ch)
 dev = 1e3 * np.linalg.norm(pc - pm, axis=-1).max(axis=(0, 2))
 grip = 1e3 * np.linalg.norm(pm[:, :, 0] - tcp_path.pose_and_velocity(
     np.arange(pm.shape[1]) * 0.02, wp, ds.move_time)[0][..., :3], axis=-1).max(0)
+# MJX trajectory i against C trajectory j at the last sample: a small off-diagonal entry
+# would mean the trajectories came back in another order rather than wrong
+last = 1e3 * np.linalg.norm(pm[:, None, -1] - pc[None, :, -1], axis=-1).max(-1)  # [n, n]
 print(json.dumps({"variant": args.variant, "model": args.model, "dtype": str(q.dtype),
                   "seconds": el, "max_dev_mm": float(dev.max()),
                   "dev_mm_per_sample": [round(float(x), 3) for x in dev],
                   "grip_err_mm_per_sample": [round(float(x), 3) for x in grip],
+                  "dev_mm_per_trajectory": [round(float(x), 3) for x in
+                                            1e3 * np.linalg.norm(pc - pm, axis=-1).max(axis=(1, 2))],
+                  "last_sample_mjx_i_vs_c_j_mm": np.round(last, 2).tolist(),
                   "finite": bool(np.isfinite(q).all())}), flush=True)

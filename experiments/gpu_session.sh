@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Device calls; results under $OUT (at most 8 files come back: keep them few).
-#   diag   MJX vs C at full size (float32 vs float64) + the model benchmark (all kinds)
+#   diag   MJX vs C at full size over 5 s (16 trajectories) + the model benchmark (all kinds)
 #   tracking  fine-tune the shipped paper biLSTM on the tracking dataset ($2 s of training), then
 #          closed-loop U-shape / random goals side by side with the shipped paper-data model
+#   bench / loop  the first / second half of short
 #   short  the essentials in one call: training throughput (hand-written vs autodiff
 #          backward), MPPI latency bf16 vs float32, jax backend vs C, U-shape success in
 #          float32 vs bf16, 1000 random goals (controller=tuned), paper_exp on the U-shape
@@ -18,20 +19,24 @@ part=${1:-main}
 export PYTHONUNBUFFERED=1
 log="$OUT/log.txt"
 if [ "$part" = diag ]; then
-  for v in f32 f64; do
-    timeout 110 python3 experiments/diag_mjx.py --variant $v --n 4 --duration 1.0 2>&1 | grep -v -i warp | tail -3
-  done
+  # the first second agreed in f32 and f64 alike (session 5); the 356 mm came over 5 s
+  timeout 200 python3 experiments/diag_mjx.py --variant f32 --n 16 --duration 5.0 2>&1 \
+      | grep -v -i warp | tail -3 | tee -a $log
   timeout 200 python3 experiments/bench_model.py --out "$OUT" 2>&1 | grep '^{'
   exit
 fi
-if [ "$part" = short ]; then
+if [ "$part" = short ] || [ "$part" = bench ] || [ "$part" = loop ]; then
   # the essentials of speed + closed_loop in one call, most important first
+  # (bench = the three benchmarks only, loop = the closed-loop runs only)
+  if [ "$part" != loop ]; then
   timeout 100 python3 experiments/bench_model.py --out "$OUT" --latency none \
       --kinds bilstm,bilstm_autodiff 2>&1 | grep '^{' | cut -c1-300 | tee -a $log
   timeout 70 python3 experiments/bench_mppi.py --out "$OUT" --reps 10 --dt 0.02 --H 8 \
       --K 1024,4096 --dtypes bfloat16,float32 2>&1 | grep '^{' | tee -a $log
   timeout 80 python3 experiments/bench_sim.py --out "$OUT" --parts jax,c 2>&1 \
       | grep '^{' | cut -c1-300 | tee -a $log
+  fi
+  [ "$part" = bench ] && exit
   timeout 100 python3 experiments/tune_controller.py --model pretrained:bilstm_tracking \
       --trials 100 --preset tuned --out "$OUT" --variants '[{"name": "tuned"},
       {"name": "tuned bf16", "model_dtype": "bfloat16"}]' 2>&1 | grep -v -i warp | tail -3 | tee -a $log

@@ -89,3 +89,17 @@ def test_c_threads_do_not_change_results(tmp_path):
     a = _positions(dataclasses.replace(tiny_sim(), n_threads=1), ds, np.arange(5), MujocoSimulator)
     b = _positions(dataclasses.replace(tiny_sim(), n_threads=2), ds, np.arange(5), MujocoSimulator)
     np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("platform,model,want", [
+    ("gpu", "planar", "jax"), ("gpu", "spatial", "mujoco"),
+    ("cpu", "planar", "mujoco"), ("cpu", "spatial", "mujoco")])
+def test_auto_backend_never_picks_mjx(monkeypatch, platform, model, want):
+    """MJX disagreed with C over 5 s on an H100 (RESULTS.md): only an explicit choice runs it."""
+    import jax
+
+    from dlo_jax.sim.backends import resolve_backend
+
+    monkeypatch.setattr(jax, "default_backend", lambda: platform)
+    assert resolve_backend(SimConfig(model=model)) == want
+    assert resolve_backend(SimConfig(model=model, backend="mjx")) == "mjx"

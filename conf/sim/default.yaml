@@ -1,6 +1,6 @@
 # The cable and its simulator (dlo_jax.config.SimConfig). Paper values.
 model: planar          # planar (hinges about z; exact for in-plane protocols) | spatial (ball joints + cable plugin)
-backend: auto          # auto (mjx on a GPU, else mujoco) | mujoco (C, threaded) | mjx
+backend: auto          # auto (planar on a GPU: jax, else mujoco) | mujoco (C, threaded) | mjx | jax
 timestep: 0.001        # [s]
 tcp_height: 0.15       # [m], z of the cable and the TCP
 integrator: Euler      # Euler (damping implicit) | implicitfast

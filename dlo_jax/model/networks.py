@@ -137,7 +137,8 @@ class FusedBiLSTMLayer(nn.Module):
     of every node is one matmul outside the loop, the two directions share each step's
     batched matmul ``[2, B, H] x [2, H, 4H]``, the 10-node loop is unrolled, and the
     backward pass is written by hand (``fused_recurrence``; ``manual_vjp=False`` lets
-    autodiff differentiate the loop instead, for comparison).
+    autodiff differentiate the loop instead, for comparison: on an H100 both trained the
+    paper config at 1.43e5 / 1.42e5 samples/s, benchmarks/RESULTS.md).
     Parameters (float32): ``wx [2, F, 4H]``, ``wh [2, H, 4H]``, ``b [2, 4H]`` (direction 0
     runs from node 1 to n, direction 1 back). ``dtype`` is the compute dtype of matmuls
     and activations (bfloat16 halves the memory traffic of big controller batches); the

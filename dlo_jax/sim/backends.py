@@ -10,6 +10,7 @@ path by the same code for both backends (``dlo_jax.data.generate``).
 from __future__ import annotations
 
 import os
+import sys
 from typing import Callable, Protocol
 
 import numpy as np
@@ -28,13 +29,18 @@ class Simulator(Protocol):
 
 
 def resolve_backend(sim: SimConfig) -> str:
+    """``auto``: the ``jax`` backend for the planar model on a GPU, else C MuJoCo.
+
+    Not MJX for the spatial model on a GPU: there MJX agreed with C MuJoCo over the first
+    second of the paper protocol (0.17 mm, H100) but not over 5 s (356 mm, unexplained,
+    see benchmarks/RESULTS.md), so it runs only when asked for by name."""
     if sim.backend != "auto":
         return sim.backend
     import jax
 
-    if jax.default_backend() != "gpu":
-        return "mujoco"
-    return "jax" if sim.model == "planar" else "mjx"
+    if jax.default_backend() == "gpu" and sim.model == "planar":
+        return "jax"
+    return "mujoco"
 
 
 def make_simulator(sim: SimConfig, ds: DatasetConfig) -> Simulator:
@@ -110,6 +116,10 @@ class MjxSimulator:
         from dlo_jax.sim.elasticity import cable_qfrc, stiffness
 
         self.sim, self.ds = sim, ds
+        if jax.default_backend() == "gpu":
+            print("warning: sim.backend=mjx on a GPU disagreed with C MuJoCo over 5 s "
+                  "trajectories (356 mm, H100, unexplained; benchmarks/RESULTS.md): check "
+                  "its data, or use sim.backend=jax (planar) or mujoco", file=sys.stderr)
         model = build_model(sim)
         self.nq = model.nq
         mx = mjx.put_model(model)
