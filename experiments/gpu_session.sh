@@ -9,6 +9,7 @@
 #          float32 vs bf16, 1000 random goals (controller=tuned), paper_exp on the U-shape
 #   speed  the fuller benchmarks: all biLSTM variants (and CUDA-graph command buffers),
 #          the whole bf16 MPPI grid, the simulator with its agreement check
+#   mlp [epochs]  train the MLP on the full tracking dataset; its MPPI latency and closed loop
 #   rollout_steps [epochs] [k]  fine-tune the shipped paper model on the full paper
 #          dataset with rollout_steps=1 and =k side by side
 #   main   model benchmark (biLSTM) -> epochs that fit; full paper dataset; paper-config
@@ -64,6 +65,29 @@ if [ "$part" = speed ]; then
   # the jax backend (articulated-body solves) vs the threaded C rollout, and agreement
   timeout 110 python3 experiments/bench_sim.py --out "$OUT" --parts jax,c,agree \
       --agree-backends jax 2>&1 | grep '^{\|^agreement' | cut -c1-400 | tee -a $log
+  exit
+fi
+if [ "$part" = mlp ]; then
+  # the MLP (the paper's "faster model") trained on the full tracking dataset, then its
+  # MPPI latency beside the biLSTM's and its closed loop (on 8 CPU trials: 8/8, RESULTS.md)
+  e=${2:-20}
+  ( time timeout 100 python3 -m dlo_jax.main +experiment=generate dataset=tracking sim.backend=jax \
+      sim.mjx_batch=10000 dataset.cache_dir=/tmp/cache hydra.run.dir=/tmp/gen ) 2>&1 \
+      | grep -v -i warp | tail -3 | tee -a $log
+  ( time timeout 200 python3 -m dlo_jax.main +experiment=train dataset=tracking model=mlp \
+      train.epochs=$e train.lr=1e-3 train.batch_size=256 dataset.cache_dir=/tmp/cache \
+      hydra.run.dir=/tmp/mlp ) 2>&1 | grep -v -i warp | tail -8 | tee -a $log
+  cp /tmp/mlp/train.json "$OUT/train_mlp_tracking.json"
+  timeout 60 python3 experiments/export_pretrained.py --train-json /tmp/mlp/train.json \
+      --out "$OUT" --name mlp_tracking 2>&1 | tail -1 | tee -a $log
+  timeout 60 python3 experiments/bench_mppi.py --out "$OUT" --reps 10 --dt 0.02 --H 8 \
+      --K 1024,4096 --kinds mlp 2>&1 | grep '^{' | tee -a $log
+  ck=$(python3 -c "import json; print(json.load(open('/tmp/mlp/train.json'))['checkpoint_dir'])")
+  timeout 120 python3 experiments/tune_controller.py --model "$ck" --trials 100 --preset tuned \
+      --out "$OUT" --variants '[{"name": "tuned mlp"}]' 2>&1 | grep -v -i warp | tail -2 | tee -a $log
+  timeout 200 python3 experiments/tune_controller.py --model "$ck" --trials 1000 \
+      --task random_goals --preset tuned --out "$OUT" --variants '[{"name": "tuned mlp"}]' 2>&1 \
+      | grep -v -i warp | tail -2 | tee -a $log
   exit
 fi
 if [ "$part" = rollout_steps ]; then
