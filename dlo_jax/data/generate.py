@@ -10,6 +10,7 @@ Several processes (hosts) can share one dataset directory: see ``generate``.
 from __future__ import annotations
 
 import dataclasses
+import shutil
 import time
 from pathlib import Path
 
@@ -208,19 +209,15 @@ def _generate_multi(root, sim, ds, simulator, progress, index, count) -> dict:
         ids = _shard_ids(group, ds.shard_size)
         qpos = simulator.simulate(tcp_path.sample_waypoints(ds, sim, ids))
         for j, g in enumerate(group):  # atomically: a staged file is always whole
-            path = _staged(root, g)
-            tmp = path.with_name(f".{path.name}.tmp{index}")
-            with open(tmp, "wb") as f:
-                np.save(f, qpos[j * ds.shard_size:(j + 1) * ds.shard_size])
-            tmp.replace(path)
+            shard = qpos[j * ds.shard_size:(j + 1) * ds.shard_size]
+            store.write_npy_atomic(_staged(root, g), shard)
             faults.point()
     if index != 0:  # process 0 assembles the dataset; wait for its manifest
         def complete():
             return man_path.exists() and store.read_manifest(root).get("complete", False)
 
         _wait_for(complete, f"{man_path}: the complete manifest of process 0")
-        return {**_figures(root, store.read_manifest(root), False, 0.0),
-                "elapsed_s": time.perf_counter() - t_start}
+        return _figures(root, store.read_manifest(root), False, time.perf_counter() - t_start)
 
     def source(ids, wp, tick):
         """qpos of shard-aligned ``ids``: staged by their process, beyond that simulated."""
@@ -243,8 +240,6 @@ def _generate_multi(root, sim, ds, simulator, progress, index, count) -> dict:
         man["n_processes"] = count
         man["sim_seconds"] = prior_seconds + time.perf_counter() - t_start
         store.write_json_atomic(man_path, man)
-    import shutil
-
     shutil.rmtree(root / STAGING, ignore_errors=True)
     return _figures(root, man, False, time.perf_counter() - t_start)
 

@@ -42,14 +42,24 @@ def sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def write_json_atomic(path: Path, obj) -> None:
+def _write_atomic(path: Path, mode: str, write) -> None:
+    """``write(file)`` into a temporary name beside ``path``, synced, then renamed: a
+    reader sees the old file or the whole new one, never a part."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    with open(tmp, "w") as f:
-        json.dump(obj, f, indent=1, sort_keys=True)
+    with open(tmp, mode) as f:
+        write(f)
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)
+
+
+def write_json_atomic(path: Path, obj) -> None:
+    _write_atomic(path, "w", lambda f: json.dump(obj, f, indent=1, sort_keys=True))
+
+
+def write_npy_atomic(path: Path, array: np.ndarray) -> None:
+    _write_atomic(path, "wb", lambda f: np.save(f, np.ascontiguousarray(array)))
 
 
 def read_json(path: Path, error: type[Exception], missing: str, what: str = "") -> dict:
