@@ -37,6 +37,9 @@ def main():
     ap.add_argument("--dt", default="0.02,0.2")
     ap.add_argument("--kinds", default="bilstm")
     ap.add_argument("--dtypes", default="float32", help="controller.model_dtype values")
+    ap.add_argument("--impls", default="batch_major",
+                    help="biLSTM layouts: batch_major (training's), node_major (inference)")
+    ap.add_argument("--unroll", default="1", help="make_mppi unroll values of the horizon scan")
     ap.add_argument("--reps", type=int, default=20)
     args = ap.parse_args()
     out = Path(args.out)
@@ -54,12 +57,14 @@ def main():
         obs = ModelState(jnp.zeros((n, 2)) + jnp.arange(n)[:, None] * 0.05, jnp.zeros((n, 2)),
                          jnp.zeros((8,)).at[2].set(0.15))
         target = obs.pos + 0.05
-        for dtype, dt, H, K in itertools.product(
+        impls = args.impls.split(",") if kind == "bilstm" else ["batch_major"]
+        for impl, unroll, dtype, dt, H, K in itertools.product(
+                impls, (int(v) for v in args.unroll.split(",")),
                 args.dtypes.split(","), (float(v) for v in args.dt.split(",")),
                 (int(v) for v in args.H.split(",")), (int(v) for v in args.K.split(","))):
-            _, step, _ = make_dynamics(mcfg, n, 0.02, dtype)
+            _, step, _ = make_dynamics(mcfg, n, 0.02, dtype, node_major=impl == "node_major")
             c = ControllerConfig(n_samples=K, horizon=H, dt=dt, model_dtype=dtype)
-            mp = make_mppi(c, step, params, n, 0.02, 0.15)
+            mp = make_mppi(c, step, params, n, 0.02, 0.15, unroll=unroll)
             cmd = jax.jit(mp.command)
             st = mp.init(jax.random.PRNGKey(1))
             t0 = time.perf_counter()
@@ -72,7 +77,7 @@ def main():
                 u, st, _ = cmd(st, obs, target, params)
                 jax.block_until_ready(u)
                 ts.append(time.perf_counter() - t0)
-            row = {"kind": kind, "model_dtype": dtype, "K": K, "H": H, "dt": dt,
+            row = {"kind": kind, "impl": impl, "unroll": unroll, "model_dtype": dtype, "K": K, "H": H, "dt": dt,
                    "model_steps_per_call": H * round(dt / 0.02),
                    "step_ms_median": 1e3 * float(np.median(ts)),
                    "step_ms_p90": 1e3 * float(np.percentile(ts, 90)),

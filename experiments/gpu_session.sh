@@ -9,7 +9,9 @@
 #          float32 vs bf16, 1000 random goals (controller=tuned), paper_exp on the U-shape
 #   speed  the fuller benchmarks: all biLSTM variants (and CUDA-graph command buffers),
 #          the whole bf16 MPPI grid, the simulator with its agreement check
-#   mlp [epochs]  train the MLP on the full tracking dataset; its MPPI latency and closed loop
+#   mlp [epochs]  biLSTM layouts' MPPI latency; train the MLP on the full tracking dataset,
+#          export it, its MPPI latency
+#   mlp_loop  closed loop (U-shape 100, random goals 1000) with the shipped MLP
 #   rollout_steps [epochs] [k]  fine-tune the shipped paper model on the full paper
 #          dataset with rollout_steps=1 and =k side by side
 #   main   model benchmark (biLSTM) -> epochs that fit; full paper dataset; paper-config
@@ -49,6 +51,26 @@ if [ "$part" = short ] || [ "$part" = bench ] || [ "$part" = loop ]; then
       '[{"name": "paper_exp bf16", "model_dtype": "bfloat16"}]' 2>&1 | grep -v -i warp | tail -2 | tee -a $log
   exit
 fi
+if [ "$part" = loop2 ]; then
+  # the biLSTM in bf16 (node-major layout): 1000 random goals and the U-shape, tuned
+  timeout 300 python3 experiments/tune_controller.py --model pretrained:bilstm_tracking \
+      --trials 1000 --task random_goals --preset tuned --out "$OUT" --variants \
+      '[{"name": "tuned bf16", "model_dtype": "bfloat16"}]' 2>&1 | grep -v -i warp | tail -2 | tee -a $log
+  timeout 200 python3 experiments/tune_controller.py --model pretrained:bilstm_tracking \
+      --trials 100 --preset tuned --out "$OUT" --variants \
+      '[{"name": "tuned bf16", "model_dtype": "bfloat16"}]' 2>&1 | grep -v -i warp | tail -2 | tee -a $log
+  exit
+fi
+if [ "$part" = train_speed ]; then
+  # training throughput, paper config: the package's layer (hand-written backward), autodiff,
+  # the node-major layout through autodiff; then the package's with CUDA-graph command buffers
+  timeout 200 python3 experiments/bench_model.py --out "$OUT" --latency none \
+      --kinds bilstm,bilstm_autodiff,bilstm_node_major 2>&1 | grep '^{' | cut -c1-400 | tee -a $log
+  cb="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,WHILE,CONDITIONAL"
+  XLA_FLAGS="$cb" timeout 90 python3 experiments/bench_model.py --out "$OUT/cmdbuf" \
+      --kinds bilstm --latency none 2>&1 | grep '^{' | cut -c1-400 | tee -a $log
+  exit
+fi
 if [ "$part" = speed ]; then
   # training throughput: hand-written backward (default) vs autodiff vs bf16 vs flax's
   # cells; then the default once more with CUDA-graph command buffers for while loops
@@ -68,9 +90,13 @@ if [ "$part" = speed ]; then
   exit
 fi
 if [ "$part" = mlp ]; then
-  # the MLP (the paper's "faster model") trained on the full tracking dataset, then its
-  # MPPI latency beside the biLSTM's and its closed loop (on 8 CPU trials: 8/8, RESULTS.md)
+  # MPPI latency of the biLSTM's two layouts (and the horizon scan unrolled), then the MLP
+  # (the paper's "faster model") trained on the full tracking dataset, exported, timed
   e=${2:-20}
+  timeout 120 python3 experiments/bench_mppi.py --out "$OUT/layout" --reps 10 --dt 0.02 --H 8 \
+      --K 1024 --dtypes bfloat16 --impls batch_major,node_major --unroll 1,8 2>&1 | grep '^{' | tee -a $log
+  timeout 60 python3 experiments/bench_mppi.py --out "$OUT/layout2" --reps 10 --dt 0.02 --H 8 \
+      --K 1024,4096 --dtypes float32 --impls node_major 2>&1 | grep '^{' | tee -a $log
   ( time timeout 100 python3 -m dlo_jax.main +experiment=generate dataset=tracking sim.backend=jax \
       sim.mjx_batch=10000 dataset.cache_dir=/tmp/cache hydra.run.dir=/tmp/gen ) 2>&1 \
       | grep -v -i warp | tail -3 | tee -a $log
@@ -82,10 +108,13 @@ if [ "$part" = mlp ]; then
       --out "$OUT" --name mlp_tracking 2>&1 | tail -1 | tee -a $log
   timeout 60 python3 experiments/bench_mppi.py --out "$OUT" --reps 10 --dt 0.02 --H 8 \
       --K 1024,4096 --kinds mlp 2>&1 | grep '^{' | tee -a $log
-  ck=$(python3 -c "import json; print(json.load(open('/tmp/mlp/train.json'))['checkpoint_dir'])")
-  timeout 120 python3 experiments/tune_controller.py --model "$ck" --trials 100 --preset tuned \
-      --out "$OUT" --variants '[{"name": "tuned mlp"}]' 2>&1 | grep -v -i warp | tail -2 | tee -a $log
-  timeout 200 python3 experiments/tune_controller.py --model "$ck" --trials 1000 \
+  exit
+fi
+if [ "$part" = mlp_loop ]; then
+  # closed loop with the shipped MLP (dlo_jax/pretrained/mlp_tracking.*), controller=tuned
+  timeout 150 python3 experiments/tune_controller.py --model pretrained:mlp_tracking --trials 100 \
+      --preset tuned --out "$OUT" --variants '[{"name": "tuned mlp"}]' 2>&1 | grep -v -i warp | tail -2 | tee -a $log
+  timeout 280 python3 experiments/tune_controller.py --model pretrained:mlp_tracking --trials 1000 \
       --task random_goals --preset tuned --out "$OUT" --variants '[{"name": "tuned mlp"}]' 2>&1 \
       | grep -v -i warp | tail -2 | tee -a $log
   exit

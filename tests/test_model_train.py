@@ -227,6 +227,27 @@ def test_bfloat16_compute_is_close_to_float32_and_returns_float32(kind):
         make_dynamics(cfg, 3, DT, "float16")
 
 
+def test_node_major_layout_matches_the_training_layout():
+    """The controller's inference layout: the same weights give the same velocities, and
+    the head, both directions and every layer take part (a 2-layer net, 5 nodes)."""
+    from dlo_jax.model.networks import make_network
+
+    cfg = ModelConfig(hidden=8, layers=2)
+    x = jax.random.normal(jax.random.PRNGKey(0), (4, 5, 12))
+    p = make_network(cfg, 5).init(jax.random.PRNGKey(1), x)
+    ref = make_network(cfg, 5).apply(p, x)
+    nm = make_network(cfg, 5, node_major=True).apply(p, x)
+    assert nm.shape == ref.shape == (4, 5, 2)
+    np.testing.assert_allclose(nm, ref, rtol=1e-5, atol=1e-6)
+    # direction 1 read at node n-1-t: changing the last node's input moves the first
+    # node's output (the backward direction), which a forward-only slip would not
+    x2 = x.at[:, -1].add(1.0)
+    d = make_network(cfg, 5, node_major=True).apply(p, x2) - nm
+    assert float(jnp.max(jnp.abs(d[:, 0]))) > 1e-4
+    np.testing.assert_allclose(make_network(cfg, 5, node_major=True).apply(p, x2),
+                               make_network(cfg, 5).apply(p, x2), rtol=1e-5, atol=1e-6)
+
+
 def test_pretrained_export_round_trip_and_corrupt_file(tmp_path):
     from dlo_jax.model.pretrained import export, load_pretrained, round_weights
     from dlo_jax.model.train import LoadedModel
@@ -335,5 +356,10 @@ def test_the_shipped_model_is_chosen_by_dataset_config_and_architecture():
 
     assert shipped_for(content("paper"), ModelConfig()) == "bilstm_paper"
     assert shipped_for(content("tracking"), ModelConfig()) == "bilstm_tracking"
+    mlp = ModelConfig(**yaml.safe_load((conf.parent / "model" / "mlp.yaml").read_text()))
+    assert shipped_for(content("tracking"), mlp) == "mlp_tracking"
+    from dlo_jax.model.pretrained import load_pretrained
+    assert load_pretrained("mlp_tracking").cfg == mlp
+    assert shipped_for(content("paper"), mlp) is None
     assert shipped_for(content("tracking", seed=1), ModelConfig()) is None
     assert shipped_for(content("paper"), SMALL) is None

@@ -50,9 +50,11 @@ class MPPI(NamedTuple):
 
 
 def make_mppi(cfg: ControllerConfig, step: Callable, params, n_nodes: int, sample_dt: float,
-              tcp_height: float, clamp_xy=(0.485, 0.0), reach: float = 0.485 * 0.99) -> MPPI:
+              tcp_height: float, clamp_xy=(0.485, 0.0), reach: float = 0.485 * 0.99,
+              unroll: int = 1) -> MPPI:
     """``clamp_xy``, ``reach``: targets farther than ``reach`` from the clamp's vertex are
-    pulled onto that circle (the box corners would overstretch the cable)."""
+    pulled onto that circle (the box corners would overstretch the cable). ``unroll``:
+    of the scan over the horizon (a compile-time vs step-time trade)."""
     cfg.check_against(sample_dt, n_nodes)
     K, H, L = cfg.n_samples, cfg.horizon, cfg.noise_window
     n_sub = round(cfg.dt / sample_dt)
@@ -90,7 +92,7 @@ def make_mppi(cfg: ControllerConfig, step: Callable, params, n_nodes: int, sampl
             e = s.pos + s.tcp[None, :2] - target
             return s, 0.5 * jnp.sum(q * jnp.sum(e * e, -1))
 
-        _, shape = jax.lax.scan(control_step, obs, v)
+        _, shape = jax.lax.scan(control_step, obs, v, unroll=unroll)
         du = v - jnp.concatenate([obs.tcp[None, :4], v[:-1]], 0)
         return jnp.sum(hw * shape) + 0.5 * jnp.sum(r * du * du)
 

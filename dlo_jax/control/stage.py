@@ -51,12 +51,13 @@ def load_control_model(cfg: dict, run_dir: Path):
 
 
 def controller_step(model, ctrl):
-    """The model step MPPI rolls out: ``model.step`` in ``controller.model_dtype``."""
-    if ctrl.model_dtype == "float32":
-        return model.step
+    """The model step MPPI rolls out, in ``controller.model_dtype`` and the biLSTM's
+    node-major inference layout (same weights and outputs as ``model.step``; K 1024, H 8
+    bf16 on an H100: 4.57 ms vs 5.48 ms for the training layout, benchmarks/RESULTS.md)."""
     from dlo_jax.model.dynamics import make_dynamics
 
-    return make_dynamics(model.cfg, model.n_nodes, model.dt, ctrl.model_dtype)[1]
+    return make_dynamics(model.cfg, model.n_nodes, model.dt, ctrl.model_dtype,
+                         node_major=True)[1]
 
 
 def control_stage(cfg: dict, run_dir: Path) -> dict:

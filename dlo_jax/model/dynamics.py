@@ -25,13 +25,15 @@ class ModelState:
     tcp: jnp.ndarray  # [..., 8]
 
 
-def make_dynamics(cfg: ModelConfig, n_nodes: int, dt: float, compute_dtype: str = "float32"):
+def make_dynamics(cfg: ModelConfig, n_nodes: int, dt: float, compute_dtype: str = "float32",
+                  node_major: bool = False):
     """Returns (velocity, step, rollout), pure functions of (params, ...).
 
     ``compute_dtype`` (float32 | bfloat16) is the network's arithmetic; the weights and
     the state stay float32, so any checkpoint runs in either (the controller's
-    ``controller.model_dtype``)."""
-    net = make_network(cfg, n_nodes, compute_dtype)
+    ``controller.model_dtype``). ``node_major``: the biLSTM's inference layout
+    (``networks._node_major_layer``), same weights and outputs."""
+    net = make_network(cfg, n_nodes, compute_dtype, node_major)
 
     def velocity(params, pos, vel, tcp_next):
         """Predicted node velocities at t+1, [..., n, 2]."""

@@ -147,9 +147,10 @@ class FusedBiLSTMLayer(nn.Module):
     hidden: int
     dtype: str = "float32"
     manual_vjp: bool = True
+    node_major: bool = False
 
     @nn.compact
-    def __call__(self, x):  # [B, n, F] -> [B, n, 2H]
+    def __call__(self, x):  # [B, n, F] -> [B, n, 2H]  (node_major: [n, B, F] -> [n, B, 2H])
         H, F, dt = self.hidden, x.shape[-1], jnp.dtype(self.dtype)
         init_x = nn.initializers.lecun_normal(in_axis=-2, out_axis=-1, batch_axis=(0,))
         init_h = nn.initializers.orthogonal(column_axis=-1)
@@ -157,6 +158,8 @@ class FusedBiLSTMLayer(nn.Module):
         wh = self.param("wh", lambda k, s: jnp.stack([init_h(k1, s[1:]) for k1 in
                                                       jax.random.split(k, 2)]), (2, H, 4 * H))
         b = self.param("b", nn.initializers.zeros_init(), (2, 4 * H))
+        if self.node_major:
+            return _node_major_layer(x, wx, wh, b, dt)
         gx = (jnp.einsum("bnf,dfg->ndbg", x.astype(dt), wx.astype(dt))
               + b[None, :, None, :].astype(dt))  # [n, 2, B, 4H]
         gx = jnp.stack([gx[:, 0], gx[::-1, 1]], 1)  # direction 1 walks the nodes backwards
@@ -167,17 +170,51 @@ class FusedBiLSTMLayer(nn.Module):
         return jnp.swapaxes(out, 0, 1)
 
 
+def _node_major_layer(x, wx, wh, b, dt):
+    """The same layer for inference, laid out for the controller's big batches.
+
+    x [n, B, F] -> [n, B, 2H]. Node-major from input to output, so that stacked layers
+    pass activations on without transposes; one projection matmul for both directions
+    ([n, B, F] x [F, 2 * 4H]); and the unrolled node loop reads direction 1's projection
+    at node n-1-t in place instead of a reversed copy of all of them. Plain autodiff would
+    work through it, but training keeps the batch-major layer and its hand-written VJP.
+    """
+    n, B, _ = x.shape
+    G = wx.shape[-1]
+    w = jnp.swapaxes(wx, 0, 1).reshape(wx.shape[1], 2 * G).astype(dt)
+    gx = (jnp.einsum("nbf,fg->nbg", x.astype(dt), w)
+          + b.reshape(2 * G).astype(dt)).reshape(n, B, 2, G)
+    wh = wh.astype(dt)
+    h = jnp.zeros((2, B, G // 4), dt)
+    c = jnp.zeros((2, B, G // 4), jnp.float32)
+    fwd, bwd = [None] * n, [None] * n
+    for t in range(n):
+        g_in = jnp.stack([gx[t, :, 0], gx[n - 1 - t, :, 1]])  # [2, B, 4H]
+        i, f, gg, o = _cell_gates(g_in + jnp.einsum("dbh,dhg->dbg", h, wh))
+        c = f * c + i * gg
+        h = (o * jnp.tanh(c)).astype(dt)
+        fwd[t], bwd[n - 1 - t] = h[0], h[1]
+    return jnp.concatenate([jnp.stack(fwd), jnp.stack(bwd)], -1)
+
+
 class BiLSTM(nn.Module):
+    """``node_major``: run the layers in the inference layout (``_node_major_layer``),
+    same parameters and the same outputs up to round-off; for the controller."""
     hidden: int
     layers: int
     dtype: str = "float32"
     manual_vjp: bool = True
+    node_major: bool = False
 
     @nn.compact
     def __call__(self, x):  # [B, n, F] -> [B, n, 2] (float32)
+        if self.node_major:
+            x = jnp.swapaxes(x, 0, 1)
         for i in range(self.layers):
-            x = FusedBiLSTMLayer(self.hidden, self.dtype, self.manual_vjp, name=f"bilstm{i}")(x)
-        return nn.Dense(2, dtype=self.dtype, name="head")(x).astype(jnp.float32)
+            x = FusedBiLSTMLayer(self.hidden, self.dtype, self.manual_vjp, self.node_major,
+                                 name=f"bilstm{i}")(x)
+        y = nn.Dense(2, dtype=self.dtype, name="head")(x).astype(jnp.float32)
+        return jnp.swapaxes(y, 0, 1) if self.node_major else y
 
 
 class MLP(nn.Module):
@@ -199,12 +236,14 @@ class MLP(nn.Module):
 COMPUTE_DTYPES = ("float32", "bfloat16")
 
 
-def make_network(cfg: ModelConfig, n_nodes: int, dtype: str = "float32") -> nn.Module:
-    """``dtype``: compute dtype (weights stay float32, so checkpoints are the same)."""
+def make_network(cfg: ModelConfig, n_nodes: int, dtype: str = "float32",
+                 node_major: bool = False) -> nn.Module:
+    """``dtype``: compute dtype (weights stay float32, so checkpoints are the same);
+    ``node_major``: the biLSTM's inference layout (no effect on the MLP)."""
     if dtype not in COMPUTE_DTYPES:
         raise ValueError(f"compute dtype {dtype!r}: allowed: {', '.join(COMPUTE_DTYPES)}")
     if cfg.kind == "bilstm":
-        return BiLSTM(cfg.hidden, cfg.layers, dtype)
+        return BiLSTM(cfg.hidden, cfg.layers, dtype, node_major=node_major)
     if cfg.kind == "mlp":
         return MLP(cfg.hidden, cfg.layers, n_nodes, dtype)
     raise ValueError(f"model.kind={cfg.kind!r}: allowed: bilstm, mlp")
