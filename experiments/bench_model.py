@@ -24,11 +24,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import flax.linen as nn  # noqa: E402
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
+import optax  # noqa: E402
 
 from dlo_jax.config import ModelConfig, TrainConfig  # noqa: E402
 from dlo_jax.model.dynamics import ModelState, make_dynamics  # noqa: E402
 from dlo_jax.model.networks import BiLSTM  # noqa: E402
 from dlo_jax.model.train import Trainer  # noqa: E402
+from dlo_jax.model.train import make_optimizer as _package_optimizer  # noqa: E402
 
 
 def synthetic(n_traj, T=251, n=10, seed=0):
@@ -66,13 +68,24 @@ VARIANTS = {  # label -> network built instead of the package's for that kind
 }
 
 
+# label -> optimizer instead of the package's (the package's network)
+OPTIMIZERS = {
+    # the same AdamW on one flat vector of all parameters: a few big elementwise kernels
+    # per step instead of a few per parameter leaf
+    "bilstm_flat_adamw": lambda cfg: optax.flatten(optax.adamw(cfg.lr, weight_decay=cfg.weight_decay)),
+}
+
+
 def use_network(label):
-    """Swaps in the network of a ``VARIANTS`` label; other labels are the package's kinds."""
+    """Swaps in the network of a ``VARIANTS`` label (or the optimizer of an ``OPTIMIZERS``
+    one); other labels are the package's kinds."""
     import dlo_jax.model.dynamics as dyn
+    import dlo_jax.model.train as train_mod
     from dlo_jax.model.networks import make_network
 
     dyn.make_network = VARIANTS.get(label, make_network)
-    return "bilstm" if label in VARIANTS else label
+    train_mod.make_optimizer = OPTIMIZERS.get(label, _package_optimizer)
+    return "bilstm" if label in VARIANTS or label in OPTIMIZERS else label
 
 
 def median_time(f, reps):

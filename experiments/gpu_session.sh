@@ -12,6 +12,7 @@
 #   mlp [epochs]  biLSTM layouts' MPPI latency; train the MLP on the full tracking dataset,
 #          export it, its MPPI latency
 #   mlp_loop  closed loop (U-shape 100, random goals 1000) with the shipped MLP
+#   train_speed [rollout_steps [epochs] [k]]  training-throughput variants (then rollout_steps)
 #   rollout_steps [epochs] [k]  fine-tune the shipped paper model on the full paper
 #          dataset with rollout_steps=1 and =k side by side
 #   main   model benchmark (biLSTM) -> epochs that fit; full paper dataset; paper-config
@@ -62,14 +63,16 @@ if [ "$part" = loop2 ]; then
   exit
 fi
 if [ "$part" = train_speed ]; then
-  # training throughput, paper config: the package's layer (hand-written backward), autodiff,
-  # the node-major layout through autodiff; then the package's with CUDA-graph command buffers
+  # training throughput, paper config: the package's layer (hand-written backward), AdamW on
+  # one flat vector, the node-major layout through autodiff; then the package's with
+  # CUDA-graph command buffers
   timeout 200 python3 experiments/bench_model.py --out "$OUT" --latency none \
-      --kinds bilstm,bilstm_autodiff,bilstm_node_major 2>&1 | grep '^{' | cut -c1-400 | tee -a $log
+      --kinds bilstm,bilstm_flat_adamw,bilstm_node_major 2>&1 | grep '^{' | cut -c1-400 | tee -a $log
   cb="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,WHILE,CONDITIONAL"
   XLA_FLAGS="$cb" timeout 90 python3 experiments/bench_model.py --out "$OUT/cmdbuf" \
       --kinds bilstm --latency none 2>&1 | grep '^{' | cut -c1-400 | tee -a $log
-  exit
+  [ "${2:-}" = rollout_steps ] || exit
+  part=rollout_steps; shift 1
 fi
 if [ "$part" = speed ]; then
   # training throughput: hand-written backward (default) vs autodiff vs bf16 vs flax's

@@ -119,6 +119,11 @@ def load_init(train_cfg: TrainConfig, model_cfg: ModelConfig, n_nodes: int, dt: 
         raise ConfigError(f"train.init_from={src!r}: {e}") from None
 
 
+def make_optimizer(cfg: TrainConfig):
+    """AdamW of the paper (lr, weight decay from ``train``)."""
+    return optax.adamw(cfg.lr, weight_decay=cfg.weight_decay)
+
+
 class Trainer:
     """Holds the compiled pieces for one (model, train, data) configuration.
 
@@ -145,7 +150,7 @@ class Trainer:
             raise ConfigError(f"train.batch_size={train_cfg.batch_size}: larger than the "
                               f"{self.n_samples} training samples")
         self.velocity, self.step, self.rollout = make_dynamics(model_cfg, self.n_nodes, dt)
-        self.tx = optax.adamw(train_cfg.lr, weight_decay=train_cfg.weight_decay)
+        self.tx = make_optimizer(train_cfg)
         grad = jax.value_and_grad(make_loss(self.velocity, k, dt))
         tx, per_traj = self.tx, T - k
 
