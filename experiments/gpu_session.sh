@@ -12,7 +12,8 @@
 #   mlp [epochs]  biLSTM layouts' MPPI latency; train the MLP on the full tracking dataset,
 #          export it, its MPPI latency
 #   mlp_loop  closed loop (U-shape 100, random goals 1000) with the shipped MLP
-#   train_speed [rollout_steps [epochs] [k]]  training-throughput variants (then rollout_steps)
+#   train_speed  training-throughput variants (flat AdamW, node-major, bf16, CUDA graphs)
+#   issue3 rollout_steps 1 5, then train_speed
 #   rollout_steps [epochs] [k]  fine-tune the shipped paper model on the full paper
 #          dataset with rollout_steps=1 and =k side by side
 #   main   model benchmark (biLSTM) -> epochs that fit; full paper dataset; paper-config
@@ -64,15 +65,20 @@ if [ "$part" = loop2 ]; then
 fi
 if [ "$part" = train_speed ]; then
   # training throughput, paper config: the package's layer (hand-written backward), AdamW on
-  # one flat vector, the node-major layout through autodiff; then the package's with
-  # CUDA-graph command buffers
+  # one flat vector, the node-major layout through autodiff, bf16 arithmetic; then the
+  # first two with CUDA-graph command buffers
   timeout 200 python3 experiments/bench_model.py --out "$OUT" --latency none \
-      --kinds bilstm,bilstm_flat_adamw,bilstm_node_major 2>&1 | grep '^{' | cut -c1-400 | tee -a $log
+      --kinds bilstm,bilstm_flat_adamw,bilstm_node_major,bilstm_bf16 2>&1 | grep '^{' | cut -c1-400 | tee -a $log
   cb="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,WHILE,CONDITIONAL"
-  XLA_FLAGS="$cb" timeout 90 python3 experiments/bench_model.py --out "$OUT/cmdbuf" \
-      --kinds bilstm --latency none 2>&1 | grep '^{' | cut -c1-400 | tee -a $log
-  [ "${2:-}" = rollout_steps ] || exit
-  part=rollout_steps; shift 1
+  XLA_FLAGS="$cb" timeout 120 python3 experiments/bench_model.py --out "$OUT/cmdbuf" \
+      --kinds bilstm,bilstm_flat_adamw --latency none 2>&1 | grep '^{' | cut -c1-400 | tee -a $log
+  exit
+fi
+if [ "$part" = issue3 ]; then
+  # the k-step loss on the full paper data first (1 epoch each), then the throughput variants
+  bash "$0" rollout_steps 1 5
+  bash "$0" train_speed
+  exit
 fi
 if [ "$part" = speed ]; then
   # training throughput: hand-written backward (default) vs autodiff vs bf16 vs flax's
