@@ -370,6 +370,9 @@ class TrainConfig:
     # start from another model's weights and normalisation (fine-tuning): null (fresh),
     # "pretrained" (the shipped dlo_jax/pretrained/bilstm_paper) or a checkpoint directory
     init_from: typing.Optional[str] = None
+    # the arithmetic of the training step's network (weights, optimizer and validation
+    # stay float32): "bfloat16" trains the paper config ~1.3x faster on an H100/H200
+    compute_dtype: str = "float32"
 
     def validate(self, p: str = "train") -> None:
         for k in ("epochs", "batch_size", "rollout_steps", "steps_per_call",
@@ -383,6 +386,8 @@ class TrainConfig:
             _fail(f"{p}.val_fraction", self.val_fraction, "must be in (0, 1)")
         if self.init_from is not None and not isinstance(self.init_from, str):
             _fail(f"{p}.init_from", self.init_from, "null, 'pretrained' or a checkpoint directory")
+        if self.compute_dtype not in MODEL_DTYPES:
+            _fail(f"{p}.compute_dtype", self.compute_dtype, f"allowed: {', '.join(MODEL_DTYPES)}")
 
     @classmethod
     def from_dict(cls, d, prefix: str = "train"):

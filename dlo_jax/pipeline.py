@@ -82,6 +82,8 @@ def model_meta(cfg: dict, dataset_hash: str, n_nodes: int, dt: float) -> dict:
     train = to_dict(cfg["train"])
     for k in ("eval_rollouts", "eval_horizon", "steps_per_call", "max_val_samples"):
         train.pop(k)
+    if train["compute_dtype"] == "float32":  # the default: earlier hashes stay valid
+        train.pop("compute_dtype")
     if train["init_from"] is None:  # fresh init: the hashes of earlier checkpoints stay valid
         train.pop("init_from")
     else:  # the starting weights by content, not by path

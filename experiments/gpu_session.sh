@@ -74,6 +74,19 @@ if [ "$part" = train_speed ]; then
       --kinds bilstm,bilstm_flat_adamw --latency none 2>&1 | grep '^{' | cut -c1-400 | tee -a $log
   exit
 fi
+if [ "$part" = bf16_train ]; then
+  # the paper config trained from scratch for $2 epochs in float32 and in bfloat16, same seed
+  e=${2:-1}
+  ( time timeout 100 python3 -m dlo_jax.main +experiment=generate sim.backend=jax sim.mjx_batch=10000 \
+      dataset.cache_dir=/tmp/cache hydra.run.dir=/tmp/gen ) 2>&1 | grep -v -i warp | tail -3 | tee -a $log
+  for d in bfloat16 float32; do
+    ( time timeout 150 python3 -m dlo_jax.main +experiment=train train.epochs=$e \
+        train.compute_dtype=$d dataset.cache_dir=/tmp/cache hydra.run.dir=/tmp/$d ) \
+        2>&1 | grep -v -i warp | tail -9 | tee -a $log
+    cp /tmp/$d/train.json "$OUT/train_paper_$d.json"
+  done
+  exit
+fi
 if [ "$part" = issue3 ]; then
   # the k-step loss on the full paper data first (1 epoch each), then the throughput variants
   bash "$0" rollout_steps 1 5

@@ -11,3 +11,4 @@ max_val_samples: 100000
 eval_rollouts: 100     # open-loop evaluation: 100 rollouts of 150 steps (3 s)
 eval_horizon: 150
 init_from: null        # fine-tune: "pretrained" (the shipped model) or a checkpoint directory
+compute_dtype: float32 # bfloat16: the training step's arithmetic (weights stay float32)

@@ -151,7 +151,9 @@ class Trainer:
                               f"{self.n_samples} training samples")
         self.velocity, self.step, self.rollout = make_dynamics(model_cfg, self.n_nodes, dt)
         self.tx = make_optimizer(train_cfg)
-        grad = jax.value_and_grad(make_loss(self.velocity, k, dt))
+        v_train = (self.velocity if train_cfg.compute_dtype == "float32" else
+                   make_dynamics(model_cfg, self.n_nodes, dt, train_cfg.compute_dtype)[0])
+        grad = jax.value_and_grad(make_loss(v_train, k, dt))
         tx, per_traj = self.tx, T - k
 
         # the data are arguments, not closed-over constants: XLA would embed them in the
