@@ -36,6 +36,7 @@ BAD = [
     ({"dataset": {"representation": {"n_nodes": 11}}}, "dataset.representation.n_nodes"),
     ({"dataset": {"representation": {"offset": 0}}}, "dataset.representation.offset"),
     ({"dataset": {"n_trajectories": "many"}}, "dataset.n_trajectories"),
+    ({"train": {"compute_dtype": "float16"}}, "train.compute_dtype"),
     ({"stage": "fly"}, "stage"),
     ({"colour": "red"}, "colour"),
     ({"distributed": {"enabled": "yes"}}, "distributed.enabled"),

@@ -136,6 +136,27 @@ def test_multi_step_loss_trains(tmp_path):
     assert np.isfinite(out["val_loss"])
 
 
+def test_bfloat16_training_step_learns_the_same_model_and_keeps_float32_hashes(tmp_path):
+    from dlo_jax.pipeline import model_meta, parse
+
+    st = synthetic_state()
+    out = {}
+    for d in ("float32", "bfloat16"):
+        cfg = TrainConfig(**{**TRAIN.__dict__, "epochs": 1, "compute_dtype": d})
+        out[d] = train(SMALL, cfg, st, DT, tmp_path / d, tmp_path / f"run_{d}", _meta(d),
+                       progress=False)["val_loss"]
+    # same seed, same data: bf16 round-off moves the loss by far less than it falls
+    assert np.isfinite(out["bfloat16"])
+    assert abs(out["bfloat16"] - out["float32"]) < 0.02 * out["float32"], out
+    # the default is left out of the checkpoint hash, so float32 checkpoints keep theirs
+    cfg = parse({})
+    meta = model_meta(cfg, "d" * 16, 10, 0.02)
+    assert "compute_dtype" not in meta["train"]
+    cfg16 = parse({"train": {"compute_dtype": "bfloat16"}})
+    meta16 = model_meta(cfg16, "d" * 16, 10, 0.02)
+    assert meta16["train"]["compute_dtype"] == "bfloat16" and meta16["hash"] != meta["hash"]
+
+
 def test_checkpoint_of_another_config_is_not_overwritten(tmp_path):
     st = synthetic_state()
     one = TrainConfig(**{**TRAIN.__dict__, "epochs": 1})
