@@ -23,6 +23,10 @@ set -u
 part=${1:-main}
 export PYTHONUNBUFFERED=1
 log="$OUT/log.txt"
+tune() {  # tune TIMEOUT_S TAIL_LINES ARGS...: experiments/tune_controller.py ARGS, its table logged
+  local t=$1 n=$2; shift 2
+  timeout "$t" python3 experiments/tune_controller.py "$@" 2>&1 | grep -v -i warp | tail -"$n" | tee -a "$log"
+}
 if [ "$part" = diag ]; then
   # the first second agreed in f32 and f64 alike (session 5); the 356 mm came over 5 s
   timeout 200 python3 experiments/diag_mjx.py --variant f32 --n 16 --duration 5.0 2>&1 \
@@ -42,25 +46,21 @@ if [ "$part" = short ] || [ "$part" = bench ] || [ "$part" = loop ]; then
       | grep '^{' | cut -c1-300 | tee -a $log
   fi
   [ "$part" = bench ] && exit
-  timeout 100 python3 experiments/tune_controller.py --model pretrained:bilstm_tracking \
-      --trials 100 --preset tuned --out "$OUT" --variants '[{"name": "tuned"},
-      {"name": "tuned bf16", "model_dtype": "bfloat16"}]' 2>&1 | grep -v -i warp | tail -3 | tee -a $log
-  timeout 150 python3 experiments/tune_controller.py --model pretrained:bilstm_tracking \
-      --trials 1000 --task random_goals --preset tuned --out "$OUT" --variants \
-      '[{"name": "tuned"}]' 2>&1 | grep -v -i warp | tail -2 | tee -a $log
-  timeout 200 python3 experiments/tune_controller.py --model pretrained:bilstm_tracking \
-      --trials 100 --preset paper_exp --out "$OUT/exp" --variants \
-      '[{"name": "paper_exp bf16", "model_dtype": "bfloat16"}]' 2>&1 | grep -v -i warp | tail -2 | tee -a $log
+  tune 100 3 --model pretrained:bilstm_tracking --trials 100 --preset tuned --out "$OUT" \
+      --variants '[{"name": "tuned"}, {"name": "tuned bf16", "model_dtype": "bfloat16"}]'
+  tune 300 2 --model pretrained:bilstm_tracking --trials 1000 --task random_goals --preset tuned \
+      --out "$OUT" --variants '[{"name": "tuned"}]'
+  tune 200 2 --model pretrained:bilstm_tracking --trials 100 --preset paper_exp --out "$OUT/exp" \
+      --variants '[{"name": "paper_exp bf16", "model_dtype": "bfloat16"}]'
   exit
 fi
 if [ "$part" = loop2 ]; then
   # the biLSTM in bf16 (node-major layout): 1000 random goals and the U-shape, tuned
-  timeout 300 python3 experiments/tune_controller.py --model pretrained:bilstm_tracking \
-      --trials 1000 --task random_goals --preset tuned --out "$OUT" --variants \
-      '[{"name": "tuned bf16", "model_dtype": "bfloat16"}]' 2>&1 | grep -v -i warp | tail -2 | tee -a $log
-  timeout 200 python3 experiments/tune_controller.py --model pretrained:bilstm_tracking \
-      --trials 100 --preset tuned --out "$OUT" --variants \
-      '[{"name": "tuned bf16", "model_dtype": "bfloat16"}]' 2>&1 | grep -v -i warp | tail -2 | tee -a $log
+  bf16='[{"name": "tuned bf16", "model_dtype": "bfloat16"}]'
+  tune 300 2 --model pretrained:bilstm_tracking --trials 1000 --task random_goals --preset tuned \
+      --out "$OUT" --variants "$bf16"
+  tune 200 2 --model pretrained:bilstm_tracking --trials 100 --preset tuned --out "$OUT" \
+      --variants "$bf16"
   exit
 fi
 if [ "$part" = train_speed ]; then
@@ -134,11 +134,10 @@ if [ "$part" = mlp ]; then
 fi
 if [ "$part" = mlp_loop ]; then
   # closed loop with the shipped MLP (dlo_jax/pretrained/mlp_tracking.*), controller=tuned
-  timeout 150 python3 experiments/tune_controller.py --model pretrained:mlp_tracking --trials 100 \
-      --preset tuned --out "$OUT" --variants '[{"name": "tuned mlp"}]' 2>&1 | grep -v -i warp | tail -2 | tee -a $log
-  timeout 280 python3 experiments/tune_controller.py --model pretrained:mlp_tracking --trials 1000 \
-      --task random_goals --preset tuned --out "$OUT" --variants '[{"name": "tuned mlp"}]' 2>&1 \
-      | grep -v -i warp | tail -2 | tee -a $log
+  tune 150 2 --model pretrained:mlp_tracking --trials 100 --preset tuned --out "$OUT" \
+      --variants '[{"name": "tuned mlp"}]'
+  tune 280 2 --model pretrained:mlp_tracking --trials 1000 --task random_goals --preset tuned \
+      --out "$OUT" --variants '[{"name": "tuned mlp"}]'
   exit
 fi
 if [ "$part" = rollout_steps ]; then
@@ -164,13 +163,10 @@ if [ "$part" = tracking ]; then
       hydra.run.dir=/tmp/trk ) 2>&1 | grep -v -i warp | tail -12 | tee -a $log
   cp /tmp/trk/train.json "$OUT/train_tracking.json"
   ck=$(python3 -c "import json; print(json.load(open('/tmp/trk/train.json'))['checkpoint_dir'])")
-  timeout 200 python3 experiments/tune_controller.py --model pretrained --trials 100 \
-      --out "$OUT" 2>&1 | grep -v -i warp | tail -3 | tee -a $log
-  timeout 250 python3 experiments/tune_controller.py --model "$ck" --trials 100 --out "$OUT" \
-      --variants '[{"name": "paper_sim"}, {"name": "K100", "n_samples": 100}]' 2>&1 \
-      | grep -v -i warp | tail -4 | tee -a $log
-  timeout 200 python3 experiments/tune_controller.py --model "$ck" --trials 1000 \
-      --task random_goals --out "$OUT" 2>&1 | grep -v -i warp | tail -3 | tee -a $log
+  tune 200 3 --model pretrained --trials 100 --out "$OUT"
+  tune 250 4 --model "$ck" --trials 100 --out "$OUT" \
+      --variants '[{"name": "paper_sim"}, {"name": "K100", "n_samples": 100}]'
+  tune 200 3 --model "$ck" --trials 1000 --task random_goals --out "$OUT"
   exit
 fi
 k=${2:-1}; budget=${3:-250}

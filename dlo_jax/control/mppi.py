@@ -54,7 +54,8 @@ def make_mppi(cfg: ControllerConfig, step: Callable, params, n_nodes: int, sampl
               unroll: int = 1) -> MPPI:
     """``clamp_xy``, ``reach``: targets farther than ``reach`` from the clamp's vertex are
     pulled onto that circle (the box corners would overstretch the cable). ``unroll``:
-    of the scan over the horizon (a compile-time vs step-time trade)."""
+    of the scan over the horizon (unrolling all 8 steps of K 1024 made a step slower on
+    an H100, benchmarks/RESULTS.md)."""
     cfg.check_against(sample_dt, n_nodes)
     K, H, L = cfg.n_samples, cfg.horizon, cfg.noise_window
     n_sub = round(cfg.dt / sample_dt)

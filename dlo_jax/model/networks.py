@@ -176,8 +176,9 @@ def _node_major_layer(x, wx, wh, b, dt):
     x [n, B, F] -> [n, B, 2H]. Node-major from input to output, so that stacked layers
     pass activations on without transposes; one projection matmul for both directions
     ([n, B, F] x [F, 2 * 4H]); and the unrolled node loop reads direction 1's projection
-    at node n-1-t in place instead of a reversed copy of all of them. Plain autodiff would
-    work through it, but training keeps the batch-major layer and its hand-written VJP.
+    at node n-1-t in place instead of a reversed copy of all of them. Training keeps the
+    batch-major layer and its hand-written VJP (this one through autodiff trained the
+    paper config 3 % faster on an H200, benchmarks/RESULTS.md: not worth a second path).
     """
     n, B, _ = x.shape
     G = wx.shape[-1]
