@@ -55,15 +55,16 @@ class FlaxBiLSTM(nn.Module):
 
 
 VARIANTS = {  # label -> network built instead of the package's for that kind
-    "bilstm_flax": lambda cfg, n, dtype="float32", nm=False: FlaxBiLSTM(cfg.hidden, cfg.layers),
+    "bilstm_flax": lambda cfg, n, dtype="float32", node_major=False: FlaxBiLSTM(
+        cfg.hidden, cfg.layers),
     # autodiff through the node loop instead of the hand-written backward pass
-    "bilstm_autodiff": lambda cfg, n, dtype="float32", nm=False: BiLSTM(
+    "bilstm_autodiff": lambda cfg, n, dtype="float32", node_major=False: BiLSTM(
         cfg.hidden, cfg.layers, dtype, manual_vjp=False),
     # the node-major inference layout trained through autodiff
-    "bilstm_node_major": lambda cfg, n, dtype="float32", nm=False: BiLSTM(
+    "bilstm_node_major": lambda cfg, n, dtype="float32", node_major=False: BiLSTM(
         cfg.hidden, cfg.layers, dtype, manual_vjp=False, node_major=True),
     # bfloat16 arithmetic in training too (float32 weights and optimizer)
-    "bilstm_bf16": lambda cfg, n, dtype="float32", nm=False: BiLSTM(
+    "bilstm_bf16": lambda cfg, n, dtype="float32", node_major=False: BiLSTM(
         cfg.hidden, cfg.layers, "bfloat16"),
 }
 
@@ -72,7 +73,8 @@ VARIANTS = {  # label -> network built instead of the package's for that kind
 OPTIMIZERS = {
     # the same AdamW on one flat vector of all parameters: a few big elementwise kernels
     # per step instead of a few per parameter leaf
-    "bilstm_flat_adamw": lambda cfg: optax.flatten(optax.adamw(cfg.lr, weight_decay=cfg.weight_decay)),
+    "bilstm_flat_adamw": lambda cfg: optax.flatten(
+        optax.adamw(cfg.lr, weight_decay=cfg.weight_decay)),
 }
 
 

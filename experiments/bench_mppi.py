@@ -77,7 +77,8 @@ def main():
                 u, st, _ = cmd(st, obs, target, params)
                 jax.block_until_ready(u)
                 ts.append(time.perf_counter() - t0)
-            row = {"kind": kind, "impl": impl, "unroll": unroll, "model_dtype": dtype, "K": K, "H": H, "dt": dt,
+            row = {"kind": kind, "impl": impl, "unroll": unroll, "model_dtype": dtype,
+                   "K": K, "H": H, "dt": dt,
                    "model_steps_per_call": H * round(dt / 0.02),
                    "step_ms_median": 1e3 * float(np.median(ts)),
                    "step_ms_p90": 1e3 * float(np.percentile(ts, 90)),
