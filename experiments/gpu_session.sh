@@ -14,6 +14,8 @@
 #   mlp_loop  closed loop (U-shape 100, random goals 1000) with the shipped MLP
 #   train_speed  training-throughput variants (flat AdamW, node-major, bf16, CUDA graphs)
 #   issue3 rollout_steps 1 5, then train_speed
+#   bf16_train [epochs]  the paper config from scratch in bf16 and in float32, same seed
+#   loop2  the biLSTM in bf16 (node-major): 1000 random goals and the U-shape, tuned
 #   rollout_steps [epochs] [k]  fine-tune the shipped paper model on the full paper
 #          dataset with rollout_steps=1 and =k side by side
 #   main   model benchmark (biLSTM) -> epochs that fit; full paper dataset; paper-config
@@ -75,12 +77,14 @@ if [ "$part" = train_speed ]; then
   exit
 fi
 if [ "$part" = bf16_train ]; then
-  # the paper config trained from scratch for $2 epochs in float32 and in bfloat16, same seed
+  # the paper config trained from scratch for $2 epochs in bfloat16 and in float32, same
+  # seed (12 epochs: ~7 min, comparable with the 12-epoch float32 model of RESULTS.md)
   e=${2:-1}
   ( time timeout 100 python3 -m dlo_jax.main +experiment=generate sim.backend=jax sim.mjx_batch=10000 \
       dataset.cache_dir=/tmp/cache hydra.run.dir=/tmp/gen ) 2>&1 | grep -v -i warp | tail -3 | tee -a $log
   for d in bfloat16 float32; do
-    ( time timeout 150 python3 -m dlo_jax.main +experiment=train train.epochs=$e \
+    # ~14 s an epoch in float32 on an H100/H200, ~10 s in bf16, plus compile and evaluation
+    ( time timeout $((90 + e * 18)) python3 -m dlo_jax.main +experiment=train train.epochs=$e \
         train.compute_dtype=$d dataset.cache_dir=/tmp/cache hydra.run.dir=/tmp/$d ) \
         2>&1 | grep -v -i warp | tail -9 | tee -a $log
     cp /tmp/$d/train.json "$OUT/train_paper_$d.json"
