@@ -371,7 +371,7 @@ class TrainConfig:
     # "pretrained" (the shipped dlo_jax/pretrained/bilstm_paper) or a checkpoint directory
     init_from: typing.Optional[str] = None
     # the arithmetic of the training step's network (weights, optimizer and validation
-    # stay float32): "bfloat16" trains the paper config ~1.3x faster on an H100/H200
+    # stay float32): "bfloat16" trained the paper config 1.3x faster on an H200
     compute_dtype: str = "float32"
 
     def validate(self, p: str = "train") -> None:

@@ -6,7 +6,7 @@
 #   bench / loop  the first / second half of short
 #   short  the essentials in one call: training throughput (hand-written vs autodiff
 #          backward), MPPI latency bf16 vs float32, jax backend vs C, U-shape success in
-#          float32 vs bf16, 1000 random goals (controller=tuned), paper_exp on the U-shape
+#          float32 vs bf16, 1000 random goals (tuned, bf16), paper_exp on the U-shape
 #   speed  the fuller benchmarks: all biLSTM variants (and CUDA-graph command buffers),
 #          the whole bf16 MPPI grid, the simulator with its agreement check
 #   mlp [epochs]  biLSTM layouts' MPPI latency; train the MLP on the full tracking dataset,
@@ -15,7 +15,6 @@
 #   train_speed  training-throughput variants (flat AdamW, node-major, bf16, CUDA graphs)
 #   issue3 rollout_steps 1 5, then train_speed
 #   bf16_train [epochs]  the paper config from scratch in bf16 and in float32, same seed
-#   loop2  the biLSTM in bf16 (node-major): 1000 random goals and the U-shape, tuned
 #   rollout_steps [epochs] [k]  fine-tune the shipped paper model on the full paper
 #          dataset with rollout_steps=1 and =k side by side
 #   main   model benchmark (biLSTM) -> epochs that fit; full paper dataset; paper-config
@@ -51,18 +50,9 @@ if [ "$part" = short ] || [ "$part" = bench ] || [ "$part" = loop ]; then
   tune 100 3 --model pretrained:bilstm_tracking --trials 100 --preset tuned --out "$OUT" \
       --variants '[{"name": "tuned"}, {"name": "tuned bf16", "model_dtype": "bfloat16"}]'
   tune 300 2 --model pretrained:bilstm_tracking --trials 1000 --task random_goals --preset tuned \
-      --out "$OUT" --variants '[{"name": "tuned"}]'
+      --out "$OUT" --variants '[{"name": "tuned bf16", "model_dtype": "bfloat16"}]'
   tune 200 2 --model pretrained:bilstm_tracking --trials 100 --preset paper_exp --out "$OUT/exp" \
       --variants '[{"name": "paper_exp bf16", "model_dtype": "bfloat16"}]'
-  exit
-fi
-if [ "$part" = loop2 ]; then
-  # the biLSTM in bf16 (node-major layout): 1000 random goals and the U-shape, tuned
-  bf16='[{"name": "tuned bf16", "model_dtype": "bfloat16"}]'
-  tune 300 2 --model pretrained:bilstm_tracking --trials 1000 --task random_goals --preset tuned \
-      --out "$OUT" --variants "$bf16"
-  tune 200 2 --model pretrained:bilstm_tracking --trials 100 --preset tuned --out "$OUT" \
-      --variants "$bf16"
   exit
 fi
 if [ "$part" = train_speed ]; then
@@ -83,7 +73,7 @@ if [ "$part" = bf16_train ]; then
   ( time timeout 100 python3 -m dlo_jax.main +experiment=generate sim.backend=jax sim.mjx_batch=10000 \
       dataset.cache_dir=/tmp/cache hydra.run.dir=/tmp/gen ) 2>&1 | grep -v -i warp | tail -3 | tee -a $log
   for d in bfloat16 float32; do
-    # ~14 s an epoch in float32 on an H100/H200, ~10 s in bf16, plus compile and evaluation
+    # an epoch: ~14 s in float32 (H100, H200), ~10 s in bf16 (H200); plus compile and eval
     ( time timeout $((90 + e * 18)) python3 -m dlo_jax.main +experiment=train train.epochs=$e \
         train.compute_dtype=$d dataset.cache_dir=/tmp/cache hydra.run.dir=/tmp/$d ) \
         2>&1 | grep -v -i warp | tail -9 | tee -a $log
