@@ -14,7 +14,7 @@
 #   mlp_loop  closed loop (U-shape 100, random goals 1000) with the shipped MLP
 #   train_speed  training-throughput variants (flat AdamW, node-major, bf16, CUDA graphs)
 #   issue3 rollout_steps 1 5, then train_speed
-#   bf16_train [epochs]  the paper config from scratch in bf16 and in float32, same seed
+#   bf16_train [epochs] [seed]  the paper config from scratch in bf16 and in float32, same seed
 #   rollout_steps [epochs] [k]  fine-tune the shipped paper model on the full paper
 #          dataset with rollout_steps=1 and =k side by side
 #   main   model benchmark (biLSTM) -> epochs that fit; full paper dataset; paper-config
@@ -68,16 +68,16 @@ if [ "$part" = train_speed ]; then
 fi
 if [ "$part" = bf16_train ]; then
   # the paper config trained from scratch for $2 epochs in bfloat16 and in float32, same
-  # seed (12 epochs: ~7 min, comparable with the 12-epoch float32 model of RESULTS.md)
-  e=${2:-1}
+  # seed $3 (12 epochs: ~7 min on an H100 with the data generated, ~6 min with it cached)
+  e=${2:-1}; seed=${3:-0}
   ( time timeout 100 python3 -m dlo_jax.main +experiment=generate sim.backend=jax sim.mjx_batch=10000 \
       dataset.cache_dir=/tmp/cache hydra.run.dir=/tmp/gen ) 2>&1 | grep -v -i warp | tail -3 | tee -a $log
   for d in bfloat16 float32; do
-    # an epoch: ~14 s in float32 (H100, H200), ~10 s in bf16 (H200); plus compile and eval
+    # an epoch: ~14 s in float32 (H100, H200), ~11 s in bf16 (H100); plus compile and eval
     ( time timeout $((90 + e * 18)) python3 -m dlo_jax.main +experiment=train train.epochs=$e \
-        train.compute_dtype=$d dataset.cache_dir=/tmp/cache hydra.run.dir=/tmp/$d ) \
-        2>&1 | grep -v -i warp | tail -9 | tee -a $log
-    cp /tmp/$d/train.json "$OUT/train_paper_$d.json"
+        train.seed=$seed train.compute_dtype=$d dataset.cache_dir=/tmp/cache \
+        hydra.run.dir=/tmp/${d}_$seed ) 2>&1 | grep -v -i warp | tail -9 | tee -a $log
+    cp /tmp/${d}_$seed/train.json "$OUT/train_paper_${d}_seed$seed.json"
   done
   exit
 fi

@@ -117,6 +117,10 @@ def test_training_learns_and_resumes_bit_identically(tmp_path):
     hist = [json.loads(line) for line in (tmp_path / "run_a" / "metrics.jsonl").read_text().splitlines()]
     # normalised targets: predicting the mean scores ~1; the model must do much better
     assert hist[-1]["val_loss"] < 0.5 and hist[1]["train_loss"] < hist[0]["train_loss"]
+    # an epoch's time beyond its steps, per epoch and summed into train.json
+    assert all(h["val_s"] > 0 and h["checkpoint_s"] > 0 for h in hist)
+    rest = sum(h["val_s"] + h["checkpoint_s"] for h in hist)
+    assert abs(full["val_and_checkpoint_seconds_this_run"] - rest) < 1e-3 + 1e-3 * rest
     # interrupted after one epoch, then the same command again
     one = TrainConfig(**{**TRAIN.__dict__, "epochs": 2})
     train(SMALL, one, st, DT, tmp_path / "b", tmp_path / "run_b", _meta(), progress=False)

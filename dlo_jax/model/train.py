@@ -252,7 +252,7 @@ def _train(model_cfg, train_cfg, state, dt, ckpt_dir, run_dir, meta, progress) -
     metrics_path = run_dir / "metrics.jsonl"
     bar = tqdm(total=train_cfg.epochs, initial=start, unit="epoch", disable=None if progress else True,
                desc=f"train {model_cfg.kind}")
-    t_train = 0.0
+    t_train = t_rest = 0.0
     for epoch in range(start, train_cfg.epochs):
         t0 = time.perf_counter()
 
@@ -265,19 +265,23 @@ def _train(model_cfg, train_cfg, state, dt, ckpt_dir, run_dir, meta, progress) -
         el = time.perf_counter() - t0
         t_train += el
         vl = trainer.val_loss(net)
+        t_val = time.perf_counter() - t0 - el
         is_best = vl < best
         best = min(best, vl)
         rec = {"epoch": epoch, "train_loss": tr_loss, "val_loss": vl, "epoch_s": el,
-               "samples_per_s": trainer.n_batches * train_cfg.batch_size / el}
+               "samples_per_s": trainer.n_batches * train_cfg.batch_size / el, "val_s": t_val}
         history.append(rec)
+        ckpt.save(epoch, net, opt, {"epoch": epoch, "best_val_loss": best, "history": history},
+                  best=is_best)
+        # where an epoch's time beyond the steps goes (validation, checkpoint), for the
+        # "N epochs in M minutes" figures
+        t_rest += time.perf_counter() - t0 - el
         with open(metrics_path, "a") as f:
-            f.write(json.dumps(rec) + "\n")
+            f.write(json.dumps({**rec, "checkpoint_s": time.perf_counter() - t0 - el - t_val}) + "\n")
         if writer is not None:
             for k in ("train_loss", "val_loss", "samples_per_s"):
                 writer.add_scalar(k, rec[k], epoch)
             writer.flush()
-        ckpt.save(epoch, net, opt, {"epoch": epoch, "best_val_loss": best, "history": history},
-                  best=is_best)
         bar.update(1)
         bar.set_postfix(train=f"{tr_loss:.3g}", val=f"{vl:.3g}")
     bar.close()
@@ -294,6 +298,7 @@ def _train(model_cfg, train_cfg, state, dt, ckpt_dir, run_dir, meta, progress) -
         "resumed_from_epoch": resumed,
         "reused": start >= train_cfg.epochs,
         "train_seconds_this_run": t_train,
+        "val_and_checkpoint_seconds_this_run": t_rest,
         "samples_per_s": float(np.median([h["samples_per_s"] for h in info["history"]]))
         if info["history"] else None,
         "n_train_trajectories": int(len(trainer.tr_idx)),
