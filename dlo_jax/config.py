@@ -371,7 +371,8 @@ class TrainConfig:
     # "pretrained" (the shipped dlo_jax/pretrained/bilstm_paper) or a checkpoint directory
     init_from: typing.Optional[str] = None
     # the arithmetic of the training step's network (weights, optimizer and validation
-    # stay float32): "bfloat16" trained the paper config 1.3x faster on an H200
+    # stay float32): "bfloat16" trained the paper config 1.26x faster on an H100, with
+    # 15-34 % larger 50-150-step errors over two seeds (benchmarks/RESULTS.md)
     compute_dtype: str = "float32"
 
     def validate(self, p: str = "train") -> None:
