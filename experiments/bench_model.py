@@ -73,8 +73,7 @@ VARIANTS = {  # label -> network built instead of the package's for that kind
 OPTIMIZERS = {
     # the same AdamW on one flat vector of all parameters: a few big elementwise kernels
     # per step instead of a few per parameter leaf
-    "bilstm_flat_adamw": lambda cfg: optax.flatten(
-        optax.adamw(cfg.lr, weight_decay=cfg.weight_decay)),
+    "bilstm_flat_adamw": lambda cfg: optax.flatten(_package_optimizer(cfg)),
 }
 
 

@@ -262,22 +262,24 @@ def _train(model_cfg, train_cfg, state, dt, ckpt_dir, run_dir, meta, progress) -
                             samples_s=f"{rate:.3g}")
 
         (net, opt), tr_loss = trainer.run_epoch((net, opt), epoch, tick)
-        el = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        el = t1 - t0
         t_train += el
         vl = trainer.val_loss(net)
-        t_val = time.perf_counter() - t0 - el
+        t2 = time.perf_counter()
         is_best = vl < best
         best = min(best, vl)
         rec = {"epoch": epoch, "train_loss": tr_loss, "val_loss": vl, "epoch_s": el,
-               "samples_per_s": trainer.n_batches * train_cfg.batch_size / el, "val_s": t_val}
+               "samples_per_s": trainer.n_batches * train_cfg.batch_size / el, "val_s": t2 - t1}
         history.append(rec)
         ckpt.save(epoch, net, opt, {"epoch": epoch, "best_val_loss": best, "history": history},
                   best=is_best)
         # where an epoch's time beyond the steps goes (validation, checkpoint), for the
         # "N epochs in M minutes" figures
-        t_rest += time.perf_counter() - t0 - el
+        t3 = time.perf_counter()
+        t_rest += t3 - t1
         with open(metrics_path, "a") as f:
-            f.write(json.dumps({**rec, "checkpoint_s": time.perf_counter() - t0 - el - t_val}) + "\n")
+            f.write(json.dumps({**rec, "checkpoint_s": t3 - t2}) + "\n")
         if writer is not None:
             for k in ("train_loss", "val_loss", "samples_per_s"):
                 writer.add_scalar(k, rec[k], epoch)
