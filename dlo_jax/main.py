@@ -16,7 +16,7 @@ from omegaconf import DictConfig, OmegaConf
 from dlo_jax.config import ConfigError
 
 
-@hydra.main(version_base=None, config_path="../conf", config_name="config")
+@hydra.main(version_base=None, config_path="conf", config_name="config")
 def main(cfg: DictConfig):
     from dlo_jax import pipeline
     from dlo_jax.data.store import DatasetError

@@ -36,7 +36,7 @@ def load_preset(name: str) -> dict:
     then its own keys."""
     import yaml  # hydra-core depends on PyYAML
 
-    p = Path(__file__).resolve().parents[1] / "conf" / "controller" / f"{name}.yaml"
+    p = Path(__file__).resolve().parents[1] / "dlo_jax" / "conf" / "controller" / f"{name}.yaml"
     own = yaml.safe_load(p.read_text())
     out = {}
     for base in own.pop("defaults", []):

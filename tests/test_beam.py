@@ -24,7 +24,7 @@ DEFLECTION = 0.005  # [m]
 
 
 def preset(name: str) -> CableConfig:
-    raw = OmegaConf.to_container(OmegaConf.load(ROOT / "conf" / "sim" / "cable" / f"{name}.yaml"))
+    raw = OmegaConf.to_container(OmegaConf.load(ROOT / "dlo_jax" / "conf" / "sim" / "cable" / f"{name}.yaml"))
     cab = CableConfig(**raw)
     cab.validate()
     return cab

@@ -386,7 +386,7 @@ def test_the_shipped_model_is_chosen_by_dataset_config_and_architecture():
     from dlo_jax.data.generate import content_configs
     from dlo_jax.model.pretrained import shipped_for
 
-    conf = Path(__file__).resolve().parents[1] / "conf" / "dataset"
+    conf = Path(__file__).resolve().parents[1] / "dlo_jax" / "conf" / "dataset"
     sim = SimConfig()
 
     def content(name, **kw):

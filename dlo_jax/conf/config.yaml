@@ -1,4 +1,4 @@
-# Root config. Stages pick their groups; experiments (conf/experiment/*.yaml) are
+# Root config. Stages pick their groups; experiments (dlo_jax/conf/experiment/*.yaml) are
 # selected with +experiment=NAME and may override anything here.
 defaults:
   - sim: default
