@@ -1,29 +1,48 @@
-"""Command line: ``python -m dlo_jax.main +experiment=NAME [key=value ...]``.
+"""Command line: ``dlo-jax +experiment=NAME [key=value ...]`` (or ``python -m dlo_jax.main``).
 
-The only module that imports Hydra. It resolves the composed config into a plain dict
-and hands it to ``dlo_jax.pipeline``; a bad value, or a dataset or checkpoint that is
-missing, corrupt or of another config, ends the run with one line naming the key or file
-and exit status 2.
+The only module that imports Hydra. ``cli`` composes every job of the call first (each
+job of a basic-sweeper multirun too) and validates it with ``pipeline.parse``; a bad
+override, value, or a dataset or checkpoint that is missing, corrupt or of another config
+ends the call with one line naming the key or file and exit status 2, before Hydra
+creates a run directory. Then Hydra runs ``main``, which hands the resolved config as a
+plain dict to ``dlo_jax.pipeline``.
 """
 from __future__ import annotations
 
+import itertools
+import logging
+import os
+import shutil
 import sys
+from importlib import resources
+from pathlib import Path
 
 import hydra
+from hydra import compose, initialize_config_module
+from hydra.core.global_hydra import GlobalHydra
 from hydra.core.hydra_config import HydraConfig
+from hydra.core.override_parser.overrides_parser import OverridesParser
 from omegaconf import DictConfig, OmegaConf
 
+from dlo_jax import pipeline
 from dlo_jax.config import ConfigError
+from dlo_jax.data.store import DatasetError
+from dlo_jax.model.checkpoint import CheckpointError
+
+CONF_MODULE = "dlo_jax.conf"
+# Hydra's own flags that print or change the config source instead of running: these
+# calls go to Hydra untouched
+_HYDRA_FLAGS = ("--cfg", "-c", "--info", "-i", "--hydra-help", "--shell-completion", "-sc",
+                "--config-path", "-cp", "--config-name", "-cn", "--config-dir", "-cd",
+                "--experimental-rerun", "--version", "--package", "-p", "--resolve")
+_MULTIRUN_FLAGS = ("--multirun", "-m")
+# a basic-sweeper multirun larger than this is validated on its first jobs only
+MAX_VALIDATED_JOBS = 2000
+log = logging.getLogger("dlo_jax")
 
 
-@hydra.main(version_base=None, config_path="conf", config_name="config")
+@hydra.main(version_base=None, config_path="pkg://dlo_jax.conf", config_name="config")
 def main(cfg: DictConfig):
-    from dlo_jax import pipeline
-    from dlo_jax.data.store import DatasetError
-    from dlo_jax.model.checkpoint import CheckpointError
-
-    import logging
-
     # Orbax and JAX log every checkpoint operation at INFO; keep the run log readable
     for name in ("absl", "jax._src.xla_bridge", "orbax", "matplotlib"):
         logging.getLogger(name).setLevel(logging.WARNING)
@@ -44,8 +63,6 @@ def _one_gpu_per_job() -> None:
     """``DLO_JAX_GPUS=0,1,2,3`` with a parallel multirun (hydra/launcher=local_gpus): job k
     sees only GPU k mod 4. A joblib worker keeps the GPU of its first job (JAX starts once
     per process), so with n_jobs = number of GPUs every worker holds its own."""
-    import os
-
     gpus = os.environ.get("DLO_JAX_GPUS")
     if not gpus or "CUDA_VISIBLE_DEVICES" in os.environ:
         return
@@ -64,13 +81,173 @@ def _one_gpu_per_job() -> None:
 def _remove_fresh_run_dir(path) -> None:
     """Hydra made ``path`` (its .hydra/ and main.log) before calling us; if that is all it
     holds, this run created it, and a run rejected before any work removes it again."""
-    import shutil
-    from pathlib import Path
-
     p = Path(path)
     if p.is_dir() and {c.name for c in p.iterdir()} <= {".hydra", "main.log"}:
         shutil.rmtree(p, ignore_errors=True)
 
 
-if __name__ == "__main__":
+def experiments() -> dict[str, str]:
+    """``+experiment=NAME`` -> its one-line description (the YAML's first comment line)."""
+    out = {}
+    for f in sorted(resources.files(CONF_MODULE).joinpath("experiment").iterdir(),
+                    key=lambda f: f.name):
+        if not f.name.endswith(".yaml"):
+            continue
+        lines = [ln[1:].strip() for ln in f.read_text().splitlines()
+                 if ln.startswith("#") and "@package" not in ln]
+        text = lines[0] if lines else ""
+        for cut in (": python -m", ":  python -m", ", with Hydra", ", with the Optuna"):
+            text = text.split(cut)[0]
+        out[f.name[:-5]] = text.rstrip(":,. ")
+    return out
+
+
+STAGE_HELP = {
+    "generate": "simulate a dataset of cable trajectories (C MuJoCo, MJX or the jax step)",
+    "train": "train the dynamics model on its dataset (generated if missing), then evaluate it",
+    "eval_model": "open-loop rollout errors of a trained model on held-out trajectories",
+    "control": "closed-loop MPPI trials (U-shape or random goals) with a trained or shipped model",
+}
+
+
+def usage() -> str:
+    exps = experiments()
+    width = max(map(len, exps)) + 2
+    lines = ["usage: dlo-jax +experiment=NAME [key=value ...] [--multirun]",
+             "       (python -m dlo_jax.main is the same command)", "",
+             "stages (stage=NAME; each experiment sets one):"]
+    assert set(STAGE_HELP) == set(pipeline.STAGES)
+    lines += [f"  {k:<{width}}{v}" for k, v in STAGE_HELP.items()]
+    lines += ["", "experiments (+experiment=NAME):"]
+    lines += [f"  {k:<{width}}{v}" for k, v in exps.items()]
+    lines += ["", "config groups: sim, sim/cable, dataset, model, train, controller, eval",
+              "  e.g. dlo-jax +experiment=train dataset=small sim.backend=mujoco",
+              "configuration reference: README.md (Configuration); Hydra's own help: --hydra-help"]
+    return "\n".join(lines)
+
+
+def _one_line(e: BaseException) -> str:
+    """Hydra's multi-line messages -> one line: the message lines, a list of options after
+    a line ending in ':' joined by commas, without the indented full_key/object detail."""
+    parts, options = [], []
+    for ln in str(e).splitlines():
+        if not ln.strip():
+            continue
+        if ln.startswith((" ", "\t")):
+            if parts and parts[-1].endswith(":") and not ln.strip().startswith("full_key"):
+                options.append(ln.strip())
+                continue
+            break
+        if options:
+            break
+        parts.append(ln.strip())
+    if options:
+        parts[-1] += " " + ", ".join(options)
+    return " ".join(parts) or type(e).__name__
+
+
+def _parse(overrides: list[str]) -> list:
+    try:
+        return OverridesParser.create().parse_overrides(overrides)
+    except Exception as e:  # noqa: BLE001 - Hydra's parse errors have several types
+        raise ConfigError(f"override: {_one_line(e)}") from None
+
+
+def _compose(overrides: list[str], **kw) -> DictConfig:
+    try:
+        return compose(config_name="config", overrides=overrides, **kw)
+    except Exception as e:  # noqa: BLE001 - composition errors have many types
+        raise ConfigError(f"override: {_one_line(e)}") from None
+
+
+def _is_group(override) -> bool:
+    """``dataset=small``, ``sim/cable=lab_wire``, ``+experiment=x``: a config group choice."""
+    key = override.get_key_element().lstrip("+~")
+    return "." not in key and resources.files(CONF_MODULE).joinpath(key).is_dir()
+
+
+def _jobs(overrides: list[str], multirun: bool) -> list[list[str]]:
+    """The override lists of the call's jobs: one, or a basic sweeper's product (its
+    ``hydra.sweeper.params`` included). Raises ConfigError on a malformed override."""
+    parsed = _parse(overrides)
+    if not multirun:
+        return [overrides]
+    base = [o.input_line for o in parsed if not o.is_sweep_override()]
+    axes = [[f"{o.get_key_element()}={v}" for v in o.sweep_string_iterator()]
+            for o in parsed if o.is_sweep_override()]
+    hcfg = _compose(base, return_hydra_config=True)
+    if "basic" not in str(OmegaConf.select(hcfg, "hydra.sweeper._target_", default="basic")).lower():
+        return [base]  # Optuna & co. draw their jobs later: validate the fixed part
+    keys = {o.get_key_element() for o in parsed}
+    for k, v in (OmegaConf.select(hcfg, "hydra.sweeper.params", default=None) or {}).items():
+        if k not in keys:
+            axes.append([f"{k}={x.strip()}" for x in str(v).split(",")])
+    return [base + list(c) for c in itertools.islice(itertools.product(*axes), MAX_VALIDATED_JOBS)]
+
+
+def _job_config(job: list[str], cache: dict) -> dict:
+    """The resolved config of one job. Jobs differing only in plain values share one
+    composition (the values are set on a copy, as Hydra sets them after composing), so a
+    270-job grid costs one compose per group choice, not 270."""
+    parsed = _parse(job)
+    groups = tuple(o.input_line for o in parsed if _is_group(o) or o.get_key_element().startswith("hydra."))
+    if groups not in cache:
+        cache[groups] = _compose(list(groups))
+    cfg = cache[groups].copy()
+    try:
+        for o in parsed:
+            if o.input_line in groups:
+                continue
+            if o.is_delete():
+                raise ValueError("deletion")  # rare: let Hydra compose it
+            OmegaConf.update(cfg, o.key_or_group, o.value(), merge=True, force_add=o.is_force_add() or o.is_add())
+        return OmegaConf.to_container(cfg, resolve=True)
+    except ValueError:
+        cfg = _compose(job)
+    except Exception:  # noqa: BLE001 - Hydra's own message is the one users know
+        cfg = _compose(job)
+    try:
+        return OmegaConf.to_container(cfg, resolve=True)
+    except Exception as e:  # noqa: BLE001 - interpolation errors have several types
+        raise ConfigError(f"override: {_one_line(e)}") from None
+
+
+def validate(args: list[str]) -> int:
+    """Composes and validates every job of the call; the number of jobs checked."""
+    multirun = any(a in _MULTIRUN_FLAGS for a in args)
+    overrides = [a for a in args if a not in _MULTIRUN_FLAGS]
+    GlobalHydra.instance().clear()
+    cache: dict = {}
+    try:
+        with initialize_config_module(config_module=CONF_MODULE, version_base=None):
+            jobs = _jobs(overrides, multirun)
+            for job in jobs:
+                try:
+                    pipeline.parse(_job_config(job, cache))
+                except ConfigError as e:
+                    if multirun:
+                        raise ConfigError(f"{e} (job: {' '.join(job)})") from None
+                    raise
+    finally:
+        GlobalHydra.instance().clear()
+    return len(jobs)
+
+
+def cli(argv: list[str] | None = None) -> None:
+    """Entry point of ``dlo-jax`` and ``python -m dlo_jax.main``."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    if any(a in ("-h", "--help") for a in args):
+        print(usage())
+        sys.exit(0)
+    if not any(a.split("=")[0] in _HYDRA_FLAGS for a in args):
+        try:
+            validate(args)
+        except (ConfigError, DatasetError, CheckpointError) as e:
+            print(f"error: {e}", file=sys.stderr)
+            sys.exit(2)
+    sys.argv = [sys.argv[0], *args]
     main()
+
+
+if __name__ == "__main__":
+    cli()
