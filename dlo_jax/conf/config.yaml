@@ -6,7 +6,7 @@ defaults:
   - train: paper
   - controller: paper_sim
   - eval: u_shape
-  - dataset: paper   # after model/train: dataset=small also sizes them for a CPU
+  - dataset: paper
   - _self_
 
 stage: generate
