@@ -2,6 +2,8 @@
 # Device calls; results under $OUT (at most 8 files come back: keep them few).
 #   sim    the simulator: spatial jax step vs C (speed, 3D agreement with/without gravity),
 #          planar step after the weld fix (stress paths, batch 10,000), MJX vs C f32/f64
+#   headline  the main command: +experiment=u_shape (trains = the retrained bilstm_tracking,
+#          exported), then controller=tuned; headline2: random_goals, paper_sim and tuned
 #   retrain  the tracking dataset with the corrected step; bilstm_tracking and mlp_tracking
 #          retrained as shipped (10 epochs from bilstm_paper; MLP 20 epochs), exported
 #   diag   MJX vs C at full size over 5 s (16 trajectories) + the model benchmark (all kinds)
@@ -47,6 +49,32 @@ if [ "$part" = sim ]; then
       | grep '^{' | cut -c1-300 | tee -a $log
   timeout 100 python3 experiments/diag_mjx.py --variant f64 --n 16 --duration 5.0 2>&1 \
       | grep '^{' | tee "$OUT/diag_mjx_f64.json" | cut -c1-2500 | tee -a $log
+  exit
+fi
+if [ "$part" = headline ]; then
+  # the main command on the GPU as a user runs it: the tracking data with the corrected
+  # step, the paper model fine-tuned on it (10 epochs; this is the retrained bilstm_tracking,
+  # exported), 100 U-shape trials on the equilibrium target with held success; then the
+  # same with controller=tuned on the cached model
+  ( time timeout 420 python3 -m dlo_jax.main +experiment=u_shape dataset.cache_dir=/tmp/cache \
+      eval.render=false hydra.run.dir=/tmp/u ) 2>&1 | grep -v -i warp | tail -14 | tee -a $log
+  cp /tmp/u/control.json "$OUT/control_u_shape_paper_sim.json"; cp /tmp/u/train.json "$OUT/train_tracking.json"
+  timeout 60 python3 experiments/export_pretrained.py --train-json /tmp/u/train.json \
+      --out "$OUT" --name bilstm_tracking --dtype bfloat16 2>&1 | tail -1 | tee -a $log
+  ( time timeout 90 python3 -m dlo_jax.main +experiment=u_shape controller=tuned dataset.cache_dir=/tmp/cache \
+      eval.render=false hydra.run.dir=/tmp/ut ) 2>&1 | grep -v -i warp | tail -8 | tee -a $log
+  cp /tmp/ut/control.json "$OUT/control_u_shape_tuned.json"
+  exit
+fi
+if [ "$part" = headline2 ]; then
+  # random goals through the main command (1000 trials) with the paper preset and tuned;
+  # the dataset and model are regenerated/retrained here (a fresh machine), then the MLP
+  ( time timeout 330 python3 -m dlo_jax.main +experiment=random_goals dataset.cache_dir=/tmp/cache \
+      eval.render=false hydra.run.dir=/tmp/r ) 2>&1 | grep -v -i warp | tail -8 | tee -a $log
+  cp /tmp/r/control.json "$OUT/control_random_goals_paper_sim.json"
+  ( time timeout 150 python3 -m dlo_jax.main +experiment=random_goals controller=tuned dataset.cache_dir=/tmp/cache \
+      eval.render=false hydra.run.dir=/tmp/rt ) 2>&1 | grep -v -i warp | tail -8 | tee -a $log
+  cp /tmp/rt/control.json "$OUT/control_random_goals_tuned.json"
   exit
 fi
 if [ "$part" = retrain ]; then
