@@ -6,12 +6,15 @@ turns it into frozen dataclasses (validating every value first) and runs one sta
 from __future__ import annotations
 
 import json
+import logging
 import time
 from pathlib import Path
 
 from dlo_jax.config import (ConfigError, ControllerConfig, DatasetConfig, EvalConfig,
                             ModelConfig, SimConfig, TrainConfig)
 from dlo_jax.train_stage import eval_stage, load_data, train_stage
+
+log = logging.getLogger(__name__)
 
 STAGES = ("generate", "train", "eval_model", "control")
 
@@ -96,6 +99,7 @@ def run(raw: dict, run_dir: str | Path) -> dict:
         # dataset directory (before any JAX computation, as JAX requires)
         jax.distributed.initialize(**cfg["distributed"])
     enable_compilation_cache(cfg["dataset"].cache_dir)
+    log.info(f"{cfg['stage']}: run directory {run_dir}, cache {cfg['dataset'].cache_dir}")
     t0 = time.perf_counter()
     run_dir.mkdir(parents=True, exist_ok=True)
     if cfg["stage"] == "generate":
@@ -135,21 +139,21 @@ PAPER = {"e_shape_cm": {"150": 3.3}, "e_vel_pct": {"150": 61.59}}
 def _print_summary(stage: str, figures: dict) -> None:
     ev = figures.get("eval") if stage == "train" else figures if stage == "eval_model" else None
     if stage == "train":
-        print(f"model: {figures['checkpoint_dir']}{' (reused)' if figures['reused'] else ''}\n"
-              f"  best val loss {figures['val_loss']:.4g}, {figures['epochs']} epochs, "
-              f"{figures['samples_per_s'] or 0:.3g} samples/s")
+        log.info(f"model: {figures['checkpoint_dir']}{' (reused)' if figures['reused'] else ''}\n"
+                 f"  best val loss {figures['val_loss']:.4g}, {figures['epochs']} epochs, "
+                 f"{figures['samples_per_s'] or 0:.3g} samples/s")
     if ev is not None:
-        print("  rollout      e_shape [cm]   e_vel [%]   (paper, 150 steps: 3.3 cm, 61.59 %)")
+        log.info("  rollout      e_shape [cm]   e_vel [%]   (paper, 150 steps: 3.3 cm, 61.59 %)")
         for k in ev["e_shape_cm"]:
-            print(f"  {k:>4} steps   {ev['e_shape_cm'][k]:12.3f}   {ev['e_vel_pct'][k]:9.2f}")
+            log.info(f"  {k:>4} steps   {ev['e_shape_cm'][k]:12.3f}   {ev['e_vel_pct'][k]:9.2f}")
     if stage == "generate":
-        print(f"dataset: {figures['dataset_dir']}"
-              f"{' (reused from cache)' if figures['reused'] else ''}\n"
-              f"  trajectories {figures['n_trajectories']}, rejected {figures['n_rejected']} "
-              f"{figures['rejected']}\n"
-              f"  backend {figures['backend']}, model {figures['model']}, "
-              f"{figures['steps_per_second']:.3g} cable steps/s")
+        log.info(f"dataset: {figures['dataset_dir']}"
+                 f"{' (reused from cache)' if figures['reused'] else ''}\n"
+                 f"  trajectories {figures['n_trajectories']}, rejected {figures['n_rejected']} "
+                 f"{figures['rejected']}\n"
+                 f"  backend {figures['backend']}, model {figures['model']}, "
+                 f"{figures['steps_per_second']:.3g} cable steps/s")
     if stage == "control":
-        from dlo_jax.control.report import print_table
+        from dlo_jax.control.report import format_table
 
-        print_table(figures["task"], figures)
+        log.info(format_table(figures["task"], figures))

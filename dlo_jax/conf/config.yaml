@@ -7,6 +7,7 @@ defaults:
   - controller: paper_sim
   - eval: u_shape
   - dataset: paper
+  - override hydra/job_logging: dlo_jax
   - _self_
 
 stage: generate

@@ -8,13 +8,15 @@ CPU-only machine still gets its video. Frames become a GIF (Pillow, which matplo
 """
 from __future__ import annotations
 
-import sys
+import logging
 from pathlib import Path
 
 import numpy as np
 
 from dlo_jax.sim import tcp_path
 from dlo_jax.sim.model import build_model
+
+log = logging.getLogger(__name__)
 
 _warned = False
 
@@ -36,9 +38,9 @@ def render_trials(sim, qpos, tcp, targets, dt: float, run_dir: Path, n: int,
             renderer = mujoco.Renderer(m, height=size[1], width=size[0])
     except Exception as e:  # no GL context on this machine
         if not _warned:
-            print(f"render: no MuJoCo rendering backend here ({type(e).__name__}); set "
-                  "MUJOCO_GL=egl or osmesa for MuJoCo's renderer. Drawing the videos with "
-                  "matplotlib instead.", file=sys.stderr)
+            log.warning(f"render: no MuJoCo rendering backend here ({type(e).__name__}); set "
+                        "MUJOCO_GL=egl or osmesa for MuJoCo's renderer. Drawing the videos "
+                        "with matplotlib instead.")
             _warned = True
         return _matplotlib_gifs(sim, qpos, tcp, targets, dt, run_dir, n)
     from PIL import Image

@@ -81,14 +81,20 @@ def plot(traces, targets, per, run_dir: Path, dt: float, tol: float, n_show: int
 
 
 def print_table(task: str, figures: dict) -> None:
+    print(format_table(task, figures))
+
+
+def format_table(task: str, figures: dict) -> str:
+    """The closed-loop figures beside the paper's, as the console shows them."""
     paper = PAPER.get(task, {})
     rows = [("success rate", figures["success_rate"], paper.get("success_rate")),
             ("held success rate", figures["held_success_rate"], None),
             ("mean time to success [s]", figures["mean_time_s"], paper.get("mean_time_s"))]
-    print(f"\n{task}: {figures['n_success']}/{figures['n_trials']} trials succeeded")
-    print(f"{'':28s} {'dlo_jax':>10s} {'paper':>10s}")
+    lines = [f"\n{task}: {figures['n_success']}/{figures['n_trials']} trials succeeded",
+             f"{'':28s} {'dlo_jax':>10s} {'paper':>10s}"]
     for name, ours, ref in rows:
         o = "-" if ours is None else f"{ours:.3g}"
         r = "-" if ref is None else f"{ref:.3g}"
-        print(f"{name:28s} {o:>10s} {r:>10s}")
+        lines.append(f"{name:28s} {o:>10s} {r:>10s}")
+    return "\n".join(lines)
 

@@ -9,6 +9,7 @@ compiled scan per batch; otherwise C MuJoCo steps the trials in threads.
 from __future__ import annotations
 
 import json
+import logging
 import time
 from pathlib import Path
 
@@ -21,6 +22,8 @@ from dlo_jax.control import closed_loop, report, targets
 from dlo_jax.control.mppi import make_mppi
 from dlo_jax.sim.backends import resolve_backend
 from dlo_jax.train_stage import train_stage
+
+log = logging.getLogger(__name__)
 
 
 def _on_gpu() -> bool:
@@ -83,10 +86,10 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
     if model.n_nodes != n_nodes or abs(model.dt - sample_dt) > 1e-9:
         raise ConfigError(f"model ({source}): {model.n_nodes} nodes at {model.dt:g} s does not "
                           f"match dataset.representation.n_nodes={n_nodes} at {sample_dt:g} s")
-    print(f"control: model = {source}")
+    log.info(f"control: model = {source}")
     if n_trials < ev.n_trials:
-        print(f"control: no GPU, so {n_trials} of eval.n_trials={ev.n_trials} trials "
-              "(eval.n_trials_cpu=0 runs all)")
+        log.info(f"control: no GPU, so {n_trials} of eval.n_trials={ev.n_trials} trials "
+                 "(eval.n_trials_cpu=0 runs all)")
     t0 = time.perf_counter()
     if u_target is not None:
         tgt = np.repeat(u_target.nodes, n_trials, 0)

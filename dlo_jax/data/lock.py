@@ -5,9 +5,11 @@ so a killed run never leaves a stale lock behind."""
 from __future__ import annotations
 
 import fcntl
-import sys
+import logging
 from contextlib import contextmanager
 from pathlib import Path
+
+log = logging.getLogger(__name__)
 
 
 @contextmanager
@@ -19,7 +21,7 @@ def exclusive(artifact: Path, what: str):
         try:
             fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            print(f"{what}: another run holds {path}; waiting for it", file=sys.stderr, flush=True)
+            log.warning(f"{what}: another run holds {path}; waiting for it")
             fcntl.flock(f, fcntl.LOCK_EX)
         try:
             yield

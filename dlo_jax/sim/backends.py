@@ -10,8 +10,8 @@ path by the same code for both backends (``dlo_jax.data.generate``).
 """
 from __future__ import annotations
 
+import logging
 import os
-import sys
 from typing import Callable, Protocol
 
 import jax
@@ -23,6 +23,8 @@ from dlo_jax.sim.batching import run_batched
 from dlo_jax.sim.model import build_model
 from dlo_jax.sim.planar_jax import JaxPlanarSimulator
 from dlo_jax.sim.spatial_jax import JaxSpatialSimulator
+
+log = logging.getLogger(__name__)
 
 
 class Simulator(Protocol):
@@ -117,9 +119,9 @@ class MjxSimulator:
 
         self.sim, self.ds = sim, ds
         if jax.default_backend() == "gpu":
-            print("warning: sim.backend=mjx lacks the weld's velocity term of C MuJoCo and "
-                  "disagreed with it on an H100 (356 mm over 5 s; benchmarks/RESULTS.md): "
-                  "check its data, or use sim.backend=jax or mujoco", file=sys.stderr)
+            log.warning("sim.backend=mjx lacks the weld's velocity term of C MuJoCo and "
+                        "disagreed with it on an H100 (benchmarks/RESULTS.md): check its "
+                        "data, or use sim.backend=jax or mujoco")
         model = build_model(sim)
         self.nq = model.nq
         mx = mjx.put_model(model)
