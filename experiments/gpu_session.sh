@@ -36,18 +36,19 @@ tune() {  # tune TIMEOUT_S TAIL_LINES ARGS...: experiments/tune_controller.py AR
 }
 if [ "$part" = sim ]; then
   # the simulator issue, most important first: the spatial jax step's throughput beside
-  # the threaded C rollout; MJX vs C over 5 s (16 trajectories, float32); the spatial
-  # step's agreement on 3D paths with and without gravity and the planar step on the
-  # stress paths; the planar step at batch 10,000 beside C; MJX in float64
+  # the threaded C rollout; the planar step at batch 10,000 beside C; MJX vs C over 5 s
+  # (16 trajectories, float32); the spatial step's agreement on 3D paths with and without
+  # gravity; MJX in float64. Later items are skipped once the call has run 300 s, so that
+  # the headline call still fits the session's device time.
   timeout 130 python3 experiments/bench_sim.py --out "$OUT" --parts spatial 2>&1 \
       | grep '^{' | cut -c1-300 | tee -a $log
-  timeout 100 python3 experiments/diag_mjx.py --variant f32 --n 16 --duration 5.0 2>&1 \
-      | grep '^{' | tee "$OUT/diag_mjx_f32.json" | cut -c1-2500 | tee -a $log
-  timeout 120 python3 experiments/bench_sim.py --out "$OUT/agree" --parts agree3d 2>&1 \
-      | grep '^agreement' | cut -c1-1500 | tee -a $log
   timeout 60 python3 experiments/bench_sim.py --out "$OUT/planar" --parts jax,c --batches 10000 2>&1 \
       | grep '^{' | cut -c1-300 | tee -a $log
-  timeout 100 python3 experiments/diag_mjx.py --variant f64 --n 16 --duration 5.0 2>&1 \
+  [ $SECONDS -lt 300 ] && timeout 100 python3 experiments/diag_mjx.py --variant f32 --n 16 --duration 5.0 2>&1 \
+      | grep '^{' | tee "$OUT/diag_mjx_f32.json" | cut -c1-2500 | tee -a $log
+  [ $SECONDS -lt 300 ] && timeout 120 python3 experiments/bench_sim.py --out "$OUT/agree" --parts agree3d 2>&1 \
+      | grep '^agreement' | cut -c1-1500 | tee -a $log
+  [ $SECONDS -lt 300 ] && timeout 100 python3 experiments/diag_mjx.py --variant f64 --n 16 --duration 5.0 2>&1 \
       | grep '^{' | tee "$OUT/diag_mjx_f64.json" | cut -c1-2500 | tee -a $log
   exit
 fi
