@@ -545,6 +545,69 @@ class ControllerConfig:
         return cfg
 
 
+OBSERVATION_KINDS = ("exact", "markers", "markerless")
+INTERPOLATIONS = ("cubic", "linear")
+
+
+@dataclass(frozen=True)
+class ObservationConfig:
+    """How the controller sees the cable in closed-loop trials (``eval.observation``); see
+    ``dlo_jax/control/observe.py`` and docs/observation.md.
+
+    ``exact`` (default): the model's nodes as simulated, every control step (the paper's
+    simulation). ``markers``: ``n_markers`` markers evenly spaced along the cable, seen by
+    a camera at ``fps`` (the paper's lab: 9 markers, 40 fps) with Gaussian noise, latency
+    and dropouts; ``markerless``: a noisy detected polyline (a FastDLO-like detector)
+    resampled by arc length to ``n_markers`` virtual markers. A state estimator turns
+    either into the model's node state; success is always judged on the true cable.
+    """
+
+    kind: str = "exact"
+    n_markers: int = 9
+    fps: float = 40.0  # [1/s] camera frame rate
+    noise_std: float = 0.002  # [m] per coordinate of a marker (markerless: of a detected point)
+    latency_frames: int = 1  # frames between capture and the estimator seeing it
+    # probability that a marker is not seen in a frame (independent per marker and
+    # frame); the estimator keeps its last seen position
+    dropout: float = 0.0
+    interpolation: str = "cubic"  # nodes from the markers along the arc: cubic | linear
+    # alpha-beta filter per frame on the TCP-relative node positions (velocities from it)
+    filter_alpha: float = 0.5
+    filter_beta: float = 0.1
+    n_dense: int = 50  # markerless: points of the detected polyline
+    end_offset: float = 0.01  # [m] markerless: each end of the detection falls short by U(0, this)
+    seed: int = 0
+
+    def validate(self, span: float, p: str = "eval.observation") -> None:
+        """``span``: the cable's length from the gripped to the clamped capsule centre."""
+        if self.kind not in OBSERVATION_KINDS:
+            _fail(f"{p}.kind", self.kind, f"allowed: {', '.join(OBSERVATION_KINDS)}")
+        if self.interpolation not in INTERPOLATIONS:
+            _fail(f"{p}.interpolation", self.interpolation,
+                  f"allowed: {', '.join(INTERPOLATIONS)}")
+        if self.n_markers < 1:
+            _fail(f"{p}.n_markers", self.n_markers, "must be an integer >= 1")
+        _positive(f"{p}.fps", self.fps)
+        if not (math.isfinite(self.noise_std) and self.noise_std >= 0):
+            _fail(f"{p}.noise_std", self.noise_std, "must be a finite number >= 0 [m]")
+        if self.latency_frames < 0:
+            _fail(f"{p}.latency_frames", self.latency_frames, "must be an integer >= 0")
+        if not (_is_num(self.dropout) and 0 <= self.dropout < 1):
+            _fail(f"{p}.dropout", self.dropout, "must be in [0, 1): a probability per marker "
+                  "and frame (1 would never see the cable)")
+        if not (math.isfinite(self.filter_alpha) and 0 < self.filter_alpha <= 1):
+            _fail(f"{p}.filter_alpha", self.filter_alpha, "must be in (0, 1]")
+        if not (math.isfinite(self.filter_beta) and 0 < self.filter_beta < 4 - 2 * self.filter_alpha):
+            _fail(f"{p}.filter_beta", self.filter_beta,
+                  f"must be in (0, 4 - 2 filter_alpha) = (0, {4 - 2 * self.filter_alpha:g}): "
+                  "outside, the alpha-beta filter is unstable")
+        if self.n_dense < 2:
+            _fail(f"{p}.n_dense", self.n_dense, "must be an integer >= 2")
+        if not (math.isfinite(self.end_offset) and 0 <= self.end_offset < span / 4):
+            _fail(f"{p}.end_offset", self.end_offset,
+                  f"must be in [0, {span / 4:.3f}) m (a quarter of the cable's {span:.3f} m)")
+
+
 TASKS = ("u_shape", "random_goals")
 MODEL_SOURCES = ("auto", "train", "pretrained")
 
@@ -570,6 +633,7 @@ class EvalConfig:
     render: bool = True
     render_trials: int = 2
     seed: int = 0
+    observation: ObservationConfig = field(default_factory=ObservationConfig)
 
     def validate(self, sim: SimConfig, p: str = "eval") -> None:
         if self.task not in TASKS:
@@ -594,6 +658,8 @@ class EvalConfig:
         if math.hypot(sim.clamp_vertex_x - x, y) > sim.reach_xy:
             _fail(f"{p}.u_shape_pose", list(self.u_shape_pose),
                   f"farther than the cable's reach ({sim.reach_xy:.3f} m) from the clamp")
+        span = (sim.cable.n_capsules - 1) * sim.cable.length / sim.cable.n_capsules
+        self.observation.validate(span, f"{p}.observation")
 
     @classmethod
     def from_dict(cls, d, sim: SimConfig, prefix: str = "eval"):

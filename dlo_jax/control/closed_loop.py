@@ -24,15 +24,23 @@ import numpy as np
 
 from dlo_jax.sim import tracking
 from dlo_jax.control.mppi import MPPI
+from dlo_jax.control.observe import Observer
 from dlo_jax.model.dynamics import ModelState
 
 
 def make_jax_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int,
-                   observe: Callable | None = None):
+                   observe: Callable | None = None, observer: Observer | None = None):
     """-> jitted f(params, keys [B, 2], targets [B, n, 2]) -> traces (one program).
 
     ``observe``: plant state -> the controller's observation (default: the model's
-    ``ModelState``; ``control.oracle`` passes the full plant state)."""
+    ``ModelState``; ``control.oracle`` passes the full plant state). ``observer``
+    (``control.observe``, eval.observation.kind != exact): the controller runs on its
+    estimate instead; then f(params, keys, targets, obs_keys [B, 2]) and the traces add
+    ``obs_err`` [B, T, n], the estimate's node error at each control step."""
+    if observer is not None:
+        if observe is not None:
+            raise ValueError("make_jax_batch: give observe (the oracle) or observer, not both")
+        return _make_jax_batch_observed(plant, mppi, ctrl_cfg, sample_dt, n_steps, observer)
     if observe is None:
         def observe(ps):
             return ModelState(ps.rel, ps.vel, ps.tcp)
@@ -64,16 +72,61 @@ def make_jax_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int,
     return jax.jit(jax.vmap(episode, in_axes=(None, 0, 0)))
 
 
+def _make_jax_batch_observed(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int,
+                             observer: Observer):
+    """``make_jax_batch`` with the controller on the observer's estimate: the camera sees
+    the plant after every model interval (the frames inside it, ``observe.Observer``);
+    the errors that decide success are the true cable's, as without an observer."""
+    n_sub = round(ctrl_cfg.dt / sample_dt)
+    track = tracking.law(ctrl_cfg, sample_dt, jnp)
+
+    def episode(params, key, target, okey):
+        def control(carry, i):
+            ps, cs, os_ = carry
+            true = plant.absolute_nodes(ps)
+            err = jnp.linalg.norm(true - target, axis=-1)
+            obs = observer.estimate(os_, ps.tcp)
+            obs_err = jnp.linalg.norm(obs.pos + obs.tcp[None, :2] - true, axis=-1)
+            u, cs, info = mppi.command(cs, obs, target, params, i)
+
+            def interval(c, m):
+                ps, os_ = c
+                ps = plant.advance(ps, track(ps.tcp, u))
+                # i (the scan's counter) is unbatched: the frame schedule is shared
+                os_ = observer.interval(os_, plant.centers(ps.theta), ps.tcp, i * n_sub + m)
+                return (ps, os_), None
+
+            (ps, os_), _ = jax.lax.scan(interval, (ps, os_), jnp.arange(n_sub))
+            return (ps, cs, os_), {"err": err, "action": u, "ok": ps.ok, "tcp": ps.tcp[:4],
+                                   "qpos": ps.theta, "obs_err": obs_err,
+                                   "all_nonfinite": info["all_nonfinite"],
+                                   "n_nonfinite": info["n_nonfinite"]}
+
+        ps0 = plant.init()
+        os0 = observer.init(okey, plant.centers(ps0.theta), ps0.tcp)
+        (ps, _, _), tr = jax.lax.scan(control, (ps0, mppi.init(key), os0), jnp.arange(n_steps))
+        tr["err"] = jnp.concatenate(
+            [tr["err"], jnp.linalg.norm(plant.absolute_nodes(ps) - target, axis=-1)[None]], 0)
+        tr["final_nodes"] = plant.absolute_nodes(ps)
+        return tr
+
+    return jax.jit(jax.vmap(episode, in_axes=(None, 0, 0, 0)))
+
+
 def run_mujoco_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int, params,
                      keys, targets, progress: Callable | None = None,
-                     stop_tol: float | None = None, hold_steps: int = 0) -> dict:
+                     stop_tol: float | None = None, hold_steps: int = 0,
+                     observer: Observer | None = None, obs_keys=None) -> dict:
     """The same traces with the C MuJoCo plant (threads) and a vmapped controller.
 
     ``stop_tol``: once every trial has diverged or been within stop_tol (max node error) at
     its last ``hold_steps`` + 1 checks, the remaining steps are not simulated; their
     traces repeat the last entry and ``tr["simulated_steps"]`` says where the run stopped
     (``summarize`` then judges held success up to there; on a CPU this saves most of
-    the time)."""
+    the time).
+
+    ``observer``, ``obs_keys [B, 2]``: the controller runs on the observer's estimate
+    (see ``make_jax_batch``); the traces add ``obs_err``."""
     n_sub = round(ctrl_cfg.dt / sample_dt)
     track = tracking.law(ctrl_cfg, sample_dt, np)
     B = len(targets)
@@ -81,7 +134,22 @@ def run_mujoco_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int
     cs = jax.vmap(mppi.init)(keys)
     ps = plant.init(B)
     tgt = jnp.asarray(targets)
-    out = {k: [] for k in ("err", "action", "ok", "tcp", "qpos", "all_nonfinite", "n_nonfinite")}
+    names = ("err", "action", "ok", "tcp", "qpos", "all_nonfinite", "n_nonfinite")
+    if observer is not None:
+        names += ("obs_err",)
+        os_ = jax.jit(jax.vmap(observer.init))(obs_keys, plant.capsules(ps), ps.tcp)
+        estimate = jax.jit(jax.vmap(observer.estimate))
+
+        @jax.jit
+        def see(os_, caps, tcp, j0):  # caps [B, S, N, 3], tcp [B, S, 8]: S model intervals
+            def one(o, x):
+                c, t, j = x
+                return jax.vmap(observer.interval, in_axes=(0, 0, 0, None))(o, c, t, j), None
+
+            js = j0 + jnp.arange(caps.shape[1])
+            return jax.lax.scan(one, os_, (jnp.swapaxes(caps, 0, 1), jnp.swapaxes(tcp, 0, 1),
+                                           js))[0]
+    out = {k: [] for k in names}
     held = np.zeros(B, int)  # consecutive checks within stop_tol
     simulated = n_steps
     for i in range(n_steps):
@@ -95,15 +163,27 @@ def run_mujoco_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int
                     out[k].extend([out[k][-1]] * (n_steps - i))
                 out["err"].pop()  # the final check is appended below, as after a full run
                 break
-        obs = ModelState(jnp.asarray(ps.rel, jnp.float32), jnp.asarray(ps.vel, jnp.float32),
-                         jnp.asarray(ps.tcp, jnp.float32))
+        if observer is None:
+            obs = ModelState(jnp.asarray(ps.rel, jnp.float32), jnp.asarray(ps.vel, jnp.float32),
+                             jnp.asarray(ps.tcp, jnp.float32))
+        else:
+            obs = estimate(os_, jnp.asarray(ps.tcp, jnp.float32))
+            est = np.asarray(obs.pos) + np.asarray(obs.tcp)[:, None, :2]
+            out["obs_err"].append(np.linalg.norm(est - plant.absolute_nodes(ps), axis=-1))
         u, cs, info = command(cs, obs, tgt, params, jnp.int32(i))
         u = np.asarray(u, np.float64)
         tcp, seq = ps.tcp, []
         for _ in range(n_sub):
             tcp = track(tcp, u)
             seq.append(tcp)
-        ps = plant.advance(ps, np.stack(seq, 1))
+        if observer is None:
+            ps = plant.advance(ps, np.stack(seq, 1))
+        else:
+            ps, caps = plant.advance(ps, np.stack(seq, 1), centres=True)
+            # the TCP each interval ended at, as the plant keeps it (a diverged trial holds)
+            tcps = np.where(ps.ok[:, None, None], np.stack(seq, 1), ps.tcp[:, None])
+            os_ = see(os_, jnp.asarray(caps, jnp.float32), jnp.asarray(tcps, jnp.float32),
+                      jnp.int32(i * n_sub))
         out["action"].append(u)
         out["ok"].append(ps.ok.copy())
         out["tcp"].append(ps.tcp[:, :4].copy())

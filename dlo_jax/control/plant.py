@@ -115,8 +115,16 @@ class MujocoPlant:
                           np.tile(rel, (B, 1, 1)), np.zeros((B,) + rel.shape),
                           np.ones(B, bool))
 
-    def advance(self, ps: PlantState, tcp_seq) -> PlantState:
-        """``tcp_seq [B, S, 8]``: TCP states at the end of S consecutive model intervals."""
+    def capsules(self, ps: PlantState):
+        """Capsule centres [B, N, 3] of the plant's state."""
+        return capsule_centers(ps.theta[:, 1:1 + self.nq], self.ch)
+
+    def advance(self, ps: PlantState, tcp_seq, centres: bool = False):
+        """``tcp_seq [B, S, 8]``: TCP states at the end of S consecutive model intervals.
+
+        ``centres``: also return the capsule centres at the end of each interval
+        [B, S, N, 3] (what a camera sees; a diverged trial repeats its kept state), as
+        ``(state, centres)``."""
         B, S = tcp_seq.shape[:2]
         prev = np.concatenate([ps.tcp[:, None], tcp_seq[:, :-1]], 1)[..., [0, 1, 2, 3]]
         new = tcp_seq[..., :4]
@@ -150,7 +158,13 @@ class MujocoPlant:
             tcp[g] = tcp_seq[g, -1]
             ok[live[~good]] = False
             state[live[~good]] = ps.theta[live[~good]]
-        return PlantState(state, None, tcp, rel, vel, ok)
+        new = PlantState(state, None, tcp, rel, vel, ok)
+        if not centres:
+            return new
+        caps = np.repeat(self.capsules(new)[:, None], S, 1)
+        if theta_all is not None and good.any():
+            caps[g] = capsule_centers(theta_all[good], self.ch)
+        return new, caps
 
     def absolute_nodes(self, ps: PlantState):
         return ps.rel + ps.tcp[:, None, :2]

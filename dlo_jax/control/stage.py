@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from dlo_jax.config import ConfigError, to_dict
-from dlo_jax.control import closed_loop, report, targets
+from dlo_jax.control import closed_loop, observe, report, targets
 from dlo_jax.control.mppi import make_mppi
 from dlo_jax.sim.backends import resolve_backend
 from dlo_jax.train_stage import train_stage
@@ -73,6 +73,9 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
     backend = resolve_backend(sim)
     # the jax plant is the planar step's; the spatial model's trials step in C MuJoCo
     plant_kind = "jax" if backend == "jax" and sim.model == "planar" else "mujoco"
+    observer = None
+    if ev.observation.kind != "exact":  # a bad camera rate fails here, before any work
+        observer = observe.make_observer(ev.observation, sim, ds.representation, sample_dt)
     u_target = None
     if ev.task == "u_shape":
         targets.check_u_pose(ev, ctrl)
@@ -100,6 +103,8 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
                      (sim.clamp_vertex_x, 0.0), ds.reach_margin * sim.reach_xy)
     n_steps = int(round(ev.max_time / ctrl.dt))
     keys = jax.random.split(jax.random.PRNGKey(ev.seed), n_trials)
+    # the camera's own stream: the controller's keys stay those of an exact run
+    obs_keys = jax.random.split(jax.random.PRNGKey(ev.observation.seed), n_trials)
     from dlo_jax import sharding
 
     B = sharding.round_up(min(ev.batch, n_trials))  # trials split over all local devices
@@ -108,7 +113,7 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
 
         params = sharding.put_replicated(model.params)
         run = closed_loop.make_jax_batch(JaxPlant(sim, ds.representation, model.dt), mppi,
-                                         ctrl, model.dt, n_steps)
+                                         ctrl, model.dt, n_steps, observer=observer)
     else:
         from dlo_jax.control.plant import MujocoPlant
 
@@ -120,14 +125,16 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
     bar = tqdm(total=n_trials, unit="trial", desc=f"{ev.task} ({plant_kind} plant)", disable=None)
     for a in range(0, n_trials, B):
         sl = slice(a, min(a + B, n_trials))
-        k, g = keys[sl], tgt[sl]
+        k, g, ok_ = keys[sl], tgt[sl], obs_keys[sl]
         if plant_kind == "jax":
             pad = B - len(g)  # one compiled shape for every batch
             kp = jnp.concatenate([k, jnp.repeat(k[-1:], pad, 0)]) if pad else k
             gp = np.concatenate([g, np.repeat(g[-1:], pad, 0)]) if pad else g
+            args = (kp, jnp.asarray(gp))
+            if observer is not None:
+                args += (jnp.concatenate([ok_, jnp.repeat(ok_[-1:], pad, 0)]) if pad else ok_,)
             tr = jax.tree_util.tree_map(
-                lambda x: np.asarray(x)[:len(g)],
-                run(params, *sharding.put_batch((kp, jnp.asarray(gp)))))
+                lambda x: np.asarray(x)[:len(g)], run(params, *sharding.put_batch(args)))
         else:
             base = bar.n
 
@@ -137,7 +144,8 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
 
             tr = closed_loop.run_mujoco_batch(plant, mppi, ctrl, model.dt, n_steps, model.params,
                                               k, g, tick, stop_tol=stop_tol,
-                                              hold_steps=hold_steps)
+                                              hold_steps=hold_steps, observer=observer,
+                                              obs_keys=ok_)
         parts.append(tr)
         bar.n = sl.stop
         bar.refresh()
@@ -153,6 +161,16 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
              "paper": report.PAPER.get(ev.task)}
     if u_target is not None:
         extra["u_target"] = u_target.info()
+    extra["observation"] = {"kind": "exact"} if observer is None else observer.info | {
+        "n_markers": ev.observation.n_markers, "fps": ev.observation.fps,
+        "noise_std_m": ev.observation.noise_std, "latency_frames": ev.observation.latency_frames,
+        "dropout": ev.observation.dropout, "seed": ev.observation.seed,
+        # the estimate's node error [cm] over every control step of every trial
+        "estimate_err_cm": {"mean": float(100 * traces["obs_err"].mean()),
+                            "max": float(100 * traces["obs_err"].max())}}
+    if observer is not None and ev.observation.kind == "markerless":
+        extra["observation"] |= {"n_dense": ev.observation.n_dense,
+                                 "end_offset_m": ev.observation.end_offset}
     figures = report.write(summary, traces, tgt, run_dir, ctrl.dt, ev.success_tol, extra)
     if ev.render and ev.render_trials:
         from dlo_jax.control.render import render_trials

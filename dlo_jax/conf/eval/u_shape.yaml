@@ -11,3 +11,19 @@ model: auto            # auto | train | pretrained
 render: true
 render_trials: 2
 seed: 0
+# what the controller sees (docs/observation.md): exact = the model's nodes as simulated
+# (the paper's simulation); markers / markerless = the paper's lab camera, through a
+# state estimator. Success is judged on the true cable either way.
+observation:
+  kind: exact          # exact | markers | markerless
+  n_markers: 9         # evenly spaced between the TCP and the clamp (the paper's lab)
+  fps: 40.0            # camera frames per second (the paper's 40)
+  noise_std: 0.002     # [m] per coordinate of a marker / detected point
+  latency_frames: 1    # frames from capture to the estimator
+  dropout: 0.0         # probability a marker is missed in a frame (it keeps its last value)
+  interpolation: cubic # nodes from markers along the arc: cubic (clamped spline) | linear
+  filter_alpha: 0.5    # alpha-beta filter per frame (node positions and velocities)
+  filter_beta: 0.1
+  n_dense: 50          # markerless: detected polyline points
+  end_offset: 0.01     # [m] markerless: each end of the detection short by U(0, this)
+  seed: 0              # the camera's own PRNG stream
