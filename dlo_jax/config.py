@@ -574,6 +574,9 @@ class ObservationConfig:
     # alpha-beta filter per frame on the TCP-relative node positions (velocities from it)
     filter_alpha: float = 0.5
     filter_beta: float = 0.1
+    # false: the estimate is held between frames (the last delivered frame, its age
+    # ignored); true: extrapolated to the present with the filter's velocity
+    predict: bool = False
     n_dense: int = 50  # markerless: points of the detected polyline
     end_offset: float = 0.01  # [m] markerless: each end of the detection falls short by U(0, this)
     seed: int = 0

@@ -91,7 +91,9 @@ def resample_polyline(pts, fractions):
     d = jnp.linalg.norm(jnp.diff(pts, axis=0), axis=-1)  # [P - 1]
     cum = jnp.concatenate([jnp.zeros((1,), d.dtype), jnp.cumsum(d)])  # [P]
     ell = cum[-1] * jnp.asarray(fractions, d.dtype)
-    i = jnp.clip(jnp.searchsorted(cum, ell, side="right") - 1, 0, pts.shape[0] - 2)
+    # compare_all: P x M comparisons, tiny here, and far quicker to compile than a scan
+    i = jnp.clip(jnp.searchsorted(cum, ell, side="right", method="compare_all") - 1, 0,
+                 pts.shape[0] - 2)
     t = (ell - cum[i]) / jnp.maximum(d[i], 1e-12)
     return pts[i] + t[:, None] * (pts[i + 1] - pts[i])
 
@@ -192,6 +194,7 @@ class ObserverState:
     pos: jnp.ndarray  # [n, 2] filtered TCP-relative node positions
     vel: jnp.ndarray  # [n, 2] their velocities [m/s]
     clamp: jnp.ndarray  # [2] the clamped capsule's centre (fixed)
+    age: jnp.ndarray  # [s] now (the last plant sample) minus the capture of the estimate's frame
 
 
 class Observer(NamedTuple):
@@ -257,7 +260,7 @@ def make_observer(cfg: ObservationConfig, sim: SimConfig, rep: RepresentationCon
         m, _ = measure(k, caps0)
         rel = nodes_rel(m, tcp0, caps0[-1])
         return ObserverState(key, caps0, tcp0, m, jnp.tile(rel[None], (L, 1, 1)), rel,
-                             jnp.zeros_like(rel), caps0[-1])
+                             jnp.zeros_like(rel), caps0[-1], jnp.float32(L * T))
 
     def frame(st: ObserverState, caps, tcp) -> ObserverState:
         key, k = jax.random.split(st.key)
@@ -279,13 +282,19 @@ def make_observer(cfg: ObservationConfig, sim: SimConfig, rep: RepresentationCon
             tau = ((k * q - j * p).astype(jnp.float32) / p)
             new = frame(st, st.caps + tau * (caps - st.caps), st.tcp + tau * (tcp - st.tcp))
             st = jax.tree_util.tree_map(lambda a, b: jnp.where(k <= last, a, b), new, st)
-        return st.replace(caps=caps, tcp=tcp)
+        # the delivered frame was captured L frames before the last one: (last - L) / fps
+        age = ((j + 1) * p - (last - L) * q).astype(jnp.float32) / (q * cfg.fps)
+        return st.replace(caps=caps, tcp=tcp, age=age)
 
     def estimate(st: ObserverState, tcp_now) -> ModelState:
-        return ModelState(st.pos, st.vel, jnp.asarray(tcp_now, jnp.float32))
+        """Held between frames; ``predict``: extrapolated by the filter's velocity over
+        the estimate's age (latency and the time since the frame)."""
+        pos = st.pos + st.age * st.vel if cfg.predict else st.pos
+        return ModelState(pos, st.vel, jnp.asarray(tcp_now, jnp.float32))
 
     info = {"kind": cfg.kind, "marker_arc_m": s_m.tolist(), "node_arc_m": s_nodes.tolist(),
             "frame_period_s": T, "frames_per_model_step": p / q,
             "latency_s": L * T, "interpolation": cfg.interpolation,
-            "filter_alpha": cfg.filter_alpha, "filter_beta": cfg.filter_beta}
+            "filter_alpha": cfg.filter_alpha, "filter_beta": cfg.filter_beta,
+            "predict": cfg.predict}
     return Observer(init, interval, estimate, info)

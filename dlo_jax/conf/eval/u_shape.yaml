@@ -24,6 +24,7 @@ observation:
   interpolation: cubic # nodes from markers along the arc: cubic (clamped spline) | linear
   filter_alpha: 0.5    # alpha-beta filter per frame (node positions and velocities)
   filter_beta: 0.1
+  predict: false       # true: extrapolate the held estimate to now with the filter's velocity
   n_dense: 50          # markerless: detected polyline points
   end_offset: 0.01     # [m] markerless: each end of the detection short by U(0, this)
   seed: 0              # the camera's own PRNG stream

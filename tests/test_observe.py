@@ -1,0 +1,310 @@
+"""The observation model and state estimator (control/observe.py), against values derived
+by hand: curves with known derivatives, noise and dropout statistics, exact latencies."""
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from dlo_jax.config import (CableConfig, ConfigError, ControllerConfig, EvalConfig,
+                            ObservationConfig, RepresentationConfig, SimConfig)
+from dlo_jax.control import closed_loop, observe
+from dlo_jax.control.mppi import make_mppi
+from dlo_jax.model.dynamics import ModelState
+
+SIM = SimConfig()  # the paper cable: 50 capsules of 1 cm, span 0.49 m
+SEG = 0.01
+SPAN = 0.49
+REP = RepresentationConfig()  # nodes at capsules 2, 7, ..., 47
+S_NODES = np.arange(2, 48, 5) * SEG
+S_KNOTS = np.concatenate([[0.0], observe.marker_arc(SPAN, 9), [SPAN]])
+H = SPAN / 10  # knot spacing
+
+
+def arc(s, R, psi0=0.0):
+    """A circle of radius R by arc length from the origin, tangent (cos psi0, sin psi0)
+    at s = 0: points [.., 2] and unit tangents [.., 2]."""
+    s = np.asarray(s, np.float64)
+    phi = psi0 + s / R
+    p = np.stack([R * (np.sin(phi) - np.sin(psi0)), R * (np.cos(psi0) - np.cos(phi))], -1)
+    return p, np.stack([np.cos(phi), np.sin(phi)], -1)
+
+
+def helix(s, a, b):
+    """A helix by arc length: (a cos(s/c), a sin(s/c), b s/c), c = sqrt(a^2 + b^2)."""
+    c = math.hypot(a, b)
+    s = np.asarray(s, np.float64)
+    p = np.stack([a * np.cos(s / c), a * np.sin(s / c), b * s / c], -1)
+    t = np.stack([-a / c * np.sin(s / c), a / c * np.cos(s / c), np.full_like(s, b / c)], -1)
+    return p, t
+
+
+def spline_nodes(curve, kind="cubic"):
+    p, t = curve(S_KNOTS)
+    W = observe.arc_matrix(S_KNOTS, S_NODES, kind)
+    est = observe.estimate_nodes(W, jnp.asarray(p[1:-1]), jnp.asarray(p[0]), jnp.asarray(t[0]),
+                                 jnp.asarray(p[-1]), jnp.asarray(t[-1]))
+    return np.asarray(est), curve(S_NODES)[0]
+
+
+@pytest.mark.parametrize("R, psi0", [(0.15, 0.0), (0.1, 0.7), (0.3, -1.0)])
+def test_cubic_estimator_recovers_a_circular_arc_within_the_spline_bound(R, psi0):
+    """Clamped cubic spline error <= 5/384 h^4 max|f''''| per coordinate (Hall & Meyer
+    1976); for a circle by arc length |x''''|, |y''''| <= 1 / R^3, so the node error is
+    <= sqrt(2) 5/384 h^4 / R^3 (3.4 um for R = 0.1 m); the polyline is <= h^2 / (8 R)."""
+    est, true = spline_nodes(lambda s: arc(s, R, psi0))
+    err = np.linalg.norm(est - true, axis=-1).max()
+    assert err <= math.sqrt(2) * 5 / 384 * H**4 / R**3 + 1e-6  # + float32 rounding
+    est, true = spline_nodes(lambda s: arc(s, R, psi0), "linear")
+    err_lin = np.linalg.norm(est - true, axis=-1).max()
+    assert err_lin <= H**2 / (8 * R) + 1e-6 and err_lin > 10 * err  # cubic: far better
+
+
+def test_cubic_estimator_recovers_a_helix_in_3d():
+    a, b = 0.1, 0.05
+    c = math.hypot(a, b)
+    est, true = spline_nodes(lambda s: helix(s, a, b))
+    assert np.linalg.norm(est - true, axis=-1).max() <= math.sqrt(2) * 5 / 384 * H**4 * a / c**4 + 1e-6
+
+
+def test_arc_matrix_is_the_clamped_cubic_spline_of_scipy():
+    from scipy.interpolate import CubicSpline
+
+    rng = np.random.default_rng(0)
+    y, d = rng.normal(size=11), rng.normal(size=2)
+    W = observe.arc_matrix(S_KNOTS, S_NODES)
+    ref = CubicSpline(S_KNOTS, y, bc_type=((1, d[0]), (1, d[1])))(S_NODES)
+    np.testing.assert_allclose(W @ np.concatenate([y, d]), ref, atol=1e-12)
+    with pytest.raises(ValueError, match="increasing"):
+        observe.arc_matrix([0.0, 0.0, 1.0], [0.5])
+
+
+def bent_capsules(R, n=50):
+    """Capsule centres [n, 2] on a circle of radius R, one seg apart along the arc."""
+    return arc(np.arange(n) * SEG, R)[0].astype(np.float32)
+
+
+def test_exact_camera_and_estimator_recover_the_true_nodes_of_a_bent_cable():
+    """No noise, latency or dropout: the observer's estimate of a cable bent on a circle is
+    its nodes to the spline bound plus the markers' chord error (a marker between two
+    capsule centres lies on their chord: <= seg^2 / (8 R))."""
+    R = 0.15
+    caps = bent_capsules(R)
+    tcp = jnp.zeros((8,), jnp.float32).at[2].set(0.15)  # psi = 0: the arc's tangent at s = 0
+    cfg = ObservationConfig(kind="markers", noise_std=0.0, latency_frames=0)
+    ob = observe.make_observer(cfg, SIM, REP, 0.02)
+    # the clamp knot is the last capsule and its tangent is +x in the observer: put the
+    # clamp end of the arc there by rotating the whole cable (the TCP's psi follows)
+    _, t_end = arc(SPAN, R)
+    rot = -math.atan2(t_end[1], t_end[0])
+    Rm = np.array([[math.cos(rot), -math.sin(rot)], [math.sin(rot), math.cos(rot)]])
+    caps = (caps @ Rm.T).astype(np.float32)
+    tcp = tcp.at[3].set(rot)
+    st = jax.jit(ob.init)(jax.random.PRNGKey(0), caps, tcp)
+    est = ob.estimate(st, tcp)
+    err = np.linalg.norm(np.asarray(est.pos) - (caps[REP.node_indices()] - caps[0]), axis=-1)
+    bound = math.sqrt(2) * 5 / 384 * H**4 / R**3 + SEG**2 / (8 * R) + 1e-6
+    assert err.max() <= bound and np.all(np.asarray(est.vel) == 0)
+
+
+@pytest.mark.parametrize("D", [2, 3])
+def test_marker_noise_has_the_configured_std(D):
+    """72,000 (D=2) coordinates: the sample std of N(0, s^2) has a standard error of
+    s / sqrt(2 n) (0.26 %); accept within 5 of them, and the mean within 5 s / sqrt(n)."""
+    caps = jnp.asarray(np.pad(bent_capsules(0.2), ((0, 0), (0, D - 2))))
+    s_m = observe.marker_arc(SPAN, 9)
+    keys = jax.random.split(jax.random.PRNGKey(1), 4000)
+    m, vis = jax.jit(jax.vmap(lambda k: observe.observe_markers(k, caps, s_m, SEG, 0.002, 0.0)))(keys)
+    e = np.asarray(m, np.float64) - np.asarray(observe.points_along(caps, s_m, SEG))
+    n = e.size
+    assert np.asarray(vis).all()
+    assert abs(e.std() / 0.002 - 1) < 5 / math.sqrt(2 * n)
+    assert abs(e.mean()) < 5 * 0.002 / math.sqrt(n)
+
+
+def test_dropout_rate_is_within_a_binomial_band_and_dropped_markers_hold():
+    p = 0.2
+    caps = jnp.asarray(bent_capsules(0.2))
+    s_m = observe.marker_arc(SPAN, 9)
+    keys = jax.random.split(jax.random.PRNGKey(2), 4000)
+    _, vis = jax.vmap(lambda k: observe.observe_markers(k, caps, s_m, SEG, 0.0, p))(keys)
+    miss = 1 - np.asarray(vis, np.float64)
+    assert abs(miss.mean() - p) < 5 * math.sqrt(p * (1 - p) / miss.size)
+    # independent per marker: the 9 markers' miss rates agree too (each within its band)
+    assert np.all(np.abs(miss.mean(0) - p) < 5 * math.sqrt(p * (1 - p) / len(miss)))
+    # hold: the cable moves from shape A to shape B at 95 % dropout; after one frame each
+    # held marker is exactly A's or B's, most still A's
+    cfg = ObservationConfig(kind="markers", noise_std=0.0, dropout=0.95, latency_frames=0,
+                            fps=50.0)
+    ob = observe.make_observer(cfg, SIM, REP, 0.02)
+    tcp = jnp.zeros((8,), jnp.float32)
+    a, b = bent_capsules(1.0), bent_capsules(0.5)
+    st = jax.jit(ob.init)(jax.random.PRNGKey(3), a, tcp)
+    st = jax.jit(ob.interval)(st, b, tcp, 0)  # 50 fps: one frame at the end of interval 0
+    held = np.asarray(st.held)
+    ma, mb = (np.asarray(observe.points_along(jnp.asarray(c), s_m, SEG)) for c in (a, b))
+    is_a = np.linalg.norm(held - ma, axis=-1) < 1e-6
+    is_b = np.linalg.norm(held - mb, axis=-1) < 1e-6
+    assert np.all(is_a ^ is_b) and is_a.sum() >= 5
+
+
+def test_markerless_virtual_markers_slide_along_the_arc_by_the_end_offsets():
+    """Straight cable, no noise: virtual marker j lies at a + (span - a - b) f_j, f_j =
+    (j + 1) / 10, a, b in [0, end_offset]: within end_offset max(f, 1 - f) of marker j,
+    exactly on it with no offsets; offsets do happen."""
+    caps = jnp.asarray(np.stack([np.arange(50) * SEG, np.zeros(50)], -1), jnp.float32)
+    s_m = observe.marker_arc(SPAN, 9)
+    f = (np.arange(9) + 1) / 10
+
+    @jax.jit
+    def vm(keys, off, noise):  # [B, 2] -> virtual markers [B, 9, 2]
+        return jax.vmap(lambda k: observe.observe_markerless(
+            k, caps, SPAN, SEG, 9, 50, noise, off, 0.0)[0])(keys)
+
+    x0 = np.asarray(vm(jax.random.split(jax.random.PRNGKey(0), 200), 0.0, 0.0))  # one shape: one compile
+    np.testing.assert_allclose(x0[..., 0], np.broadcast_to(s_m, (200, 9)), atol=1e-6)
+    x = np.asarray(vm(jax.random.split(jax.random.PRNGKey(4), 200), 0.01, 0.0))
+    d = x[..., 0] - s_m
+    assert np.all(np.abs(d) <= 0.01 * np.maximum(f, 1 - f) + 1e-6)
+    assert np.abs(d).max() > 0.005 and np.all(x[..., 1] == 0)
+    # noise: the virtual markers scatter about the cable (off-axis std ~ the noise, less
+    # for averaging two detected points)
+    y = np.asarray(vm(jax.random.split(jax.random.PRNGKey(5), 200), 0.0, 0.002))
+    assert 0.5 * 0.002 < y[..., 1].std() < 1.05 * 0.002
+
+
+def line_capsules(phi):
+    """A straight cable through the clamp (0.49, 0) at angle phi: capsule centres [50, 2]
+    (capsule i at arc s_i from the TCP end) and the TCP state [8] (psi = phi)."""
+    u = np.array([math.cos(phi), math.sin(phi)])
+    caps = np.array([SPAN, 0.0]) - (SPAN - np.arange(50) * SEG)[:, None] * u
+    tcp = np.zeros(8)
+    tcp[:2], tcp[3] = caps[0], phi
+    return caps.astype(np.float32), tcp.astype(np.float32)
+
+
+def test_latency_delays_the_estimate_by_exactly_one_frame():
+    """A straight cable turning about the clamp, seen at 50 fps (one frame at the end of
+    each 20 ms interval), no noise, alpha = 1 (the estimate is the measurement): with one
+    frame of latency the estimate after interval j is the cable of frame j (t = j dt),
+    without latency that of frame j + 1; linear interpolation is exact on a straight
+    line: s_node (cos, sin) phi."""
+    phis = 0.02 * np.arange(12) ** 1.5
+    outs = {}
+    for L in (0, 1):
+        cfg = ObservationConfig(kind="markers", noise_std=0.0, latency_frames=L, fps=50.0,
+                                filter_alpha=1.0, interpolation="linear")
+        ob = observe.make_observer(cfg, SIM, REP, 0.02)
+        st = jax.jit(ob.init)(jax.random.PRNGKey(0), *line_capsules(phis[0]))
+        seq, interval = [], jax.jit(ob.interval)
+        for j in range(1, len(phis)):
+            st = interval(st, *line_capsules(phis[j]), j - 1)
+            seq.append(np.asarray(st.pos))
+        outs[L] = np.stack(seq)
+    true = S_NODES[None, :, None] * np.stack([np.cos(phis), np.sin(phis)], -1)[:, None]
+    np.testing.assert_allclose(outs[0], true[1:], atol=2e-6)
+    np.testing.assert_allclose(outs[1], true[:-1], atol=2e-6)
+
+
+def test_frame_schedule_is_exact_over_long_trials():
+    p, q = observe.frame_schedule(40.0, 0.02)
+    assert (p, q) == (4, 5)
+    j = np.arange(1500)  # 30 s of 20 ms intervals
+    per = ((j + 1) * p) // q - (j * p) // q
+    assert per.sum() == 1200 and set(per) == {0, 1}  # 40 fps, never two in 20 ms
+    with pytest.raises(ConfigError, match=r"eval\.observation\.fps"):
+        observe.frame_schedule(math.pi * 10, 0.02)
+
+
+def test_alpha_beta_velocity_converges_to_a_translation_speed():
+    """Filter alone: nodes [10, 3] translating at v from a zero-velocity start."""
+    v = np.array([0.1, -0.05, 0.02])
+    z0 = np.random.default_rng(0).normal(size=(10, 3))
+    T = 0.025
+    x, vel = jnp.asarray(z0), jnp.zeros((10, 3))
+    for k in range(1, 200):
+        x, vel = observe.alpha_beta(x, vel, jnp.asarray(z0 + v * k * T), T, 0.5, 0.1)
+    np.testing.assert_allclose(np.asarray(vel), np.broadcast_to(v, (10, 3)), atol=1e-5)
+
+
+def test_estimator_velocity_on_a_translating_cable_is_its_speed():
+    """40 fps, one frame of latency, linear interpolation: the cable slides at v while the
+    TCP stays (nodes 1..8 lie between two markers, so they ride with them); after the
+    filter settles their TCP-relative velocity is v and their position lags one frame."""
+    v = np.array([0.03, 0.04])
+    cfg = ObservationConfig(kind="markers", noise_std=0.0, interpolation="linear")
+    ob = observe.make_observer(cfg, SIM, REP, 0.02)
+    caps0, tcp = line_capsules(0.0)
+    st = jax.jit(ob.init)(jax.random.PRNGKey(0), caps0, tcp)
+    interval = jax.jit(ob.interval)
+    for j in range(150):  # 3 s; the capsules move linearly inside each interval
+        st = interval(st, caps0 + v * 0.02 * (j + 1), tcp, j)
+    vel = np.asarray(ob.estimate(st, tcp).vel)
+    np.testing.assert_allclose(vel[1:9], np.broadcast_to(v, (8, 2)), atol=2e-4)
+    t_seen = (3.0 * 40 // 1 - 1) / 40  # the last delivered frame: captured one frame ago
+    np.testing.assert_allclose(np.asarray(st.pos)[1:9],
+                               (caps0[REP.node_indices()] - caps0[0] + v * t_seen)[1:9],
+                               atol=2e-5)
+    # predict: extrapolated over the estimate's age (one frame here: the frame of t = 3 s
+    # was just captured, the one before delivered): the cable as it is now
+    assert float(st.age) == pytest.approx(3.0 - t_seen, abs=1e-6)
+    now = observe.make_observer(dataclasses.replace(cfg, predict=True), SIM, REP, 0.02)
+    np.testing.assert_allclose(np.asarray(now.estimate(st, tcp).pos)[1:9],
+                               (caps0[REP.node_indices()] - caps0[0] + v * 3.0)[1:9], atol=5e-5)
+
+
+@pytest.mark.parametrize("kw, key", [
+    ({"kind": "camera"}, "kind"), ({"n_markers": 0}, "n_markers"), ({"fps": 0.0}, "fps"),
+    ({"noise_std": -0.001}, "noise_std"), ({"latency_frames": -1}, "latency_frames"),
+    ({"dropout": 1.0}, "dropout"), ({"interpolation": "quintic"}, "interpolation"),
+    ({"filter_alpha": 0.0}, "filter_alpha"), ({"filter_beta": 3.5}, "filter_beta"),
+    ({"n_dense": 1}, "n_dense"), ({"end_offset": 0.2}, "end_offset"), ({"seed": "x"}, "seed"),
+])
+def test_bad_observation_values_name_the_key(kw, key):
+    with pytest.raises(ConfigError, match=rf"^eval\.observation\.{key}="):
+        EvalConfig.from_dict({"observation": kw}, SIM)
+    assert EvalConfig.from_dict({}, SIM).observation.kind == "exact"
+
+
+def rigid_step(params, s, tcp_next):
+    return ModelState(s.pos, jnp.zeros_like(s.vel), tcp_next)
+
+
+@pytest.mark.parametrize("plant_kind", ["jax", "mujoco"])
+def test_closed_loop_trial_on_markers_is_judged_on_the_true_cable(plant_kind):
+    """Tiny cable, 0.4 s, markers with 1 mm noise, latency and dropout: the trial runs,
+    stays finite, the controller's estimate is off the true nodes (obs_err > 0), and the
+    errors that decide success are the true cable's distances to the target."""
+    from dlo_jax.control.plant import JaxPlant, MujocoPlant
+    from tests.conftest import tiny_ds, tiny_sim
+
+    sim, ds, dt = tiny_sim(), tiny_ds("/tmp"), 0.02
+    c = ControllerConfig(n_samples=8, horizon=2, dt=0.04, noise_window=8,
+                         noise_std=(0.05, 0.05, 0.0, 0.0), r=(0.0,), q=(100.0,),
+                         temperature=0.01, warm_start="hold")
+    mp = make_mppi(c, rigid_step, {}, 2, dt, sim.tcp_height, (sim.clamp_vertex_x, 0.0), sim.reach)
+    ob = observe.make_observer(ObservationConfig(kind="markers", noise_std=0.001, dropout=0.1),
+                               sim, ds.representation, dt)
+    keys = jax.random.split(jax.random.PRNGKey(0), 2)
+    okeys = jax.random.split(jax.random.PRNGKey(1), 2)
+    if plant_kind == "jax":
+        plant = JaxPlant(sim, ds.representation, dt)
+        start = np.asarray(plant.absolute_nodes(plant.init()))[None]
+        tgt = np.concatenate([start + [0.003, 0.001], start + [0.002, -0.001]]).astype(np.float32)
+        run = closed_loop.make_jax_batch(plant, mp, c, dt, 10, observer=ob)
+        tr = jax.tree_util.tree_map(np.asarray, run({}, keys, jnp.asarray(tgt), okeys))
+    else:
+        plant = MujocoPlant(sim, ds.representation, dt)
+        start = plant.absolute_nodes(plant.init(1))
+        tgt = np.concatenate([start + [0.003, 0.001], start + [0.002, -0.001]]).astype(np.float32)
+        tr = closed_loop.run_mujoco_batch(plant, mp, c, dt, 10, {}, keys, tgt, observer=ob,
+                                          obs_keys=okeys)
+    assert all(np.isfinite(np.asarray(v, np.float64)).all() for v in tr.values())
+    assert tr["obs_err"].shape == (2, 10, 2) and tr["obs_err"].max() > 0
+    np.testing.assert_allclose(tr["err"][:, -1],
+                               np.linalg.norm(tr["final_nodes"] - tgt, axis=-1), atol=1e-6)
+    s = closed_loop.summarize(tr, c.dt, 0.02)
+    assert s["n_success"] == 2 and tr["ok"].all()  # 3 mm targets on a 6 cm cable
