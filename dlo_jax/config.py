@@ -12,6 +12,7 @@ import json
 import math
 import typing
 from dataclasses import dataclass, field
+from fractions import Fraction
 from typing import Any, Mapping
 
 
@@ -609,6 +610,22 @@ class ObservationConfig:
         if not (math.isfinite(self.end_offset) and 0 <= self.end_offset < span / 4):
             _fail(f"{p}.end_offset", self.end_offset,
                   f"must be in [0, {span / 4:.3f}) m (a quarter of the cable's {span:.3f} m)")
+
+    def check_against(self, sample_dt: float, p: str = "eval.observation") -> None:
+        """Cross-field rule against the model step (see ``frame_ratio``)."""
+        if self.kind != "exact":
+            frame_ratio(self.fps, sample_dt, f"{p}.fps")
+
+
+def frame_ratio(fps: float, sample_dt: float, key: str = "eval.observation.fps"):
+    """(p, q) with fps * sample_dt = p / q exactly (small integers), so the camera's frames
+    can be placed in the model's intervals in integer arithmetic (control/observe.py)."""
+    x = fps * sample_dt
+    r = Fraction(x).limit_denominator(1000)
+    if abs(float(r) - x) > 1e-9 * max(1.0, x):
+        _fail(key, fps, f"fps x the model step {sample_dt:g} s must be a ratio of small "
+              "integers (e.g. 40 fps x 0.02 s = 4/5)")
+    return r.numerator, r.denominator
 
 
 TASKS = ("u_shape", "random_goals")

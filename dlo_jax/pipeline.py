@@ -35,6 +35,7 @@ def parse(raw: dict) -> dict:
     ev = EvalConfig.from_dict(raw.get("eval"), sim)
     sample_dt = ds.record_every * sim.timestep
     controller.check_against(sample_dt, ds.representation.n_nodes)
+    ev.observation.check_against(sample_dt)
     ckpt = raw.get("checkpoint")
     if ckpt is not None and not isinstance(ckpt, str):
         raise ConfigError(f"checkpoint={ckpt!r}: expected a path or null")

@@ -40,7 +40,6 @@ Estimation:
 """
 from __future__ import annotations
 
-from fractions import Fraction
 from typing import Callable, NamedTuple
 
 import jax
@@ -48,7 +47,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from dlo_jax.config import ConfigError, ObservationConfig, RepresentationConfig, SimConfig
+from dlo_jax.config import ObservationConfig, RepresentationConfig, SimConfig, frame_ratio
 from dlo_jax.model.dynamics import ModelState
 
 
@@ -212,12 +211,9 @@ class Observer(NamedTuple):
 def frame_schedule(fps: float, sample_dt: float, key: str = "eval.observation.fps"):
     """(p, q) with fps * sample_dt = p / q exactly: frame k (at k / fps) falls in model
     interval j iff j p < k q <= (j + 1) p; integer arithmetic, so no frame is lost or
-    doubled by rounding over a long trial."""
-    r = Fraction(fps * sample_dt).limit_denominator(1000)
-    if abs(float(r) - fps * sample_dt) > 1e-9 * max(1.0, fps * sample_dt):
-        raise ConfigError(f"{key}={fps!r}: fps x the model step {sample_dt:g} s must be a "
-                          "ratio of small integers (e.g. 40 fps x 0.02 s = 4/5)")
-    return r.numerator, r.denominator
+    doubled by rounding over a long trial. A rate without such a ratio is a ConfigError
+    naming ``key``."""
+    return frame_ratio(fps, sample_dt, key)
 
 
 def make_observer(cfg: ObservationConfig, sim: SimConfig, rep: RepresentationConfig,
