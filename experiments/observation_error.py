@@ -54,6 +54,33 @@ def run(ds, cfg: ObservationConfig, sim: SimConfig, rep: RepresentationConfig, s
             "true_vel_rms": float(np.sqrt((ms["vel"][:, 1 + skip:] ** 2).sum(-1).mean()))}
 
 
+def u_at_rest(cfg: ObservationConfig, sim: SimConfig, rep: RepresentationConfig,
+              n_trials: int = 64, seconds: float = 3.0, seed: int = 0):
+    """The U target held still for ``seconds``: node error [mm] (mean, max over the last
+    second, every trial) -- what the estimator leaves of the noise on a resting cable."""
+    from dlo_jax.config import EvalConfig
+    from dlo_jax.control.targets import u_shape_equilibrium
+
+    u = u_shape_equilibrium(sim, EvalConfig(), rep)
+    x, y, psi = EvalConfig().u_shape_pose
+    tcp = jnp.zeros((8,), jnp.float32).at[:4].set(jnp.asarray([x, y, sim.tcp_height, psi]))
+    caps = jnp.asarray(u.capsules, jnp.float32)
+    true = u.capsules[rep.node_indices(), :2] - np.array([x, y])
+    ob = observe.make_observer(cfg, sim, rep, 0.02)
+    n = int(round(seconds / 0.02))
+
+    def one(key):
+        def body(st, j):
+            st = ob.interval(st, caps, tcp, j)
+            return st, ob.estimate(st, tcp).pos
+
+        return jax.lax.scan(body, ob.init(key, caps, tcp), jnp.arange(n))[1]
+
+    pos = np.asarray(jax.jit(jax.vmap(one))(jax.random.split(jax.random.PRNGKey(seed), n_trials)))
+    e = 1e3 * np.linalg.norm(pos[:, -50:] - true, axis=-1)
+    return e.mean(), e.max()
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("dataset")
@@ -92,6 +119,11 @@ def main():
         print(f"{name:52s} pos mean {r['mean_mm']:.2f} p95 {r['p95_mm']:.2f} max "
               f"{r['max_mm']:.2f} mm | vel rms err {r['vel_rms']:.3f} m/s (true rms "
               f"{r['true_vel_rms']:.3f}) [{time.perf_counter() - t0:.1f} s]")
+    for name, kw in (("U target at rest, defaults", {}),
+                     ("U target at rest, no noise", dict(noise_std=0.0)),
+                     ("U target at rest, markerless defaults", dict(kind="markerless"))):
+        m, mx = u_at_rest(dataclasses.replace(base, **kw), sim, rep)
+        print(f"{name:52s} pos mean {m:.2f} max {mx:.2f} mm (last second of 3 s, 64 trials)")
 
 
 if __name__ == "__main__":
