@@ -54,7 +54,7 @@ def spline_nodes(curve, kind="cubic"):
 def test_cubic_estimator_recovers_a_circular_arc_within_the_spline_bound(R, psi0):
     """Clamped cubic spline error <= 5/384 h^4 max|f''''| per coordinate (Hall & Meyer
     1976); for a circle by arc length |x''''|, |y''''| <= 1 / R^3, so the node error is
-    <= sqrt(2) 5/384 h^4 / R^3 (3.4 um for R = 0.1 m); the polyline is <= h^2 / (8 R)."""
+    <= sqrt(2) 5/384 h^4 / R^3 (0.11 mm for R = 0.1 m); the polyline is <= h^2 / (8 R)."""
     est, true = spline_nodes(lambda s: arc(s, R, psi0))
     err = np.linalg.norm(est - true, axis=-1).max()
     assert err <= math.sqrt(2) * 5 / 384 * H**4 / R**3 + 1e-6  # + float32 rounding
