@@ -142,8 +142,8 @@ def test_dropout_rate_is_within_a_binomial_band_and_dropped_markers_hold():
     ob = observe.make_observer(cfg, SIM, REP, 0.02)
     tcp = jnp.zeros((8,), jnp.float32)
     a, b = bent_capsules(1.0), bent_capsules(0.5)
-    st = jax.jit(ob.init)(jax.random.PRNGKey(3), a, tcp)
-    st = jax.jit(ob.interval)(st, b, tcp, 0)  # 50 fps: one frame at the end of interval 0
+    # 50 fps: one frame at the end of interval 0
+    _, st = play(ob, np.stack([a, b]), np.stack([tcp, tcp]), jax.random.PRNGKey(3))
     held = np.asarray(st.held)
     ma, mb = (np.asarray(observe.points_along(jnp.asarray(c), s_m, SEG)) for c in (a, b))
     is_a = np.linalg.norm(held - ma, axis=-1) < 1e-6
@@ -176,6 +176,23 @@ def test_markerless_virtual_markers_slide_along_the_arc_by_the_end_offsets():
     assert 0.5 * 0.002 < y[..., 1].std() < 1.05 * 0.002
 
 
+def play(ob, caps, tcp, key=jax.random.PRNGKey(0)):
+    """The observer over plant samples caps [T + 1, N, 2], tcp [T + 1, 8] (one jitted
+    program: init on sample 0, then one model interval per sample) -> (estimated
+    positions after each interval [T, n, 2], the final ObserverState)."""
+    @jax.jit
+    def run(key, caps, tcp):
+        def body(st, x):
+            st = ob.interval(st, *x)
+            return st, st.pos
+
+        st, pos = jax.lax.scan(body, ob.init(key, caps[0], tcp[0]),
+                               (caps[1:], tcp[1:], jnp.arange(caps.shape[0] - 1)))
+        return pos, st
+
+    return run(key, jnp.asarray(caps, jnp.float32), jnp.asarray(tcp, jnp.float32))
+
+
 def line_capsules(phi):
     """A straight cable through the clamp (0.49, 0) at angle phi: capsule centres [50, 2]
     (capsule i at arc s_i from the TCP end) and the TCP state [8] (psi = phi)."""
@@ -197,13 +214,8 @@ def test_latency_delays_the_estimate_by_exactly_one_frame():
     for L in (0, 1):
         cfg = ObservationConfig(kind="markers", noise_std=0.0, latency_frames=L, fps=50.0,
                                 filter_alpha=1.0, interpolation="linear")
-        ob = observe.make_observer(cfg, SIM, REP, 0.02)
-        st = jax.jit(ob.init)(jax.random.PRNGKey(0), *line_capsules(phis[0]))
-        seq, interval = [], jax.jit(ob.interval)
-        for j in range(1, len(phis)):
-            st = interval(st, *line_capsules(phis[j]), j - 1)
-            seq.append(np.asarray(st.pos))
-        outs[L] = np.stack(seq)
+        caps, tcp = (np.stack(x) for x in zip(*map(line_capsules, phis)))
+        outs[L] = np.asarray(play(observe.make_observer(cfg, SIM, REP, 0.02), caps, tcp)[0])
     true = S_NODES[None, :, None] * np.stack([np.cos(phis), np.sin(phis)], -1)[:, None]
     np.testing.assert_allclose(outs[0], true[1:], atol=2e-6)
     np.testing.assert_allclose(outs[1], true[:-1], atol=2e-6)
@@ -238,10 +250,9 @@ def test_estimator_velocity_on_a_translating_cable_is_its_speed():
     cfg = ObservationConfig(kind="markers", noise_std=0.0, interpolation="linear")
     ob = observe.make_observer(cfg, SIM, REP, 0.02)
     caps0, tcp = line_capsules(0.0)
-    st = jax.jit(ob.init)(jax.random.PRNGKey(0), caps0, tcp)
-    interval = jax.jit(ob.interval)
-    for j in range(150):  # 3 s; the capsules move linearly inside each interval
-        st = interval(st, caps0 + v * 0.02 * (j + 1), tcp, j)
+    # 3 s; the capsules move linearly inside each interval
+    caps = caps0 + v * 0.02 * np.arange(151)[:, None, None]
+    _, st = play(ob, caps, np.broadcast_to(tcp, (151, 8)))
     vel = np.asarray(ob.estimate(st, tcp).vel)
     np.testing.assert_allclose(vel[1:9], np.broadcast_to(v, (8, 2)), atol=2e-4)
     t_seen = (3.0 * 40 // 1 - 1) / 40  # the last delivered frame: captured one frame ago
