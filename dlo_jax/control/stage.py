@@ -74,7 +74,7 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
     # the jax plant is the planar step's; the spatial model's trials step in C MuJoCo
     plant_kind = "jax" if backend == "jax" and sim.model == "planar" else "mujoco"
     observer = None
-    if ev.observation.kind != "exact":  # a bad camera rate fails here, before any work
+    if ev.observation.kind != "exact":  # (pipeline.parse has checked the camera rate)
         observer = observe.make_observer(ev.observation, sim, ds.representation, sample_dt)
     u_target = None
     if ev.task == "u_shape":
@@ -125,14 +125,15 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
     bar = tqdm(total=n_trials, unit="trial", desc=f"{ev.task} ({plant_kind} plant)", disable=None)
     for a in range(0, n_trials, B):
         sl = slice(a, min(a + B, n_trials))
-        k, g, ok_ = keys[sl], tgt[sl], obs_keys[sl]
+        k, g, k_obs = keys[sl], tgt[sl], obs_keys[sl]
         if plant_kind == "jax":
             pad = B - len(g)  # one compiled shape for every batch
             kp = jnp.concatenate([k, jnp.repeat(k[-1:], pad, 0)]) if pad else k
             gp = np.concatenate([g, np.repeat(g[-1:], pad, 0)]) if pad else g
             args = (kp, jnp.asarray(gp))
             if observer is not None:
-                args += (jnp.concatenate([ok_, jnp.repeat(ok_[-1:], pad, 0)]) if pad else ok_,)
+                args += (jnp.concatenate([k_obs, jnp.repeat(k_obs[-1:], pad, 0)]) if pad
+                         else k_obs,)
             tr = jax.tree_util.tree_map(
                 lambda x: np.asarray(x)[:len(g)], run(params, *sharding.put_batch(args)))
         else:
@@ -145,7 +146,7 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
             tr = closed_loop.run_mujoco_batch(plant, mppi, ctrl, model.dt, n_steps, model.params,
                                               k, g, tick, stop_tol=stop_tol,
                                               hold_steps=hold_steps, observer=observer,
-                                              obs_keys=ok_)
+                                              obs_keys=k_obs)
         parts.append(tr)
         bar.n = sl.stop
         bar.refresh()
