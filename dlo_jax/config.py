@@ -14,6 +14,10 @@ import typing
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
+# The arm's kinematics (numpy only, imports nothing of the project): whether a base
+# placement reaches the TCP box is a config rule, checked before any work.
+from dlo_jax.sim import panda_kinematics
+
 
 class ConfigError(ValueError):
     """A config value is invalid; the message starts with the offending key."""
@@ -156,6 +160,13 @@ class SolverConfig:
 
 MODELS = ("planar", "spatial")
 BACKENDS = ("mujoco", "mjx", "jax", "auto")
+ROBOTS = ("none", "panda")
+# the backends that can simulate the arm (the batched GPU plant is later work)
+ROBOT_BACKENDS = ("mujoco", "auto")
+IK_DAMPING_MAX = 1e-2  # beyond this the IK lags the target by several steps
+# the posture task pulls the TCP off its target by about cost^2 |q_home - q| / sigma_min^2:
+# 1e-2 would cost ~1 mm over the box, 3e-3 ~0.1 mm
+IK_POSTURE_MAX = 3e-3
 INTEGRATORS = ("Euler", "implicitfast")
 
 
@@ -179,6 +190,13 @@ class SimConfig:
     cable: CableConfig = field(default_factory=CableConfig)
     n_threads: int = 0  # C backend threads; 0 = all cores
     mjx_batch: int = 4096  # trajectories per compiled call (mjx and jax backends)
+    # none: the ideal mocap TCP; panda: a Franka Panda holds the cable (docs/robot.md),
+    # the mocap TCP is its differential IK's target
+    robot: str = "none"
+    robot_base: tuple[float, ...] = panda_kinematics.DEFAULT_BASE  # [m] link0 in the world
+    robot_base_yaw: float = panda_kinematics.DEFAULT_BASE_YAW  # [rad] about z
+    robot_ik_damping: float = 1e-4  # Levenberg-Marquardt damping of the IK's QP
+    robot_ik_posture: float = 1e-3  # cost of the posture task (the redundant dof) [1/rad]
 
     def validate(self, p: str = "sim") -> None:
         if self.model not in MODELS:
@@ -223,6 +241,35 @@ class SimConfig:
         if self.mjx_batch < 1:
             _fail(f"{p}.mjx_batch", self.mjx_batch, "must be an integer >= 1")
         self.solver.validate(f"{p}.solver")
+        self._validate_robot(p)
+
+    def _validate_robot(self, p: str) -> None:
+        if self.robot not in ROBOTS:
+            _fail(f"{p}.robot", self.robot, f"allowed: {', '.join(ROBOTS)}")
+        if len(self.robot_base) != 3 or not all(_is_num(v) and math.isfinite(v)
+                                                for v in self.robot_base):
+            _fail(f"{p}.robot_base", list(self.robot_base), "must be 3 finite numbers [m]")
+        if not math.isfinite(self.robot_base_yaw):
+            _fail(f"{p}.robot_base_yaw", self.robot_base_yaw, "must be finite [rad]")
+        for k, hi in (("robot_ik_damping", IK_DAMPING_MAX), ("robot_ik_posture", IK_POSTURE_MAX)):
+            v = getattr(self, k)
+            if not (math.isfinite(v) and 0 <= v <= hi):
+                _fail(f"{p}.{k}", v, f"must be in [0, {hi:g}]")
+        if self.robot == "none":
+            return
+        if self.backend not in ROBOT_BACKENDS:
+            _fail(f"{p}.backend", self.backend,
+                  f"sim.robot={self.robot} runs on C MuJoCo only for now: allowed "
+                  f"{', '.join(ROBOT_BACKENDS)}")
+        why = panda_kinematics.box_problem(self.robot_base, self.robot_base_yaw)
+        if why is not None:
+            _fail(f"{p}.robot_base", list(self.robot_base),
+                  f"with sim.robot_base_yaw={self.robot_base_yaw:g}: {why}")
+        lo, hi = panda_kinematics.BOX_Z
+        if not lo <= self.tcp_height <= hi:
+            _fail(f"{p}.tcp_height", self.tcp_height,
+                  f"with sim.robot={self.robot} the TCP starts in the box the arm is checked "
+                  f"over: z in [{lo:g}, {hi:g}]")
 
     @classmethod
     def from_dict(cls, d: Mapping | None, prefix: str = "sim") -> "SimConfig":
@@ -362,6 +409,14 @@ class DatasetConfig:
                   f"a target {far:.3f} m from the clamp would overstretch the cable "
                   f"(reach {sim.reach:.3f} m x reach_margin {self.reach_margin})")
         self.representation.validate(sim.cable.n_capsules, f"{p}.representation")
+        if sim.robot != "none":
+            pk = panda_kinematics
+            for k, box in (("x_range", pk.BOX_X), ("y_range", pk.BOX_Y), ("z_range", pk.BOX_Z),
+                           ("psi_range", pk.BOX_PSI)):
+                r = getattr(self, k)
+                if r[0] < box[0] - 1e-12 or r[1] > box[1] + 1e-12:
+                    _fail(f"{p}.{k}", list(r), f"with sim.robot={sim.robot} targets must lie in "
+                          f"the box the arm's reach is checked over: {list(box)}")
 
     @classmethod
     def from_dict(cls, d: Mapping | None, sim: SimConfig, prefix: str = "dataset"):

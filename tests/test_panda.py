@@ -147,3 +147,146 @@ def test_box_problem_names_unreachable_and_singular_bases():
     assert "misses the TCP box" in pk.box_problem((-0.7, 0.0, 0.0), 0.0)
     assert pk.box_problem((-0.2, 0.0, 0.0), 0.0) is not None  # too close: joint limits
     assert pk.box_problem((-0.37, 0.0, 0.0), math.pi) is not None  # facing away
+
+
+# ---------------------------------------------------------------------------------- IK
+
+
+IK_STEPS = 1200  # every IK test runs [IK_STEPS, 2] targets: the jitted scan compiles once
+
+
+@pytest.fixture(scope="module")
+def panda_sim():
+    from dlo_jax.config import SimConfig
+
+    return SimConfig(robot="panda", backend="mujoco")
+
+
+@pytest.fixture(scope="module")
+def jax_scan(panda_sim):
+    from dlo_jax.sim import ik
+
+    return ik.make_jax_ik_scan(panda_sim)
+
+
+def _tracking_targets(sim, n=2, duration=IK_STEPS * 1e-3):
+    """Tracking-protocol TCP targets at every physics step [n, T, 4] (what the plant gets)."""
+    from dlo_jax.config import DatasetConfig
+    from dlo_jax.sim import tcp_path
+
+    ds = DatasetConfig(name="t", protocol="tracking", n_waypoints=4, move_time=duration / 4,
+                       duration=duration, n_trajectories=n)
+    prepare, path = tcp_path.make_path(ds, sim)
+    t = np.arange(1, round(duration / sim.timestep) + 1) * sim.timestep
+    return path(t, prepare(tcp_path.sample_waypoints(ds, sim, range(n))))[0]
+
+
+def _start_q(sim):
+    return pk.home_qpos(tuple(sim.robot_base), sim.robot_base_yaw, (0.0, 0.0, sim.tcp_height, 0.0))
+
+
+def test_jax_ik_equals_mink_on_tracking_targets(panda_sim, jax_scan):
+    """The JAX DLS IK (jitted, a batch of 2 in one scan) and mink's QP on the same target
+    sequences: TCP poses equal to <= 1 mm and 1 mrad (measured 4e-4 mm), and both on the
+    target to < 0.1 mm (measured 0.003 mm: the posture task's pull)."""
+    from dlo_jax.sim import ik
+
+    sim = panda_sim
+    targets = _tracking_targets(sim)
+    q0 = _start_q(sim)
+    qj = np.asarray(jax_scan(
+        np.broadcast_to(q0, (2, 7)).astype(np.float32),
+        np.swapaxes(targets, 0, 1).astype(np.float32)), dtype=np.float64)  # [T, 2, 7]
+    solver = ik.MinkIK(sim, q0)
+    for b in range(2):
+        solver.reset(q0)
+        qm = np.stack([solver.step(t) for t in targets[b]])
+        pm, Rm = pk.grip_pose(qm, sim.robot_base, sim.robot_base_yaw)
+        pj, Rj = pk.grip_pose(qj[:, b], sim.robot_base, sim.robot_base_yaw)
+        assert np.linalg.norm(pm - pj, axis=-1).max() < 1e-3
+        assert np.linalg.norm(pk.rot_log(Rm @ np.swapaxes(Rj, -1, -2)), axis=-1).max() < 1e-3
+        assert np.linalg.norm(pm - targets[b, :, :3], axis=-1).max() < 1e-4
+        assert np.linalg.norm(pj - targets[b, :, :3], axis=-1).max() < 1e-4
+
+
+def test_ik_limits_joint_speeds_and_ranges(panda_sim, jax_scan):
+    """Targets jumping across the box saturate the joint speeds: both IKs keep every
+    |dq| / dt <= the datasheet's limits and agree to < 1 cm along the way (measured
+    7.5 mm, 1.6 mm mean: mink's error is the SE(3) log, ours the world-frame difference,
+    which part at 0.3 m errors; a clipped instead of active-set JAX step was 389 mm off).
+    A target yaw beyond joint 7's range stops both at 0.95 of the way per step, inside it."""
+    from dlo_jax.sim import ik
+
+    sim = panda_sim
+    jumps = np.array([[0.3, 0.15, 0.12, 0.8], [0.05, -0.2, 0.15, -1.0],
+                      [0.35, -0.1, 0.1, 1.0], [0.0, 0.2, 0.15, -0.5]])
+    # batch 0: the jumps; batch 1: a yaw 3.8 rad from the start, beyond joint 7's range
+    targets = np.stack([np.repeat(jumps, IK_STEPS // 4, axis=0),
+                        np.tile([0.1, 0.0, 0.15, -3.0], (IK_STEPS, 1))])
+    q0 = _start_q(sim)
+    qj = np.asarray(jax_scan(np.broadcast_to(q0, (2, 7)).astype(np.float32),
+                             np.swapaxes(targets, 0, 1).astype(np.float32)), np.float64)
+    solver = ik.MinkIK(sim, q0)
+    qm = []
+    for b in range(2):
+        solver.reset(q0)
+        qm.append(np.stack([solver.step(t) for t in targets[b]]))
+    for q in (qm[0], qj[:, 0]):
+        speed = np.abs(np.diff(np.vstack([q0, q]), axis=0)) / sim.timestep
+        assert (speed <= pk.QD_MAX * (1 + 1e-4)).all()
+        assert speed.max(0)[:4] == pytest.approx(pk.QD_MAX[:4], rel=1e-3)  # they do saturate
+    pm, _ = pk.grip_pose(qm[0], sim.robot_base, sim.robot_base_yaw)
+    pj, _ = pk.grip_pose(qj[:, 0], sim.robot_base, sim.robot_base_yaw)
+    assert np.linalg.norm(pm - pj, axis=-1).max() < 1e-2
+    for q in (qm[1], qj[:, 1]):
+        assert (q >= pk.Q_MIN - 1e-6).all() and (q <= pk.Q_MAX + 1e-6).all()
+        # the grip's yaw turns against joint 7 (the tool points down its -z): q7 -> max
+        assert q[-1, 6] == pytest.approx(pk.Q_MAX[6], abs=1e-3)
+
+
+# ------------------------------------------------------------------------------ config
+
+
+@pytest.mark.parametrize("override,key", [
+    ({"robot": "ur5"}, "sim.robot"),
+    ({"robot": "panda", "backend": "jax"}, "sim.backend"),
+    ({"robot": "panda", "backend": "mjx"}, "sim.backend"),
+    ({"robot": "panda", "robot_base": [-0.8, 0.0, 0.0]}, "sim.robot_base"),  # out of reach
+    ({"robot": "panda", "robot_base": [-0.2, 0.0, 0.0]}, "sim.robot_base"),  # too close
+    ({"robot": "panda", "robot_base_yaw": 3.0}, "sim.robot_base"),  # facing away
+    ({"robot": "panda", "robot_base": [0.0, 0.0]}, "sim.robot_base"),
+    ({"robot": "panda", "robot_ik_damping": 1.0}, "sim.robot_ik_damping"),
+    ({"robot": "panda", "robot_ik_posture": -1e-3}, "sim.robot_ik_posture"),
+    ({"robot": "panda", "tcp_height": 0.3}, "sim.tcp_height"),
+])
+def test_bad_robot_configs_name_their_key(override, key):
+    from dlo_jax.config import ConfigError, SimConfig
+
+    with pytest.raises(ConfigError, match=rf"^{key}="):
+        SimConfig.from_dict(override)
+
+
+def test_dataset_box_must_lie_in_the_checked_box():
+    from dlo_jax.config import ConfigError, DatasetConfig, SimConfig
+
+    sim = SimConfig.from_dict({"robot": "panda"})
+    DatasetConfig.from_dict({}, sim)  # the paper's box is inside
+    with pytest.raises(ConfigError, match=r"^dataset.y_range="):
+        DatasetConfig.from_dict({"y_range": [-0.3, 0.3]}, sim)
+
+
+def test_robot_keys_leave_existing_dataset_hashes_alone():
+    """Without an arm the new keys are never hashed, whatever their values (the README's
+    small dataset keeps its name); with one, the base placement is part of the hash."""
+    from dlo_jax.config import DatasetConfig, SimConfig
+    from dlo_jax.data.generate import content_configs, dataset_dir
+
+    small = DatasetConfig(name="small", n_trajectories=64, shard_size=16)
+    assert dataset_dir(SimConfig(backend="mujoco"), small).name == "small-8bb0fbd202abf9ba"
+    moved = SimConfig(backend="mujoco", robot_base=(-0.4, 0.1, 0.0), robot_base_yaw=0.1)
+    assert dataset_dir(moved, small).name == "small-8bb0fbd202abf9ba"
+    arm = content_configs(SimConfig(backend="mujoco", robot="panda"), small)["sim"]
+    assert arm["robot"] == "panda" and arm["robot_base"] == list(pk.DEFAULT_BASE)
+    other = SimConfig(backend="mujoco", robot="panda", robot_base=(-0.36, 0.0, 0.0))
+    assert dataset_dir(other, small) != dataset_dir(SimConfig(backend="mujoco", robot="panda"),
+                                                    small)

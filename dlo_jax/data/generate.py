@@ -30,7 +30,9 @@ from dlo_jax.sim.model import capsule_centers, chain
 JAX_STEP_VERSION = {"planar": 2, "spatial": 1}
 # sim keys added after datasets were first cached: hashed only when set, so the datasets
 # of earlier configs keep their hashes
-_LATER_SIM_KEYS = {"gravity": 0.0, "clamp_height": 0.0}
+_LATER_SIM_KEYS = {"gravity": 0.0, "clamp_height": 0.0, "robot": "none"}
+# the arm's keys: hashed only with an arm (they change nothing without one)
+_ROBOT_SIM_KEYS = ("robot_base", "robot_base_yaw", "robot_ik_damping", "robot_ik_posture")
 _LATER_CABLE_KEYS = {"rest_curvature": 0.0}
 
 
@@ -43,6 +45,9 @@ def content_configs(sim: SimConfig, ds: DatasetConfig) -> dict:
         for k in ("track_time_constant", "track_max_speed", "track_max_angular_speed"):
             d.pop(k)
     s = to_dict(sim)
+    if sim.robot == "none":
+        for k in _ROBOT_SIM_KEYS:
+            s.pop(k)
     for keys, tree in ((_LATER_SIM_KEYS, s), (_LATER_CABLE_KEYS, s["cable"])):
         for k, default in keys.items():
             if tree[k] == default:

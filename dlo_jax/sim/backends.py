@@ -41,6 +41,8 @@ def resolve_backend(sim: SimConfig) -> str:
     by name."""
     if sim.backend != "auto":
         return sim.backend
+    if sim.robot != "none":  # the arm runs on C MuJoCo only (SimConfig checks the name)
+        return "mujoco"
     return "jax" if jax.default_backend() == "gpu" else "mujoco"
 
 

@@ -198,16 +198,17 @@ def pose_error(q, target, base=DEFAULT_BASE, yaw=DEFAULT_BASE_YAW, xp=np):
 
 def dls_step(q, target, base=DEFAULT_BASE, yaw=DEFAULT_BASE_YAW, dt: float = 0.001,
              damping: float = 1e-4, posture_cost: float = 1e-3, q_home=Q_HOME,
-             limit_gain: float = 0.95, speed_limits: bool = True, passes: int = 3, xp=np):
+             limit_gain: float = 0.95, speed_limits: bool = True, passes: int = 8, xp=np):
     """One damped-least-squares differential IK step: q [..., 7] -> q + dq.
 
     dq minimises |J dq - e|^2 + posture_cost^2 |dq - (q_home - q)|^2 + damping |dq|^2
     (e = ``pose_error``, unit weights on m and rad: the same objective as mink's FrameTask
     + PostureTask with these costs and its LM ``damping``) subject to the joint ranges
     (each joint may close ``limit_gain`` of its distance to a limit per step, mink's
-    ConfigurationLimit) and, if ``speed_limits``, |dq| <= QD_MAX dt. The box constraints
-    are met by ``passes`` rounds of clamping the joints that leave it and re-solving for
-    the others (exact when at most ``passes - 1`` rounds change the active set).
+    ConfigurationLimit) and, if ``speed_limits``, |dq| <= QD_MAX dt: the box-constrained QP
+    mink solves, here by ``passes`` rounds of a primal active set (clamp the joints that
+    leave the box, release those the objective pulls back inside, re-solve the free
+    ones): exact once the active set settles, which it does in a few rounds.
     """
     J = grip_jacobian(q, base, yaw, xp)
     e = pose_error(q, target, base, yaw, xp)
@@ -220,19 +221,22 @@ def dls_step(q, target, base=DEFAULT_BASE, yaw=DEFAULT_BASE_YAW, dt: float = 0.0
     H = xp.swapaxes(J, -1, -2) @ J + (w2 + damping) * xp.eye(7)
     g = xp.einsum("...ki,...k->...i", J, e) + w2 * (xp.asarray(q_home) - q)
     eye = xp.eye(7)
-    fixed = xp.zeros(q.shape, dtype=bool)
-    dq_fixed = xp.zeros_like(q)
+    at_lo = xp.zeros(q.shape, dtype=bool)
+    at_hi = xp.zeros(q.shape, dtype=bool)
     for _ in range(passes):
-        # rows/columns of the clamped joints become identity with their clamp as solution
+        # primal active set on the box: the clamped joints' rows and columns become the
+        # identity with their bound as solution, the free ones solve the rest
+        fixed = at_lo | at_hi
         free = ~fixed
+        bound = xp.where(at_lo, lo, xp.where(at_hi, hi, 0.0))
         Hm = xp.where(free[..., :, None] & free[..., None, :], H, 0.0) + \
             xp.where(fixed[..., :, None], eye, 0.0)
-        gm = xp.where(free, g - xp.einsum("...ij,...j->...i", H, xp.where(fixed, dq_fixed, 0.0)),
-                      dq_fixed)
+        gm = xp.where(free, g - xp.einsum("...ij,...j->...i", H, bound), bound)
         dq = xp.linalg.solve(Hm, gm[..., None])[..., 0]
-        out = (dq < lo) | (dq > hi)
-        dq_fixed = xp.where(fixed, dq_fixed, xp.clip(dq, lo, hi))
-        fixed = fixed | out
+        # KKT: a clamped joint stays clamped while the objective pushes it outwards
+        push = g - xp.einsum("...ij,...j->...i", H, dq)  # -gradient of the objective
+        at_lo = (at_lo & (push < 0)) | (free & (dq < lo))
+        at_hi = (at_hi & (push > 0)) | (free & (dq > hi))
     return q + xp.clip(dq, lo, hi)
 
 
