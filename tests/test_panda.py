@@ -271,8 +271,9 @@ def test_dataset_box_must_lie_in_the_checked_box():
 
     sim = SimConfig.from_dict({"robot": "panda"})
     DatasetConfig.from_dict({}, sim)  # the paper's box is inside
-    with pytest.raises(ConfigError, match=r"^dataset.y_range="):
-        DatasetConfig.from_dict({"y_range": [-0.3, 0.3]}, sim)
+    with pytest.raises(ConfigError, match=r"^dataset.psi_range="):
+        DatasetConfig.from_dict({"psi_range": [-1.5, 1.5]}, sim)
+    DatasetConfig.from_dict({"psi_range": [-1.5, 1.5]}, SimConfig())  # no arm: fine
 
 
 def test_robot_keys_leave_existing_dataset_hashes_alone():
