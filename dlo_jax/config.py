@@ -257,6 +257,10 @@ class SimConfig:
                 _fail(f"{p}.{k}", v, f"must be in [0, {hi:g}]")
         if self.robot == "none":
             return
+        if self.integrator != "implicitfast":
+            _fail(f"{p}.integrator", self.integrator,
+                  f"sim.robot={self.robot} needs implicitfast: Euler integrates the arm's "
+                  "servo damping explicitly, which rings at the 1 ms step (docs/robot.md)")
         if self.backend not in ROBOT_BACKENDS:
             _fail(f"{p}.backend", self.backend,
                   f"sim.robot={self.robot} runs on C MuJoCo only for now: allowed "

@@ -86,7 +86,7 @@ def test_mjcf_forward_kinematics_equals_franka_dh():
 
 def test_mjcf_carries_the_published_figures():
     """Masses, joint ranges, servo gains, damping and armature of the compiled model are
-    the published ones (Menagerie panda.xml; kv moved into the joint damping)."""
+    the published ones (Menagerie panda.xml)."""
     model = mujoco.MjModel.from_xml_string(panda.standalone_xml())
     # link0 .. link7 (Menagerie) + hand 0.73 + 2 fingers 0.015
     links = [0.629769, 4.970684, 0.646926, 3.228604, 3.587895, 1.225946, 1.666555, 0.735522]
@@ -98,8 +98,9 @@ def test_mjcf_carries_the_published_figures():
     np.testing.assert_allclose(model.actuator_gainprm[:, 0], [4500, 4500, 3500, 3500,
                                                               2000, 2000, 2000])
     np.testing.assert_allclose(model.actuator_forcerange[:, 1], [87] * 4 + [12] * 3)
-    np.testing.assert_allclose(model.dof_damping, 1.0 + np.array([450, 450, 350, 350,
-                                                                  200, 200, 200]))
+    np.testing.assert_allclose(model.actuator_biasprm[:, 2], [-450, -450, -350, -350,
+                                                              -200, -200, -200])
+    np.testing.assert_allclose(model.dof_damping, 1.0)
     np.testing.assert_allclose(model.dof_armature, 0.1)
 
 
@@ -159,7 +160,7 @@ IK_STEPS = 1200  # every IK test runs [IK_STEPS, 2] targets: the jitted scan com
 def panda_sim():
     from dlo_jax.config import SimConfig
 
-    return SimConfig(robot="panda", backend="mujoco")
+    return SimConfig(robot="panda", backend="mujoco", integrator="implicitfast")
 
 
 @pytest.fixture(scope="module")
@@ -247,17 +248,21 @@ def test_ik_limits_joint_speeds_and_ranges(panda_sim, jax_scan):
 # ------------------------------------------------------------------------------ config
 
 
+ARM = {"robot": "panda", "integrator": "implicitfast"}
+
+
 @pytest.mark.parametrize("override,key", [
     ({"robot": "ur5"}, "sim.robot"),
-    ({"robot": "panda", "backend": "jax"}, "sim.backend"),
-    ({"robot": "panda", "backend": "mjx"}, "sim.backend"),
-    ({"robot": "panda", "robot_base": [-0.8, 0.0, 0.0]}, "sim.robot_base"),  # out of reach
-    ({"robot": "panda", "robot_base": [-0.2, 0.0, 0.0]}, "sim.robot_base"),  # too close
-    ({"robot": "panda", "robot_base_yaw": 3.0}, "sim.robot_base"),  # facing away
-    ({"robot": "panda", "robot_base": [0.0, 0.0]}, "sim.robot_base"),
-    ({"robot": "panda", "robot_ik_damping": 1.0}, "sim.robot_ik_damping"),
-    ({"robot": "panda", "robot_ik_posture": -1e-3}, "sim.robot_ik_posture"),
-    ({"robot": "panda", "tcp_height": 0.3}, "sim.tcp_height"),
+    ({"robot": "panda"}, "sim.integrator"),  # Euler: the servos ring
+    ({**ARM, "backend": "jax"}, "sim.backend"),
+    ({**ARM, "backend": "mjx"}, "sim.backend"),
+    ({**ARM, "robot_base": [-0.8, 0.0, 0.0]}, "sim.robot_base"),  # out of reach
+    ({**ARM, "robot_base": [-0.2, 0.0, 0.0]}, "sim.robot_base"),  # too close
+    ({**ARM, "robot_base_yaw": 3.0}, "sim.robot_base"),  # facing away
+    ({**ARM, "robot_base": [0.0, 0.0]}, "sim.robot_base"),
+    ({**ARM, "robot_ik_damping": 1.0}, "sim.robot_ik_damping"),
+    ({**ARM, "robot_ik_posture": -1e-3}, "sim.robot_ik_posture"),
+    ({**ARM, "tcp_height": 0.3}, "sim.tcp_height"),
 ])
 def test_bad_robot_configs_name_their_key(override, key):
     from dlo_jax.config import ConfigError, SimConfig
@@ -269,7 +274,7 @@ def test_bad_robot_configs_name_their_key(override, key):
 def test_dataset_box_must_lie_in_the_checked_box():
     from dlo_jax.config import ConfigError, DatasetConfig, SimConfig
 
-    sim = SimConfig.from_dict({"robot": "panda"})
+    sim = SimConfig.from_dict(ARM)
     DatasetConfig.from_dict({}, sim)  # the paper's box is inside
     with pytest.raises(ConfigError, match=r"^dataset.psi_range="):
         DatasetConfig.from_dict({"psi_range": [-1.5, 1.5]}, sim)
@@ -286,8 +291,51 @@ def test_robot_keys_leave_existing_dataset_hashes_alone():
     assert dataset_dir(SimConfig(backend="mujoco"), small).name == "small-8bb0fbd202abf9ba"
     moved = SimConfig(backend="mujoco", robot_base=(-0.4, 0.1, 0.0), robot_base_yaw=0.1)
     assert dataset_dir(moved, small).name == "small-8bb0fbd202abf9ba"
-    arm = content_configs(SimConfig(backend="mujoco", robot="panda"), small)["sim"]
+    arm = content_configs(SimConfig(backend="mujoco", **ARM), small)["sim"]
     assert arm["robot"] == "panda" and arm["robot_base"] == list(pk.DEFAULT_BASE)
-    other = SimConfig(backend="mujoco", robot="panda", robot_base=(-0.36, 0.0, 0.0))
-    assert dataset_dir(other, small) != dataset_dir(SimConfig(backend="mujoco", robot="panda"),
+    other = SimConfig(backend="mujoco", robot_base=(-0.36, 0.0, 0.0), **ARM)
+    assert dataset_dir(other, small) != dataset_dir(SimConfig(backend="mujoco", **ARM),
                                                     small)
+
+
+# ------------------------------------------------------------------------ arm + cable
+
+
+@pytest.mark.parametrize("model,gravity,damping,max_err,mean_err", [
+    ("planar", 0.0, 1.0, 0.035, 0.008),  # the paper cable; measured 25.2 / 4.7 mm
+    ("spatial", 9.81, 6.4e-3, 0.02, 0.006),  # lab_cable's damping, sagging; 12.8 / 3.4 mm
+])
+def test_arm_holds_the_cable_along_a_tracking_path(model, gravity, damping, max_err, mean_err):
+    """The Panda moves an 8-capsule cable along 1.2 s of tracking-protocol targets (the
+    mocap TCP only shows them: the weld is on the arm's grip frame), then holds the last
+    target 0.3 s. Everything stays finite, the gripped capsule stays on the grip frame
+    (< 1 mm; measured 0.29 mm), the measured TCP follows the target within the stated
+    bounds (the cable's damping loads the wrist up to its 12 N m limit in the fast turns)
+    and settles on it (< 2 mm, 0.02 rad)."""
+    from dlo_jax.config import CableConfig, SimConfig
+    from dlo_jax.sim import cable_xml
+    from dlo_jax.sim.arm_plant import ArmPlant
+    from dlo_jax.sim.model import capsule_centers, chain
+
+    sim = SimConfig(model=model, robot="panda", backend="mujoco", integrator="implicitfast",
+                    gravity=gravity, cable=CableConfig(n_capsules=8, damping=damping))
+    plant = ArmPlant(sim)
+    weld = plant.model.eq("grip")
+    assert plant.model.body(int(weld.obj1id[0])).name == panda.GRIP_BODY
+    assert plant.model.body(cable_xml.TCP_BODY).mocapid[0] >= 0  # still there, unconstrained
+    ch = chain(sim)
+    path = _tracking_targets(sim, n=1, duration=1.2)[0]
+    targets = np.vstack([path, np.repeat(path[-1:], 300, axis=0)])
+    err, grip = [], []
+    for k, t in enumerate(targets):
+        plant.step(t)
+        tcp = plant.tcp_pose()
+        err.append(np.linalg.norm(tcp[:3] - t[:3]))
+        if k % 10 == 0:
+            grip.append(np.linalg.norm(capsule_centers(plant.qpos[:ch.nq], ch)[0] - tcp[:3]))
+    assert np.isfinite(plant.qpos).all()
+    err = np.array(err)
+    assert max(grip) < 1e-3
+    assert err.max() < max_err and err[:len(path)].mean() < mean_err
+    assert err[-1] < 2e-3 and abs(plant.tcp_pose()[3] - targets[-1, 3]) < 0.02
+    np.testing.assert_allclose(plant.data.mocap_pos[0], targets[-1, :3])

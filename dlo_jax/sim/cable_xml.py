@@ -13,12 +13,20 @@ the only constraint of the model (see ``docs`` in README: why the weld is stiff)
 * ``spatial``: MuJoCo's ``<composite type="cable">`` with ball joints and the
   ``mujoco.elasticity.cable`` plugin (bend = E, twist = G). MJX drops the plugin; the
   MJX backend computes the same torque in JAX (``dlo_jax.sim.elasticity``).
+
+With ``sim.robot=panda`` the Panda (``dlo_jax.sim.panda``) stands in the scene after the
+cable (so the cable's qpos come first, the arm's 7 after them) and the weld ties its grip
+frame, not the mocap body, to the gripped capsule; the mocap ``tcp`` stays as the IK's
+target (no constraint acts on it). The arm starts where its grip frame is the mocap's
+start pose (``dlo_jax.sim.model.build_model`` sets qpos0), so the weld's relative pose is
+the one the mocap's would be: given explicitly, since qpos0 = 0 of the arm is elsewhere.
 """
 from __future__ import annotations
 
 import math
 
 from dlo_jax.config import SimConfig
+from dlo_jax.sim import panda, panda_kinematics
 
 TCP_BODY = "tcp"
 
@@ -44,15 +52,41 @@ def _option(cfg: SimConfig) -> str:
     )
 
 
-def _weld(cfg: SimConfig, body: str, anchor_x: float) -> str:
+def _weld(cfg: SimConfig, body: str, anchor_x: float, relpose: tuple) -> str:
+    """The grip. ``relpose`` (used with an arm): the weld point (``anchor`` on the gripped
+    body) in the grip frame and the gripped body's orientation in it, at the start."""
     ref = " ".join(repr(float(v)) for v in cfg.grip_solref)
     imp = " ".join(repr(float(v)) for v in cfg.grip_solimp)
-    # relpose left at its default: the weld holds the relative pose of qpos0 (straight
-    # cable, TCP at the origin), so it starts satisfied exactly.
+    if cfg.robot == "none":
+        # relpose left at its default: the weld holds the relative pose of qpos0 (straight
+        # cable, TCP at the origin), so it starts satisfied exactly.
+        return (
+            f'<equality><weld name="grip" body1="{TCP_BODY}" body2="{body}" '
+            f'anchor="{anchor_x!r} 0 0" solref="{ref}" solimp="{imp}"/></equality>'
+        )
+    rel = " ".join(repr(float(v)) for v in relpose)
     return (
-        f'<equality><weld name="grip" body1="{TCP_BODY}" body2="{body}" '
-        f'anchor="{anchor_x!r} 0 0" solref="{ref}" solimp="{imp}"/></equality>'
+        f'<equality><weld name="grip" body1="{panda.GRIP_BODY}" body2="{body}" '
+        f'anchor="{anchor_x!r} 0 0" relpose="{rel}" solref="{ref}" solimp="{imp}"/>'
+        "</equality>"
     )
+
+
+def arm_home(cfg: SimConfig):
+    """The arm's joint positions [7] with the grip frame on the TCP's start pose."""
+    return panda_kinematics.home_qpos(tuple(cfg.robot_base), float(cfg.robot_base_yaw),
+                                      (0.0, 0.0, cfg.tcp_height, 0.0))
+
+
+def _robot(cfg: SimConfig, cable_qpos0: list) -> tuple[str, str]:
+    """(worldbody part, actuator and keyframe part) of the arm, empty without one."""
+    if cfg.robot == "none":
+        return "", ""
+    home = [float(v) for v in arm_home(cfg)]
+    q = " ".join(repr(v) for v in list(cable_qpos0) + home)
+    key = (f'<keyframe><key name="home" qpos="{q}" '
+           f'ctrl="{" ".join(repr(v) for v in home)}"/></keyframe>')
+    return panda.body_xml(cfg.robot_base, cfg.robot_base_yaw), panda.actuator_xml() + key
 
 
 def planar_xml(cfg: SimConfig) -> str:
@@ -78,15 +112,17 @@ def planar_xml(cfg: SimConfig) -> str:
             f'armature="{c.armature!r}"/>{geom}'
         )
         close += "</body>"
+    arm, actuators = _robot(cfg, [0.0] * (n - 1))
     return (
         '<mujoco model="dlo_planar">'
         '<compiler angle="radian" autolimits="true"/>'
         f"{_option(cfg)}"
         "<worldbody>"
         f'<body name="{TCP_BODY}" mocap="true" pos="0 0 {cfg.tcp_height!r}"/>'
-        f"{body}{close}"
+        f"{body}{close}{arm}"
         "</worldbody>"
-        f"{_weld(cfg, 'c0', 0.0)}"
+        f"{_weld(cfg, 'c0', 0.0, (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0))}"
+        f"{actuators}"
         "</mujoco>"
     )
 
@@ -103,6 +139,11 @@ def spatial_xml(cfg: SimConfig) -> str:
     # with its origin at the capsule's inner vertex: the capsule centre is half a segment
     # further along the local x axis.
     q = clamp_quat(cfg)
+    arm, actuators = _robot(cfg, [1.0, 0.0, 0.0, 0.0] * (n - 1))  # identity balls
+    # the weld's point (the anchor on B_last: the gripped capsule's centre) sits at the
+    # grip frame's origin; B_last is turned as the clamp body (the composite's bodies keep
+    # their parent's frame in the straight start)
+    relpose = (0.0, 0.0, 0.0) + tuple(q)
     return (
         '<mujoco model="dlo_spatial">'
         '<compiler angle="radian" autolimits="true"/>'
@@ -120,9 +161,10 @@ def spatial_xml(cfg: SimConfig) -> str:
         '<config key="vmax" value="0"/></plugin>'
         f'<joint kind="main" damping="{c.damping!r}" armature="{c.armature!r}"/>'
         f'<geom type="capsule" size="{c.radius!r}" density="{c.density!r}"/>'
-        "</composite></body>"
+        f"</composite></body>{arm}"
         "</worldbody>"
-        f"{_weld(cfg, 'cB_last', seg / 2.0)}"
+        f"{_weld(cfg, 'cB_last', seg / 2.0, relpose)}"
+        f"{actuators}"
         "</mujoco>"
     )
 

@@ -7,6 +7,7 @@ Capsules are indexed from the TCP: 0 is gripped, n-1 is clamped.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import functools
 from dataclasses import dataclass
 
@@ -14,7 +15,7 @@ import mujoco
 import numpy as np
 
 from dlo_jax.config import SimConfig
-from dlo_jax.sim import cable_xml
+from dlo_jax.sim import cable_xml, panda
 
 
 @functools.lru_cache(maxsize=16)
@@ -33,12 +34,27 @@ def build_model(cfg: SimConfig) -> mujoco.MjModel:
     which MuJoCo derives from the joint structure: the hinge chain would get a 2-8x
     different (softer) grip than the ball chain. Both models take the ball chain's
     value, so the same physical grip is simulated and the models agree.
+
+    With ``sim.robot=panda`` the keyframe ``home`` (id 0) holds the arm where its grip
+    frame is the TCP's start pose (``mj_resetDataKeyframe(m, d, 0)``: the weld starts
+    satisfied); qpos0 cannot: MuJoCo measures hinge angles from it.
     """
     m = copy.copy(_compile(cable_xml.cable_xml(cfg)))  # callers may edit their copy
-    ref = _compile(cable_xml.spatial_xml(cfg))
+    ref = _compile(cable_xml.spatial_xml(cable_only(cfg)))
     m.body_invweight0[m.body(grip_body_name(cfg)).id] = ref.body_invweight0[
         ref.body("cB_last").id]
     return m
+
+
+def cable_only(cfg: SimConfig) -> SimConfig:
+    """The config of the same scene without an arm (the cable's own figures)."""
+    return dataclasses.replace(cfg, robot="none")
+
+
+def arm_qpos_slice(m: mujoco.MjModel) -> slice:
+    """Where the arm's joints sit in the scene's qpos (after the cable's)."""
+    a = m.jnt_qposadr[m.joint(panda.JOINTS[0]).id]
+    return slice(int(a), int(a) + 7)
 
 
 @dataclass(frozen=True)
@@ -57,7 +73,9 @@ class Chain:
 
 
 def chain(cfg: SimConfig) -> Chain:
-    m = _compile(cable_xml.cable_xml(cfg))
+    """The cable's chain (an arm in the scene adds joints after the cable's: callers
+    slice qpos[..., :nq])."""
+    m = _compile(cable_xml.cable_xml(cable_only(cfg)))
     n = cfg.cable.n_capsules
     seg = cable_xml.segment_length(cfg)
     cx, cz = cfg.cable_direction

@@ -10,11 +10,12 @@ Differences from the Menagerie model, and why:
 
 * the fingers are fixed (no slide joints, no tendon): the grip is the weld to the cable's
   capsule 0, as the mocap TCP's is without a robot;
-* the servos' velocity gain kv is joint damping (added to the Menagerie's 1 N m s/rad),
-  not the actuator's bias: the scene's default integrator is Euler, which integrates joint
-  damping implicitly but an actuator's kv explicitly, and kv / armature = 2000-4500 1/s
-  is unstable explicitly at the 1 ms step. The servo torque kp (q* - q) keeps its
-  limits (87 / 12 N m); the damping part is not clipped;
+* none in the servos (tau = kp (ctrl - q) - kv qdot, limited to 87 / 12 N m, as the
+  Menagerie's), but the scene must integrate them with ``implicitfast`` (SimConfig
+  checks): Euler takes an actuator's kv explicitly, and kv / armature = 2000-4500 1/s
+  rings at the 1 ms step (still 10 mrad off a 50 mrad step after 1 s; implicitfast:
+  2e-6). Moving kv into the joint damping (implicit under Euler) instead would leave it
+  out of the torque limit, capping the joints at 87 / 450 = 0.19 rad/s;
 * ``gravcomp="1"`` on every moving body: the arm is gravity compensated (as Franka's
   controller does), so the scene's gravity (0 in planar mode) never loads the servos;
 * a massless body ``panda_grip`` at the TCP, turned pi about the hand's x (z up): the IK's
@@ -64,7 +65,7 @@ def body_xml(base=pk.DEFAULT_BASE, yaw: float = pk.DEFAULT_BASE_YAW) -> str:
     for i in range(7):
         pos, quat = pk.LINK_OFFSETS[i]
         child = pk.LINK_OFFSETS[i + 1][0] if i < 6 else (0.0, 0.0, pk.FLANGE_Z)
-        damping = float(pk.DAMPING + pk.KV[i])  # kv as implicit joint damping (module docstring)
+        damping = float(pk.DAMPING)
         xml += (f'<body name="{PREFIX}link{i + 1}" pos="{_f(pos)}" quat="{_f(quat)}" '
                 f'gravcomp="1">{_inertial(*pk.LINK_INERTIALS[i + 1])}'
                 f'<joint name="{JOINTS[i]}" {joint_defaults} damping="{damping!r}" '
@@ -89,9 +90,10 @@ def body_xml(base=pk.DEFAULT_BASE, yaw: float = pk.DEFAULT_BASE_YAW) -> str:
 
 
 def actuator_xml() -> str:
-    """Position servos tau = kp (ctrl - q) on the seven joints, torque-limited."""
+    """Position servos tau = kp (ctrl - q) - kv qdot on the seven joints, torque-limited."""
     return "<actuator>" + "".join(
         f'<position name="{PREFIX}act{i + 1}" joint="{JOINTS[i]}" kp="{_f(pk.KP[i])}" '
+        f'kv="{_f(pk.KV[i])}" '
         f'ctrlrange="{_f([pk.Q_MIN[i], pk.Q_MAX[i]])}" '
         f'forcerange="{_f([-pk.TORQUE_MAX[i], pk.TORQUE_MAX[i]])}"/>'
         for i in range(7)) + "</actuator>"
@@ -102,7 +104,7 @@ def standalone_xml(base=pk.DEFAULT_BASE, yaw: float = pk.DEFAULT_BASE_YAW,
     """The arm alone (the IK's model on the C MuJoCo path, and the tests')."""
     return (
         '<mujoco model="panda_dlo_jax"><compiler angle="radian" autolimits="true"/>'
-        f'<option timestep="{timestep!r}" gravity="0 0 {-gravity!r}">'
+        f'<option timestep="{timestep!r}" gravity="0 0 {-gravity!r}" integrator="implicitfast">'
         '<flag contact="disable"/></option>'
         f"<worldbody>{body_xml(base, yaw)}</worldbody>{actuator_xml()}</mujoco>"
     )
