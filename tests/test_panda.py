@@ -3,6 +3,7 @@ the JAX IK against mink, the arm holding the cable, datasets through the arm."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -339,3 +340,57 @@ def test_arm_holds_the_cable_along_a_tracking_path(model, gravity, damping, max_
     assert err.max() < max_err and err[:len(path)].mean() < mean_err
     assert err[-1] < 2e-3 and abs(plant.tcp_pose()[3] - targets[-1, 3]) < 0.02
     np.testing.assert_allclose(plant.data.mocap_pos[0], targets[-1, :3])
+
+
+# ---------------------------------------------------------------------------- datasets
+
+
+def test_dataset_through_the_arm(tmp_path):
+    """2 tracking-protocol trajectories of a 10-capsule cable moved by the arm (C MuJoCo):
+    the recorded TCP is the arm's measured grip frame: it starts on the start pose, lags
+    the protocol's path (by more than the IK's 3 um: the servos and the cable's load) but
+    stays near it, carries the gripped capsule (< 1 mm) and its velocity is the backward
+    difference of the poses."""
+    from dlo_jax import load_dataset
+    from dlo_jax.config import DatasetConfig, SimConfig
+    from dlo_jax.data.generate import generate
+    from dlo_jax.sim import tcp_path
+
+    sim = SimConfig.from_dict({**ARM, "backend": "mujoco", "cable": {"n_capsules": 10}})
+    ds = DatasetConfig.from_dict(dict(
+        name="arm", protocol="tracking", n_waypoints=3, move_time=0.3, duration=1.0,
+        n_trajectories=2, shard_size=1, y_range=[-0.15, 0.15], cache_dir=str(tmp_path),
+        representation=dict(n_nodes=3, stride=3, offset=1)), sim)
+    fig = generate(sim, ds, progress=False)
+    assert fig["n_trajectories"] == 2 and fig["n_rejected"] == 0 and fig["backend"] == "mujoco"
+    d = load_dataset(fig["dataset_dir"])
+    assert d.capsule_pos.shape == (2, 51, 10, 3) and d.tcp_pose.shape == (2, 51, 4)
+    np.testing.assert_allclose(d.tcp_pose[:, 0], [[0.0, 0.0, 0.15, 0.0]] * 2, atol=1e-6)
+    prepare, path = tcp_path.make_path(ds, sim)
+    t = np.arange(51) * ds.record_every * sim.timestep
+    planned, _ = path(t, prepare(tcp_path.sample_waypoints(ds, sim, range(2))))
+    lag = np.linalg.norm(d.tcp_pose[..., :3] - planned[..., :3], axis=-1)
+    assert 1e-5 < lag.max() < 0.035
+    assert np.linalg.norm(d.capsule_pos[:, :, 0] - d.tcp_pose[..., :3], axis=-1).max() < 1e-3
+    vel = np.diff(d.tcp_pose.astype(np.float64), axis=1) / 0.02
+    np.testing.assert_allclose(d.tcp_vel[:, 1:], vel, atol=2e-4)
+    assert (d.tcp_vel[:, 0] == 0).all()
+
+
+def test_cli_generates_through_the_arm(tmp_path):
+    """The main command with sim.robot=panda (the refusals of other backends are config
+    errors, tested above; the CLI turns every ConfigError into exit 2, tests/test_cli.py)."""
+    from tests.conftest import ROOT, TINY_OVERRIDES, run_cli
+
+    arm = ["sim.robot=panda", "sim.integrator=implicitfast"]
+    run = tmp_path / "run"
+    r = run_cli(["+experiment=generate", "dataset=small", *TINY_OVERRIDES, *arm,
+                 "dataset.n_trajectories=2", "dataset.shard_size=2",
+                 f"dataset.cache_dir={tmp_path / 'cache'}", f"hydra.run.dir={run}"], cwd=ROOT)
+    assert r.returncode == 0, r.stderr[-3000:]
+    import json
+
+    fig = json.loads((run / "generate.json").read_text())
+    assert fig["n_trajectories"] == 2 and fig["backend"] == "mujoco"
+    man = json.loads((Path(fig["dataset_dir"]) / "manifest.json").read_text())
+    assert man["config"]["sim"]["robot"] == "panda"

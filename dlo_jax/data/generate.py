@@ -19,7 +19,7 @@ import numpy as np
 from dlo_jax.config import DatasetConfig, SimConfig, config_hash, n_physics_steps, to_dict
 from dlo_jax import faults
 from dlo_jax.data import store
-from dlo_jax.sim import tcp_path
+from dlo_jax.sim import panda_kinematics, tcp_path
 from dlo_jax.sim.backends import Simulator, make_simulator, resolve_backend
 from dlo_jax.sim.model import capsule_centers, chain
 
@@ -64,14 +64,25 @@ def dataset_dir(sim: SimConfig, ds: DatasetConfig) -> Path:
 
 
 def record(qpos: np.ndarray, waypoints: np.ndarray, sim: SimConfig, ds: DatasetConfig) -> dict:
-    """Joint positions [B, S, nq] -> recorded arrays (float32) of B trajectories."""
+    """Joint positions [B, S, nq] -> recorded arrays (float32) of B trajectories.
+
+    Without an arm the TCP pose and velocity are the protocol's path; with one
+    (``sim.robot=panda``, qpos = cable then arm) the TCP is the arm's *measured* grip
+    frame (it lags the path, which was its IK's target), its velocity the backward
+    difference over a sample interval (the tracking protocol's convention; 0 at t = 0).
+    """
     ch = chain(sim)
     S = qpos.shape[1]
     t = np.arange(S) * ds.record_every * sim.timestep
     prepare, path = tcp_path.make_path(ds, sim)
     pose, vel = path(t, prepare(waypoints))
+    if sim.robot != "none":
+        pose = panda_kinematics.tcp_pose(qpos[..., ch.nq:ch.nq + 7], tuple(sim.robot_base),
+                                         float(sim.robot_base_yaw))
+        vel = np.concatenate([np.zeros_like(pose[:, :1]), np.diff(pose, axis=1)], 1) / (
+            ds.record_every * sim.timestep)
     return {
-        "capsule_pos": capsule_centers(qpos, ch).astype(np.float32),
+        "capsule_pos": capsule_centers(qpos[..., :ch.nq], ch).astype(np.float32),
         "tcp_pose": pose.astype(np.float32),
         "tcp_vel": vel.astype(np.float32),
         "waypoints": waypoints.astype(np.float32),

@@ -27,11 +27,9 @@ from dlo_jax.sim.model import arm_qpos_slice, build_model, chain
 
 
 def measured_tcp(arm_q, sim: SimConfig) -> np.ndarray:
-    """The grip frame's pose (x, y, z, psi) [..., 4] at arm joint positions [..., 7]: psi is
-    the yaw of its x axis (the gripped capsule's direction towards the clamp)."""
-    p, R = pk.grip_pose(np.asarray(arm_q, np.float64), tuple(sim.robot_base),
-                        float(sim.robot_base_yaw))
-    return np.concatenate([p, np.arctan2(R[..., 1, 0], R[..., 0, 0])[..., None]], -1)
+    """The grip frame's pose (x, y, z, psi) [..., 4] at arm joint positions [..., 7]."""
+    return pk.tcp_pose(np.asarray(arm_q, np.float64), tuple(sim.robot_base),
+                       float(sim.robot_base_yaw))
 
 
 class ArmPlant:

@@ -3,7 +3,7 @@
 ``spatial_jax``).
 
 ``simulator.simulate(waypoints [B, W+1, 4]) -> qpos [B, S, nq]`` returns the joint
-positions at the S recorded times (every ``record_every`` steps, t = 0 included) of B
+positions (with ``sim.robot=panda``: the cable's, then the arm's 7) at the S recorded times (every ``record_every`` steps, t = 0 included) of B
 trajectories driven by the minimum-jerk TCP path through the waypoints. Everything
 else recorded (capsule centres, TCP pose and velocity) is derived from these and the
 path by the same code for both backends (``dlo_jax.data.generate``).
@@ -19,6 +19,7 @@ import numpy as np
 
 from dlo_jax.config import DatasetConfig, SimConfig, n_samples
 from dlo_jax.sim import tcp_path
+from dlo_jax.sim.arm_plant import ArmSimulator
 from dlo_jax.sim.batching import run_batched
 from dlo_jax.sim.model import build_model
 from dlo_jax.sim.planar_jax import JaxPlanarSimulator
@@ -48,6 +49,8 @@ def resolve_backend(sim: SimConfig) -> str:
 
 def make_simulator(sim: SimConfig, ds: DatasetConfig) -> Simulator:
     backend = resolve_backend(sim)
+    if sim.robot != "none":  # SimConfig allows only C MuJoCo with an arm
+        return ArmSimulator(sim, ds)
     if backend == "jax":
         cls = JaxPlanarSimulator if sim.model == "planar" else JaxSpatialSimulator
         return cls(sim, ds)

@@ -171,6 +171,13 @@ def grip_jacobian(q, base=DEFAULT_BASE, yaw=DEFAULT_BASE_YAW, xp=np):
     return xp.concatenate([xp.swapaxes(lin, -1, -2), xp.swapaxes(axes, -1, -2)], -2)
 
 
+def tcp_pose(q, base=DEFAULT_BASE, yaw=DEFAULT_BASE_YAW, xp=np):
+    """The measured TCP (x, y, z, psi) [..., 4] of the grip frame at q [..., 7]: psi is the
+    yaw of its x axis (the gripped capsule's direction towards the clamp)."""
+    p, R = grip_pose(q, base, yaw, xp)
+    return xp.concatenate([p, xp.arctan2(R[..., 1, 0], R[..., 0, 0])[..., None]], -1)
+
+
 def target_rotation(psi, xp=np):
     """The tool-down grip orientation at yaw psi [...] -> [..., 3, 3] (rotation about z)."""
     return rot_z(psi, xp)
