@@ -28,6 +28,10 @@ def parse(raw: dict) -> dict:
         raise ConfigError(f"stage={stage!r}: allowed: {', '.join(STAGES)}")
     distributed = _distributed(raw.get("distributed"), stage)
     sim = SimConfig.from_dict(raw.get("sim"))
+    if stage == "control" and sim.robot != "none":
+        # the closed-loop plants (C MuJoCo and the batched jax one) drive the mocap TCP
+        raise ConfigError(f"sim.robot={sim.robot!r}: closed-loop trials with the arm are not "
+                          "implemented yet (issue 20); stage=control allows sim.robot=none")
     ds = DatasetConfig.from_dict(raw.get("dataset"), sim)
     model = ModelConfig.from_dict(raw.get("model"))
     train = TrainConfig.from_dict(raw.get("train"))

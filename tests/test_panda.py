@@ -394,3 +394,14 @@ def test_cli_generates_through_the_arm(tmp_path):
     assert fig["n_trajectories"] == 2 and fig["backend"] == "mujoco"
     man = json.loads((Path(fig["dataset_dir"]) / "manifest.json").read_text())
     assert man["config"]["sim"]["robot"] == "panda"
+
+
+def test_closed_loop_with_the_arm_is_refused_naming_the_key():
+    """Closed-loop trials still drive the mocap TCP: with an arm they would silently run
+    without it, so the control stage refuses sim.robot=panda before any work."""
+    from dlo_jax.config import ConfigError
+    from dlo_jax.pipeline import parse
+
+    with pytest.raises(ConfigError, match=r"^sim.robot='panda': closed-loop"):
+        parse({"stage": "control", "sim": dict(ARM)})
+    assert parse({"stage": "generate", "sim": dict(ARM)})["sim"].robot == "panda"
