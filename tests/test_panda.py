@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import jax
 import mujoco
 import numpy as np
 import pytest
@@ -188,7 +189,7 @@ def _start_q(sim):
 
 
 def test_jax_ik_equals_mink_on_tracking_targets(panda_sim, jax_scan):
-    """The JAX DLS IK (jitted, a batch of 2 in one scan) and mink's QP on the same target
+    """The JAX DLS IK (jitted, a batch of 2 in one scan; vmapped) and mink's QP on the same target
     sequences: TCP poses equal to <= 1 mm and 1 mrad (measured 4e-4 mm), and both on the
     target to < 0.1 mm (measured 0.003 mm: the posture task's pull)."""
     from dlo_jax.sim import ik
@@ -199,6 +200,10 @@ def test_jax_ik_equals_mink_on_tracking_targets(panda_sim, jax_scan):
     qj = np.asarray(jax_scan(
         np.broadcast_to(q0, (2, 7)).astype(np.float32),
         np.swapaxes(targets, 0, 1).astype(np.float32)), dtype=np.float64)  # [T, 2, 7]
+    # the step itself under jax.vmap (one trajectory per lane) is the scan's first step
+    q1 = jax.vmap(ik.make_jax_ik(sim))(np.broadcast_to(q0, (2, 7)).astype(np.float32),
+                                       targets[:, 0].astype(np.float32))
+    np.testing.assert_allclose(np.asarray(q1), qj[0], atol=1e-6)
     solver = ik.MinkIK(sim, q0)
     for b in range(2):
         solver.reset(q0)
@@ -300,6 +305,28 @@ def test_robot_keys_leave_existing_dataset_hashes_alone():
 
 
 # ------------------------------------------------------------------------ arm + cable
+
+
+@pytest.mark.parametrize("model,clamp_height", [("planar", 0.0), ("spatial", 0.0),
+                                                ("spatial", 0.03)])
+def test_scene_starts_with_the_grip_satisfied(model, clamp_height):
+    """At the keyframe ``home`` the arm's grip frame is on the TCP's start pose and the
+    weld (explicit relpose) has no residual, for both cable models and a raised clamp;
+    the cable's joints are at their qpos0 (the straight start)."""
+    from dlo_jax.config import CableConfig, SimConfig
+    from dlo_jax.sim.model import arm_qpos_slice, build_model
+
+    sim = SimConfig(model=model, robot="panda", backend="mujoco", integrator="implicitfast",
+                    clamp_height=clamp_height, cable=CableConfig(n_capsules=8))
+    m = build_model(sim)
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    mujoco.mj_forward(m, d)
+    assert d.nefc == 6 and np.abs(d.efc_pos).max() < 1e-12
+    np.testing.assert_allclose(d.site(panda.GRIP_BODY).xpos, [0.0, 0.0, 0.15], atol=1e-12)
+    arm = arm_qpos_slice(m)
+    assert arm.start == m.nq - 7
+    np.testing.assert_array_equal(d.qpos[:arm.start], m.qpos0[:arm.start])
 
 
 @pytest.mark.parametrize("model,gravity,damping,max_err,mean_err", [

@@ -77,10 +77,6 @@ class ArmPlant:
         """The measured TCP (x, y, z, psi) [4]."""
         return measured_tcp(self.data.qpos[self.arm], self.sim)
 
-    def grip_error(self) -> float:
-        """[m] the weld's position residual: gripped capsule centre vs the grip frame."""
-        return float(np.linalg.norm(self.data.efc_pos[:3])) if self.data.nefc else 0.0
-
 
 class ArmSimulator:
     """Dataset backend for ``sim.robot=panda`` on C MuJoCo: the trajectories one after the
