@@ -163,9 +163,11 @@ BACKENDS = ("mujoco", "mjx", "jax", "auto")
 ROBOTS = ("none", "panda")
 # the backends that can simulate the arm (the batched GPU plant is later work)
 ROBOT_BACKENDS = ("mujoco", "auto")
-IK_DAMPING_MAX = 1e-2  # beyond this the IK lags the target by several steps
-# the posture task pulls the TCP off its target by about cost^2 |q_home - q| / sigma_min^2:
-# 1e-2 would cost ~1 mm over the box, 3e-3 ~0.1 mm
+# the IK closes sigma^2 / (sigma^2 + damping) of its error per step: at the box's smallest
+# singular value 0.11 and damping 1e-2 only half, beyond that it lags by several steps
+IK_DAMPING_MAX = 1e-2
+# the posture task pulls the TCP off its target by about cost^2 |q_home - q| / sigma^2:
+# 1e-3 measured 0.010 mm over the box, so 3e-3 ~0.1 mm and 1e-2 ~1 mm (scaled)
 IK_POSTURE_MAX = 3e-3
 INTEGRATORS = ("Euler", "implicitfast")
 

@@ -3,8 +3,9 @@
 ``spatial_jax``).
 
 ``simulator.simulate(waypoints [B, W+1, 4]) -> qpos [B, S, nq]`` returns the joint
-positions (with ``sim.robot=panda``: the cable's, then the arm's 7) at the S recorded times (every ``record_every`` steps, t = 0 included) of B
-trajectories driven by the minimum-jerk TCP path through the waypoints. Everything
+positions (with ``sim.robot=panda``: the cable's, then the arm's 7) at the S recorded
+times (every ``record_every`` steps, t = 0 included) of B trajectories driven by the
+minimum-jerk TCP path through the waypoints. Everything
 else recorded (capsule centres, TCP pose and velocity) is derived from these and the
 path by the same code for both backends (``dlo_jax.data.generate``).
 """
