@@ -47,8 +47,8 @@ def jax_ik_step(q, target, base=pk.DEFAULT_BASE, yaw=pk.DEFAULT_BASE_YAW, dt=0.0
 
 
 def make_jax_ik(sim: SimConfig):
-    """jitted ``(q, target) -> q_next`` with the config's constants (vmap over a batch by
-    giving q [B, 7], target [B, 4]: the step broadcasts)."""
+    """jitted ``(q [..., 7], target [..., 4]) -> q_next [..., 7]`` with the config's
+    constants: leading batch axes broadcast, and ``jax.vmap`` of it works the same (tested)."""
     return jax.jit(functools.partial(jax_ik_step, **ik_params(sim)))
 
 
