@@ -301,6 +301,7 @@ def home_qpos(base: tuple, yaw: float, start: tuple) -> np.ndarray:
     weld starts satisfied)."""
     t = np.asarray(start, float)
     q = solve(Q_HOME.copy(), t, base, yaw)
-    q = solve(q, t, base, yaw, iters=30, posture_cost=0.0, damping=0.0)
+    # no posture pull, a tiny damping: J^T J alone is singular (7 joints, 6 rows)
+    q = solve(q, t, base, yaw, iters=30, posture_cost=0.0, damping=1e-9)
     q.setflags(write=False)
     return q
