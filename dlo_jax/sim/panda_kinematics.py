@@ -6,9 +6,11 @@ primitive geoms, no file of the sources is copied):
 * body offsets, joint ranges, inertials, joint armature / damping, actuator gains and
   force ranges: the MuJoCo Menagerie model ``franka_emika_panda/panda.xml`` (google-deepmind/
   mujoco_menagerie, commit 1b428b08bb26), itself from Franka's published URDF;
-* the flange -> TCP offset 0.1034 m (Franka's default end-effector frame of the hand) and
-  the joint velocity limits 2.175 / 2.61 rad/s: Franka's robot datasheet (FCI docs,
-  "Robot and interface specifications").
+* the flange -> TCP offset 0.1034 m: Franka's ``franka_description``
+  (``end_effectors/common/franka_hand.xacro``, default ``tcp_xyz="0 0 0.1034"``);
+* the joint velocity limits 2.175 / 2.61 rad/s: Franka's datasheet (FCI docs, "Robot and
+  interface specifications"), the same in MoveIt's ``panda_moveit_config/config/
+  joint_limits.yaml``.
 
 This module imports nothing of the project: the config's reachability rule for a base
 placement (``dlo_jax.config``) needs the kinematics, and config sits below the simulator.
