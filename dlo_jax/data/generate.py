@@ -19,7 +19,7 @@ import numpy as np
 from dlo_jax.config import DatasetConfig, SimConfig, config_hash, n_physics_steps, to_dict
 from dlo_jax import faults
 from dlo_jax.data import store
-from dlo_jax.sim import tcp_path
+from dlo_jax.sim import panda_kinematics, tcp_path
 from dlo_jax.sim.backends import Simulator, make_simulator, resolve_backend
 from dlo_jax.sim.model import capsule_centers, chain
 
@@ -30,7 +30,9 @@ from dlo_jax.sim.model import capsule_centers, chain
 JAX_STEP_VERSION = {"planar": 2, "spatial": 1}
 # sim keys added after datasets were first cached: hashed only when set, so the datasets
 # of earlier configs keep their hashes
-_LATER_SIM_KEYS = {"gravity": 0.0, "clamp_height": 0.0}
+_LATER_SIM_KEYS = {"gravity": 0.0, "clamp_height": 0.0, "robot": "none"}
+# the arm's keys: hashed only with an arm (they change nothing without one)
+_ROBOT_SIM_KEYS = ("robot_base", "robot_base_yaw", "robot_ik_damping", "robot_ik_posture")
 _LATER_CABLE_KEYS = {"rest_curvature": 0.0}
 
 
@@ -43,6 +45,9 @@ def content_configs(sim: SimConfig, ds: DatasetConfig) -> dict:
         for k in ("track_time_constant", "track_max_speed", "track_max_angular_speed"):
             d.pop(k)
     s = to_dict(sim)
+    if sim.robot == "none":
+        for k in _ROBOT_SIM_KEYS:
+            s.pop(k)
     for keys, tree in ((_LATER_SIM_KEYS, s), (_LATER_CABLE_KEYS, s["cable"])):
         for k, default in keys.items():
             if tree[k] == default:
@@ -59,14 +64,25 @@ def dataset_dir(sim: SimConfig, ds: DatasetConfig) -> Path:
 
 
 def record(qpos: np.ndarray, waypoints: np.ndarray, sim: SimConfig, ds: DatasetConfig) -> dict:
-    """Joint positions [B, S, nq] -> recorded arrays (float32) of B trajectories."""
+    """Joint positions [B, S, nq] -> recorded arrays (float32) of B trajectories.
+
+    Without an arm the TCP pose and velocity are the protocol's path; with one
+    (``sim.robot=panda``, qpos = cable then arm) the TCP is the arm's *measured* grip
+    frame (it lags the path, which was its IK's target), its velocity the backward
+    difference over a sample interval (the tracking protocol's convention; 0 at t = 0).
+    """
     ch = chain(sim)
     S = qpos.shape[1]
     t = np.arange(S) * ds.record_every * sim.timestep
     prepare, path = tcp_path.make_path(ds, sim)
     pose, vel = path(t, prepare(waypoints))
+    if sim.robot != "none":
+        pose = panda_kinematics.tcp_pose(qpos[..., ch.nq:ch.nq + 7], tuple(sim.robot_base),
+                                         float(sim.robot_base_yaw))
+        vel = np.concatenate([np.zeros_like(pose[:, :1]), np.diff(pose, axis=1)], 1) / (
+            ds.record_every * sim.timestep)
     return {
-        "capsule_pos": capsule_centers(qpos, ch).astype(np.float32),
+        "capsule_pos": capsule_centers(qpos[..., :ch.nq], ch).astype(np.float32),
         "tcp_pose": pose.astype(np.float32),
         "tcp_vel": vel.astype(np.float32),
         "waypoints": waypoints.astype(np.float32),
