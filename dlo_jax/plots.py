@@ -1,4 +1,5 @@
-"""PNG figures a person would rather look at than read: dataset coverage, training curves.
+"""PNG figures a person would rather look at than read: dataset coverage, training curves,
+a sweep's hyperparameters against validation loss.
 
 (The rollout figure lives in ``model/evaluate.py``, the closed-loop ones in
 ``control/report.py``.) Every function writes one file and returns its name.
@@ -9,6 +10,8 @@ import json
 from pathlib import Path
 
 import numpy as np
+
+from dlo_jax.sweeps import ranked
 
 
 def _plt():
@@ -58,3 +61,30 @@ def training_curves(metrics_jsonl: Path, path: Path) -> str | None:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path.name
+
+
+def sweep_top_bottom(rows: list[dict], params: list[str], path: Path) -> str | None:
+    """Each swept hyperparameter against best validation loss, the top and bottom 10 % of
+    the runs marked (the paper's hyperparameter figure); ``rows`` as ``sweeps.collect``
+    ranks them. None (no file) when no run has a finite loss or nothing was swept."""
+    ok = [r for r in rows if ranked(r)]
+    if not ok or not params:
+        return None
+    plt = _plt()
+    n10 = max(1, len(ok) // 10)
+    top, bottom = ok[:n10], ok[-n10:]
+    fig, axes = plt.subplots(1, len(params), figsize=(3.2 * len(params), 3.2), squeeze=False)
+    for ax, p in zip(axes[0], params):
+        for group, color, label in ((ok, "0.75", "all"), (top, "C2", "top 10 %"),
+                                    (bottom, "C3", "bottom 10 %")):
+            xs = [r.get(p) for r in group]
+            ys = [r["val_loss"] for r in group]
+            ax.scatter([str(x) for x in xs], ys, s=14, color=color, label=label)
+        ax.set_yscale("log")
+        ax.set_xlabel(p)
+    axes[0][0].set_ylabel("best validation loss")
+    axes[0][0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path).name
