@@ -23,8 +23,9 @@ def _plt():
     return plt
 
 
-def dataset_coverage(ds, path: Path, n_shapes: int = 200) -> str:
-    """TCP targets (the last waypoint of each trajectory) and a sample of final shapes."""
+def dataset_coverage(ds, path: Path, n_shapes: int = 200, dpi: int = 110) -> str:
+    """TCP targets (the last waypoint of each trajectory) and a sample of final shapes
+    (``dpi``: the notebooks embed theirs smaller)."""
     plt = _plt()
     wp = np.asarray(ds.waypoints)[:, -1]  # [N, 4]
     fin = np.asarray(ds.capsule_pos[:, -1, :, :2])  # [N, n_capsules, 2]
@@ -38,7 +39,7 @@ def dataset_coverage(ds, path: Path, n_shapes: int = 200) -> str:
     b.set(xlabel="x [m]", ylabel="y [m]", title="final cable shapes (sample)")
     b.set_aspect("equal")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=dpi)
     plt.close(fig)
     return path.name
 
@@ -63,7 +64,8 @@ def training_curves(metrics_jsonl: Path, path: Path) -> str | None:
     return path.name
 
 
-def sweep_top_bottom(rows: list[dict], params: list[str], path: Path) -> str | None:
+def sweep_top_bottom(rows: list[dict], params: list[str], path: Path,
+                     dpi: int = 110) -> str | None:
     """Each swept hyperparameter against best validation loss, the top and bottom 10 % of
     the runs marked (the paper's hyperparameter figure); ``rows`` as ``sweeps.collect``
     ranks them. None (no file) when no run has a finite loss or nothing was swept."""
@@ -85,6 +87,6 @@ def sweep_top_bottom(rows: list[dict], params: list[str], path: Path) -> str | N
     axes[0][0].set_ylabel("best validation loss")
     axes[0][0].legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=dpi)
     plt.close(fig)
     return Path(path).name

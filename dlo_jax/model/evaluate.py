@@ -70,8 +70,9 @@ def evaluate(params, rollout, state: dict, n_rollouts: int, horizon: int, seed: 
     return metrics, traces
 
 
-def plot(traces: dict, path: Path, n_show: int = 3) -> None:
-    """Prediction vs truth at steps 1, 50, 150 of a few rollouts, and error vs horizon."""
+def plot(traces: dict, path: Path, n_show: int = 3, dpi: int = 110) -> None:
+    """Prediction vs truth at steps 1, 50, 150 of a few rollouts, and error vs horizon
+    (``dpi``: the notebooks embed theirs smaller)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -102,7 +103,7 @@ def plot(traces: dict, path: Path, n_show: int = 3) -> None:
     ax2.set_ylabel("e_vel [%]", color="C3")
     ax.set_title("error vs horizon")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=dpi)
     plt.close(fig)
 
 
