@@ -17,7 +17,7 @@ from typing import Any, Mapping
 
 # The arm's kinematics (numpy only, imports nothing of the project): whether a base
 # placement reaches the TCP box is a config rule, checked before any work.
-from dlo_jax.sim import panda_kinematics
+from dlo_jax import panda_kinematics
 
 
 class ConfigError(ValueError):

@@ -12,7 +12,8 @@ import jax
 import numpy as np
 
 from dlo_jax.config import CableConfig, DatasetConfig, SimConfig
-from dlo_jax.sim import ik, panda_kinematics as pk, tcp_path
+from dlo_jax import panda_kinematics as pk
+from dlo_jax.sim import ik, tcp_path
 from dlo_jax.sim.arm_plant import ArmPlant, ArmSimulator
 from dlo_jax.sim.model import capsule_centers, chain
 

@@ -10,7 +10,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from dlo_jax.sim import panda, panda_kinematics as pk
+from dlo_jax import panda_kinematics as pk
+from dlo_jax.sim import panda
 
 # Franka's modified (Craig) DH parameters of the Panda, from Franka's FCI documentation
 # ("Robot and interface specifications"): a, d, alpha per joint, then the flange d = 0.107

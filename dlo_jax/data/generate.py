@@ -19,7 +19,8 @@ import numpy as np
 from dlo_jax.config import DatasetConfig, SimConfig, config_hash, n_physics_steps, to_dict
 from dlo_jax import faults
 from dlo_jax.data import store
-from dlo_jax.sim import panda_kinematics, tcp_path
+from dlo_jax import panda_kinematics
+from dlo_jax.sim import tcp_path
 from dlo_jax.sim.backends import Simulator, make_simulator, resolve_backend
 from dlo_jax.sim.model import capsule_centers, chain
 

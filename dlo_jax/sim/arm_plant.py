@@ -21,7 +21,8 @@ import mujoco
 import numpy as np
 
 from dlo_jax.config import DatasetConfig, SimConfig, n_samples
-from dlo_jax.sim import cable_xml, panda_kinematics as pk, tcp_path
+from dlo_jax import panda_kinematics as pk
+from dlo_jax.sim import cable_xml, tcp_path
 from dlo_jax.sim.ik import MinkIK
 from dlo_jax.sim.model import arm_qpos_slice, build_model, chain
 

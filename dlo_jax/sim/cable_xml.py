@@ -26,7 +26,8 @@ from __future__ import annotations
 import math
 
 from dlo_jax.config import SimConfig
-from dlo_jax.sim import panda, panda_kinematics
+from dlo_jax import panda_kinematics
+from dlo_jax.sim import panda
 
 TCP_BODY = "tcp"
 

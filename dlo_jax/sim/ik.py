@@ -30,7 +30,8 @@ import mujoco
 import numpy as np
 
 from dlo_jax.config import SimConfig
-from dlo_jax.sim import panda, panda_kinematics as pk
+from dlo_jax import panda_kinematics as pk
+from dlo_jax.sim import panda
 
 
 def ik_params(sim: SimConfig) -> dict:

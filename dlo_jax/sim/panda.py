@@ -1,6 +1,6 @@
 """Our MJCF of the Franka Emika Panda with its hand, generated from the published figures.
 
-The numbers are in ``dlo_jax.sim.panda_kinematics`` with their sources (the MuJoCo
+The numbers are in ``dlo_jax.panda_kinematics`` with their sources (the MuJoCo
 Menagerie's ``franka_emika_panda/panda.xml`` and Franka's datasheet). The geometry is
 primitive (capsules along the links, boxes for the hand and fingers), visual only: the
 cable scene has contacts disabled, so shapes never act; inertias come from the explicit
@@ -27,7 +27,7 @@ import math
 
 import numpy as np
 
-from dlo_jax.sim import panda_kinematics as pk
+from dlo_jax import panda_kinematics as pk
 
 PREFIX = "panda_"
 GRIP_BODY = PREFIX + "grip"
