@@ -10,6 +10,8 @@ import dataclasses
 import hashlib
 import json
 import math
+import os
+import re
 import typing
 from dataclasses import dataclass, field
 from typing import Any, Mapping
@@ -42,9 +44,15 @@ def _from_dict(cls, data: Mapping[str, Any] | None, prefix: str):
                 _fail(key, v, f"expected a mapping for {t.__name__}")
             v = _from_dict(t, v, key)
         elif typing.get_origin(t) is tuple:
-            if isinstance(v, (str, bytes)) or not hasattr(v, "__iter__"):
+            if isinstance(v, (str, bytes, Mapping)) or not hasattr(v, "__iter__"):
                 _fail(key, v, "expected a list")
-            v = tuple(float(x) if _is_num(x) else x for x in v)
+            v = list(v)
+            # every list key holds numbers: a string item (sim.grip_solref=[a,b]) would
+            # otherwise reach the validators' comparisons as a TypeError traceback
+            bad = [x for x in v if not _is_num(x)]
+            if bad:
+                _fail(key, v, f"expected a list of numbers ({bad[0]!r} is not one)")
+            v = tuple(float(x) for x in v)
         elif t is float:
             if not _is_num(v):
                 _fail(key, v, "expected a number")
@@ -69,6 +77,21 @@ def _is_num(x: Any) -> bool:
 def _positive(key: str, v: float) -> None:
     if not (math.isfinite(v) and v > 0):
         _fail(key, v, "must be a finite number > 0")
+
+
+# seeds feed numpy's SeedSequence (refuses negatives) and jax.random.PRNGKey (keeps the
+# low 32 bits of larger ones: two different seeds would give the same draws)
+MAX_SEED = 2**32 - 1
+
+
+def _seed(key: str, v: int) -> None:
+    if not 0 <= v <= MAX_SEED:
+        _fail(key, v, f"a seed must be an integer in [0, {MAX_SEED}] (2^32 - 1)")
+
+
+def _finite_list(key: str, v: tuple, what: str) -> None:
+    if not all(math.isfinite(x) for x in v):
+        _fail(key, list(v), f"every item must be finite: {what}")
 
 
 def _range(key: str, r: tuple, lo: float = -math.inf, hi: float = math.inf) -> None:
@@ -155,6 +178,7 @@ class SolverConfig:
 
 
 MODELS = ("planar", "spatial")
+MAX_THREADS_PER_CORE = 4
 BACKENDS = ("mujoco", "mjx", "jax", "auto")
 INTEGRATORS = ("Euler", "implicitfast")
 
@@ -209,17 +233,28 @@ class SimConfig:
             _fail(f"{p}.cable.rest_curvature", self.cable.rest_curvature,
                   "the spatial model's cable plugin takes its rest shape from the straight "
                   "start: pre-bent cables need sim.model=planar")
-        if len(self.grip_solref) != 2 or not self.grip_solref[0] > 0:
-            _fail(f"{p}.grip_solref", list(self.grip_solref), "must be [timeconst > 0, dampratio]")
+        # MuJoCo silently swaps a NaN or non-positive item for its default (weak) weld
+        _finite_list(f"{p}.grip_solref", self.grip_solref, "[timeconst > 0, dampratio > 0]")
+        if len(self.grip_solref) != 2 or not (self.grip_solref[0] > 0 and self.grip_solref[1] > 0):
+            _fail(f"{p}.grip_solref", list(self.grip_solref),
+                  "must be [timeconst > 0, dampratio > 0]")
         if self.grip_solref[0] < 2 * self.timestep:
             _fail(f"{p}.grip_solref", list(self.grip_solref),
                   f"timeconst below 2*timestep ({2 * self.timestep:g} s) is clamped by MuJoCo")
-        if len(self.grip_solimp) not in (3, 5) or not all(
-                0 < v < 1 for v in self.grip_solimp[:2]):
-            _fail(f"{p}.grip_solimp", list(self.grip_solimp),
-                  "must be [dmin, dmax, width(, mid, power)] with 0 < dmin, dmax < 1")
+        _finite_list(f"{p}.grip_solimp", self.grip_solimp, "[dmin, dmax, width(, mid, power)]")
+        imp = self.grip_solimp
+        if len(imp) not in (3, 5) or not all(0 < v < 1 for v in imp[:2]) or not imp[2] > 0 or (
+                len(imp) == 5 and not (0 < imp[3] < 1 and imp[4] >= 1)):
+            _fail(f"{p}.grip_solimp", list(imp),
+                  "must be [dmin, dmax, width(, mid, power)] with 0 < dmin, dmax < 1, "
+                  "width > 0, 0 < mid < 1, power >= 1")
         if self.n_threads < 0:
             _fail(f"{p}.n_threads", self.n_threads, "must be >= 0 (0 = all cores)")
+        cores = os.cpu_count() or 1
+        if self.n_threads > MAX_THREADS_PER_CORE * cores:
+            # each thread holds its own MjData: tens of thousands only exhaust the machine
+            _fail(f"{p}.n_threads", self.n_threads,
+                  f"at most {MAX_THREADS_PER_CORE} x the {cores} cores here (0 = all cores)")
         if self.mjx_batch < 1:
             _fail(f"{p}.mjx_batch", self.mjx_batch, "must be an integer >= 1")
         self.solver.validate(f"{p}.solver")
@@ -267,6 +302,7 @@ class SimConfig:
 
 
 PROTOCOLS = ("target", "waypoints", "tracking")
+_NAME = re.compile(r"[A-Za-z0-9_+-][A-Za-z0-9_.+-]*")
 
 
 @dataclass(frozen=True)
@@ -325,6 +361,18 @@ class DatasetConfig:
         for k in ("n_trajectories", "record_every", "shard_size", "n_waypoints"):
             if getattr(self, k) < 1:
                 _fail(f"{p}.{k}", getattr(self, k), "must be an integer >= 1")
+        _seed(f"{p}.seed", self.seed)
+        if self.shard_size > self.n_trajectories:
+            # a shard is simulated whole (its ids are fixed): the rest would be thrown away
+            _fail(f"{p}.shard_size", self.shard_size,
+                  f"larger than dataset.n_trajectories={self.n_trajectories}: the whole shard "
+                  "would be simulated for them; use shard_size <= n_trajectories")
+        if not isinstance(self.name, str) or not _NAME.fullmatch(self.name):
+            _fail(f"{p}.name", self.name, "must be letters, digits, '_', '-', '.' (not "
+                  "starting with '.'): it names a directory inside dataset.cache_dir")
+        if not self.cache_dir.strip():
+            _fail(f"{p}.cache_dir", self.cache_dir,
+                  "must not be empty (it would cache into the working directory)")
         for k in ("duration", "move_time", "max_grip_error", "max_speed", "track_time_constant",
                   "track_max_speed", "track_max_angular_speed"):
             _positive(f"{p}.{k}", getattr(self, k))
@@ -435,6 +483,7 @@ class TrainConfig:
                   "max_val_samples", "eval_rollouts", "eval_horizon"):
             if getattr(self, k) < 1:
                 _fail(f"{p}.{k}", getattr(self, k), "must be an integer >= 1")
+        _seed(f"{p}.seed", self.seed)
         _positive(f"{p}.lr", self.lr)
         if not (math.isfinite(self.weight_decay) and self.weight_decay >= 0):
             _fail(f"{p}.weight_decay", self.weight_decay, "must be a finite number >= 0")
@@ -495,7 +544,7 @@ class ControllerConfig:
     # arithmetic of the K x H model rollouts (weights stay float32): bfloat16 halves
     # their memory traffic on a GPU; on a CPU it is emulated and slower
     model_dtype: str = "float32"
-    seed: int = 0
+    seed: int = 0  # the MPPI noise: trial i draws from split(PRNGKey(seed), n_trials)[i]
 
     def validate(self, p: str = "controller") -> None:
         for k in ("n_samples", "horizon", "noise_window"):
@@ -504,6 +553,7 @@ class ControllerConfig:
         for k in ("dt", "temperature", "adaptive_scale", "time_constant", "max_speed",
                   "max_angular_speed", "terminal_weight"):
             _positive(f"{p}.{k}", getattr(self, k))
+        _seed(f"{p}.seed", self.seed)
         if self.temperature_mode not in TEMPERATURES:
             _fail(f"{p}.temperature_mode", self.temperature_mode,
                   f"allowed: {', '.join(TEMPERATURES)}")
@@ -569,7 +619,7 @@ class EvalConfig:
     model: str = "auto"  # auto: train on a GPU, the shipped model on a CPU
     render: bool = True
     render_trials: int = 2
-    seed: int = 0
+    # (no seed: controller.seed seeds the MPPI noise of the trials)
 
     def validate(self, sim: SimConfig, p: str = "eval") -> None:
         if self.task not in TASKS:
@@ -579,6 +629,7 @@ class EvalConfig:
         for k in ("n_trials", "batch"):
             if getattr(self, k) < 1:
                 _fail(f"{p}.{k}", getattr(self, k), "must be an integer >= 1")
+        _seed(f"{p}.goal_seed", self.goal_seed)
         if self.n_trials_cpu < 0:
             _fail(f"{p}.n_trials_cpu", self.n_trials_cpu, "must be >= 0 (0 = n_trials)")
         if self.render_trials < 0:
@@ -597,6 +648,8 @@ class EvalConfig:
 
     @classmethod
     def from_dict(cls, d, sim: SimConfig, prefix: str = "eval"):
+        if d and "seed" in d:  # it seeded MPPI beside a controller.seed that did nothing
+            _fail(f"{prefix}.seed", d["seed"], "removed: controller.seed seeds the MPPI noise")
         cfg = _from_dict(cls, d, prefix)
         cfg.validate(sim, prefix)
         return cfg

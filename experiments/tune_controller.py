@@ -55,7 +55,7 @@ def main():
     ap.add_argument("--preset", default="paper_sim")
     ap.add_argument("--variants", default='[{"name": "preset"}]',
                     help="JSON list of controller overrides, or @file.json")
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seed", type=int, default=0, help="the MPPI noise (controller.seed)")
     args = ap.parse_args()
     variants = json.loads(Path(args.variants[1:]).read_text() if args.variants.startswith("@")
                           else args.variants)
@@ -63,7 +63,7 @@ def main():
     out.mkdir(parents=True, exist_ok=True)
 
     sim, ds = SimConfig(), DatasetConfig()
-    ev = EvalConfig(task=args.task, n_trials=args.trials, max_time=args.max_time, seed=args.seed)
+    ev = EvalConfig(task=args.task, n_trials=args.trials, max_time=args.max_time)
     n, sample_dt = ds.representation.n_nodes, ds.record_every * sim.timestep
     plant = JaxPlant(sim, ds.representation, sample_dt)
     if args.task == "u_shape":

@@ -96,6 +96,7 @@ def test_directory_of_another_config_is_never_overwritten(cache):
     man_path = dataset_dir(sim, ds) / "manifest.json"
     man = json.loads(man_path.read_text())
     man["config_hash"] = "0123456789abcdef"
+    man.pop("sha256")  # as another config's manifest would be, not an edited one
     man_path.write_text(json.dumps(man))
     before = {p: p.read_bytes() for p in dataset_dir(sim, ds).rglob("*") if p.is_file()}
     with pytest.raises(DatasetError, match="another config"):

@@ -99,7 +99,7 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
     mppi = make_mppi(ctrl, controller_step(model, ctrl), model.params, n_nodes, model.dt, sim.tcp_height,
                      (sim.clamp_vertex_x, 0.0), ds.reach_margin * sim.reach_xy)
     n_steps = int(round(ev.max_time / ctrl.dt))
-    keys = jax.random.split(jax.random.PRNGKey(ev.seed), n_trials)
+    keys = jax.random.split(jax.random.PRNGKey(ctrl.seed), n_trials)
     from dlo_jax import sharding
 
     B = sharding.round_up(min(ev.batch, n_trials))  # trials split over all local devices

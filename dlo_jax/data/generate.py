@@ -143,10 +143,11 @@ def _open_manifest(root, sim, ds) -> dict:
             raise store.DatasetError(
                 f"{man_path}: holds a dataset of another config (hash {man.get('config_hash')}, "
                 f"expected {h}); not overwriting it")
+        store.check_shard_list(root, man)  # resuming from a damaged list would build on it
         return man
     root.mkdir(parents=True, exist_ok=True)
     man = _new_manifest(sim, ds, h)
-    store.write_json_atomic(man_path, man)
+    store.write_manifest(root, man)
     return man
 
 
@@ -257,7 +258,7 @@ def _generate_multi(root, sim, ds, simulator, progress, index, count) -> dict:
         man = store.read_manifest(root)
         man["n_processes"] = count
         man["sim_seconds"] = prior_seconds + time.perf_counter() - t_start
-        store.write_json_atomic(man_path, man)
+        store.write_manifest(root, man)
     shutil.rmtree(root / STAGING, ignore_errors=True)
     return _figures(root, man, False, time.perf_counter() - t_start)
 
@@ -344,7 +345,7 @@ def _fill(root, man, sim, ds, backend, source, progress, tqdm) -> None:
             if man["n_trajectories_done"] >= ds.n_trajectories:
                 man["complete"] = True
                 man["finished"] = store.now()
-            store.write_json_atomic(root / store.MANIFEST, man)
+            store.write_manifest(root, man)
             faults.point()
         bar.n = man["n_trajectories_done"]
         bar.set_postfix(rejected=man["n_rejected"],

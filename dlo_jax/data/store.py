@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from dlo_jax import faults
+from dlo_jax.config import config_hash
 
 FORMAT_VERSION = 1
 MANIFEST = "manifest.json"
@@ -72,8 +73,88 @@ def read_json(path: Path, error: type[Exception], missing: str, what: str = "") 
         raise error(f"{path}: corrupt{' ' + what if what else ''} ({e})") from None
 
 
+SEAL = "sha256"  # the key of a JSON file's checksum over the rest of itself
+
+
+def _digest(obj: dict) -> str:
+    body = {k: v for k, v in obj.items() if k != SEAL}
+    blob = json.dumps(body, sort_keys=True, separators=(",", ":"), allow_nan=True)
+    return hashlib.sha256(blob.encode()).hexdigest()
+
+
+def seal(obj: dict) -> dict:
+    """``obj`` with its checksum (over everything else in it) under ``SEAL``."""
+    return {**obj, SEAL: _digest(obj)}
+
+
+def check_seal(obj: dict, path, error: type[Exception]) -> dict:
+    """Verifies a sealed JSON object; files written before seals existed have none and are
+    accepted as they are. Returns the object without its seal."""
+    if not isinstance(obj, dict):
+        raise error(f"{path}: corrupt (not a JSON object)")
+    if SEAL in obj and obj[SEAL] != _digest(obj):
+        raise error(f"{path}: checksum mismatch (the file was edited or corrupted)")
+    return {k: v for k, v in obj.items() if k != SEAL}
+
+
+def write_manifest(root: Path, man: dict) -> None:
+    write_json_atomic(Path(root) / MANIFEST, seal(man))
+
+
 def read_manifest(root: Path) -> dict:
-    return read_json(Path(root) / MANIFEST, DatasetError, "no dataset manifest here", "manifest")
+    path = Path(root) / MANIFEST
+    return check_seal(read_json(path, DatasetError, "no dataset manifest here", "manifest"),
+                      path, DatasetError)
+
+
+def clean_stray_json(root: Path) -> None:
+    """Removes the ``.<name>.tmp<pid>`` files ``write_json_atomic`` leaves when killed
+    before its rename. Call only under the artifact's lock: a live writer's file is safe
+    then, because every writer of ``root`` holds that lock."""
+    root = Path(root)
+    if root.is_dir():
+        for p in root.glob(".*.tmp*"):
+            if p.is_file():
+                p.unlink(missing_ok=True)
+
+
+def check_shard_list(root: Path, man: dict) -> None:
+    """The manifest's shard list against itself: ids, names, counts, order, gaps."""
+    path = Path(root) / MANIFEST
+    try:
+        shards, size = man["shards"], man["config"]["dataset"]["shard_size"]
+        done, total = man["n_trajectories_done"], man["n_trajectories"]
+    except (KeyError, TypeError) as e:
+        raise DatasetError(f"{path}: corrupt manifest (lacks {e})") from None
+    seen = set()
+    for e in shards:
+        try:
+            i, name, n, ids = e["index"], e["name"], e["n"], e.get("ids")
+            e["sha256"][FIELDS[0]]
+        except (KeyError, TypeError) as err:
+            raise DatasetError(f"{path}: corrupt shard entry {e!r} (lacks {err})") from None
+        if i in seen:
+            raise DatasetError(f"{path}: shard {i} is listed twice")
+        seen.add(i)
+        if name != f"{i:05d}":
+            raise DatasetError(f"{path}: shard {i} is named {name!r}, not {i:05d}")
+        if ids is not None and list(ids) != [i * size, (i + 1) * size - 1]:
+            raise DatasetError(f"{path}: shard {i} lists ids {ids}, not "
+                               f"[{i * size}, {(i + 1) * size - 1}] (dataset.shard_size={size})")
+        if not 0 <= n <= size:
+            raise DatasetError(f"{path}: shard {i} holds {n} trajectories, more than "
+                               f"dataset.shard_size={size}")
+    if sum(e["n"] for e in shards) != done:
+        raise DatasetError(f"{path}: the shards hold {sum(e['n'] for e in shards)} trajectories, "
+                           f"the manifest counts {done}")
+    if man.get("complete"):
+        # shards are filled in id order until enough are accepted: a complete dataset's
+        # shards are 0 .. k-1, every one listed
+        if sorted(seen) != list(range(len(shards))):
+            missing = sorted(set(range(max(seen, default=-1) + 1)) - seen)
+            raise DatasetError(f"{path}: complete, but shards {missing[:8]} are missing")
+        if done != total:
+            raise DatasetError(f"{path}: complete with {done} of {total} trajectories")
 
 
 def write_shard(root: Path, index: int, arrays: dict[str, np.ndarray]) -> dict:
@@ -103,6 +184,7 @@ def write_shard(root: Path, index: int, arrays: dict[str, np.ndarray]) -> dict:
 
 
 def clean_temporaries(root: Path) -> None:
+    clean_stray_json(root)
     shards = Path(root) / "shards"
     if shards.exists():
         for p in shards.glob(".*.tmp*"):
@@ -157,6 +239,13 @@ def load_dataset(path, verify: bool = True, mmap: bool = True) -> Dataset:
     if not man.get("complete"):
         raise DatasetError(f"{root}: dataset is incomplete ({man.get('n_trajectories_done', 0)}"
                            f" of {man['n_trajectories']}); rerun the generation command to finish it")
+    # the config it was generated with, against the hash that names it: an edited value
+    # (record_every changes sample_dt) would otherwise be believed
+    if config_hash(man.get("config")) != man.get("config_hash"):
+        raise DatasetError(f"{root / MANIFEST}: its config does not hash to its config_hash "
+                           f"{man.get('config_hash')} (edited?)")
+    check_shard_list(root, man)
+    size = man["config"]["dataset"]["shard_size"]
     parts: dict[str, list] = {k: [] for k in FIELDS}
     for entry in man["shards"]:
         for k in FIELDS:
@@ -169,11 +258,29 @@ def load_dataset(path, verify: bool = True, mmap: bool = True) -> Dataset:
                 a = np.load(p, mmap_mode="r" if mmap else None)
             except Exception as e:  # truncated headers and the like
                 raise DatasetError(f"{p}: unreadable ({e})") from None
+            if len(a) != entry["n"]:
+                raise DatasetError(f"{p}: holds {len(a)} trajectories, the manifest lists "
+                                   f"{entry['n']}")
             parts[k].append(a)
+        # a shard's ids lie in its own range: a copy of another shard (checksums and all)
+        # holds the other's ids
+        ids = parts["traj_id"][-1]
+        lo, hi = entry["index"] * size, (entry["index"] + 1) * size
+        if len(ids) and not ((ids >= lo) & (ids < hi)).all():
+            raise DatasetError(f"{root / 'shards' / entry['name']}: holds trajectory ids "
+                               f"{int(ids.min())}..{int(ids.max())}, outside shard "
+                               f"{entry['index']}'s [{lo}, {hi})")
     arrays = {k: (v[0] if len(v) == 1 else np.concatenate(v)) for k, v in parts.items()}
-    for k in ("capsule_pos", "tcp_pose", "tcp_vel"):
+    if len(np.unique(arrays["traj_id"])) != len(arrays["traj_id"]):
+        raise DatasetError(f"{root}: a trajectory id occurs twice")
+    for k in ("waypoints", "capsule_pos", "tcp_pose", "tcp_vel"):
         if not np.isfinite(arrays[k]).all():
             raise DatasetError(f"{root}: field {k} holds non-finite values")
+    c = man["config"]
+    S = int(round(c["dataset"]["duration"] / c["sim"]["timestep"])) // c["dataset"]["record_every"] + 1
+    if arrays["tcp_pose"].shape[1:2] != (S,):
+        raise DatasetError(f"{root}: trajectories of {arrays['tcp_pose'].shape[1]} samples, "
+                           f"the manifest's config records {S}")
     return Dataset(root, man, **arrays)
 
 

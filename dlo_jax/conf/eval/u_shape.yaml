@@ -10,4 +10,3 @@ batch: 1000            # trials per compiled call
 model: auto            # auto | train | pretrained
 render: true
 render_trials: 2
-seed: 0

@@ -1,0 +1,201 @@
+"""Checks of a whole config before any work: paths, sizes, cross-stage rules, checkpoints.
+
+``pipeline.parse`` runs these after every section validated on its own. They need no JAX
+and simulate nothing; they read at most a checkpoint's ``config.json``. Each failure is a
+``ConfigError`` whose message starts with ``key=value:``.
+
+Size estimates are of the largest arrays a stage holds at once (float32 data, float64
+simulator states, weights with their optimizer state); a run whose estimate exceeds this
+machine's memory, or whose dataset exceeds the cache's whole disk, is refused with the
+estimate named, instead of running until memory or disk runs out.
+"""
+from __future__ import annotations
+
+import math
+import os
+import shutil
+from pathlib import Path
+
+from dlo_jax.config import (ConfigError, ControllerConfig, DatasetConfig, EvalConfig,
+                            ModelConfig, SimConfig, TrainConfig, n_samples)
+
+# pseudo-filesystems: writing a cache there fails late or does something else entirely
+_SYSTEM_ROOTS = ("/proc", "/sys", "/dev")
+
+
+def _gb(n_bytes: float) -> str:
+    return f"{n_bytes / 1e9:.3g} GB"
+
+
+def memory_bytes() -> int:
+    """Physical memory of this machine (the bound of the size checks)."""
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):  # not POSIX: no bound
+        return 1 << 62
+
+
+def _existing_ancestor(path: Path) -> Path:
+    p = path
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    return p
+
+
+def check_dir(key: str, value, path: Path) -> None:
+    """``path`` is (or can be made) a writable directory outside the pseudo-filesystems."""
+    path = Path(os.path.abspath(path))
+    if any(path == Path(r) or Path(r) in path.parents for r in _SYSTEM_ROOTS):
+        raise ConfigError(f"{key}={value!r}: {path} lies under a system pseudo-filesystem "
+                          f"({', '.join(_SYSTEM_ROOTS)})")
+    if path.exists() and not path.is_dir():
+        raise ConfigError(f"{key}={value!r}: {path} exists and is not a directory")
+    base = _existing_ancestor(path)
+    if not base.is_dir():
+        raise ConfigError(f"{key}={value!r}: {base} is a file, so {path} cannot be a directory")
+    if not os.access(base, os.W_OK | os.X_OK):
+        raise ConfigError(f"{key}={value!r}: {base} is not writable")
+
+
+def check_paths(ds: DatasetConfig) -> None:
+    check_dir("dataset.cache_dir", ds.cache_dir, Path(ds.cache_dir).expanduser())
+
+
+def _nq(sim: SimConfig) -> int:
+    # planar: one hinge per capsule and the TCP's; spatial: ball joints (4 numbers each)
+    n = sim.cable.n_capsules
+    return n + 2 if sim.model == "planar" else 4 * n
+
+
+def generation_bytes(sim: SimConfig, ds: DatasetConfig) -> tuple[float, int, int]:
+    """(bytes, trajectories, samples) of one simulator call: float64 joint states, float32
+    records and the float64 copies the sanity checks make."""
+    batch = ds.shard_size
+    if sim.backend in ("mjx", "jax"):  # several shards per call fill the device
+        batch = max(1, sim.mjx_batch // ds.shard_size) * ds.shard_size
+    S = n_samples(ds, sim)
+    per_sample = 8 * _nq(sim) + sim.cable.n_capsules * 3 * (4 + 8 + 8) + 2 * 4 * 4
+    return float(batch) * S * per_sample, batch, S
+
+
+def dataset_bytes(sim: SimConfig, ds: DatasetConfig) -> float:
+    """The complete dataset on disk (and in memory once loaded)."""
+    S = n_samples(ds, sim)
+    per_traj = S * (sim.cable.n_capsules * 3 + 8) * 4 + (ds.n_waypoints + 1) * 16 + 8
+    return float(ds.n_trajectories) * per_traj
+
+
+def n_parameters(model: ModelConfig, n_nodes: int) -> float:
+    h, n_in = float(model.hidden), 4 * n_nodes + 8
+    if model.kind == "bilstm":  # two directions, four gates, inputs 2h after layer 0
+        return sum(2 * 4 * h * ((n_in if i == 0 else 2 * h) + h + 1)
+                   for i in range(model.layers)) + 2 * h * 2
+    return n_in * h + (model.layers - 1) * h * h + h * 2 * n_nodes
+
+
+def control_bytes(ctrl: ControllerConfig, ev: EvalConfig, sim: SimConfig, n_nodes: int) -> float:
+    """Traces of every trial, and one batch's noise buffers and K x H rollouts."""
+    n_steps = max(1, round(ev.max_time / ctrl.dt))
+    per_step = (_nq(sim) + 8 + 4 * n_nodes) * 4
+    batch = min(ev.batch, ev.n_trials)
+    per_trial = ctrl.n_samples * (ctrl.noise_window * 4 + ctrl.horizon * (4 * n_nodes + 8)) * 4 * 3
+    return float(ev.n_trials) * n_steps * per_step + float(batch) * per_trial
+
+
+def check_sizes(cfg: dict, trains: bool) -> None:
+    sim, ds, model = cfg["sim"], cfg["dataset"], cfg["model"]
+    mem = memory_bytes()
+    b, batch, S = generation_bytes(sim, ds)
+    if b > mem:
+        key = ("dataset.duration" if S > 10 * n_samples(DatasetConfig(), SimConfig())
+               else "sim.mjx_batch" if batch > ds.shard_size else "dataset.shard_size")
+        value = {"dataset.duration": ds.duration, "sim.mjx_batch": sim.mjx_batch,
+                 "dataset.shard_size": ds.shard_size}[key]
+        raise ConfigError(f"{key}={value!r}: one simulator call of {batch} trajectories x {S} "
+                          f"samples would hold ~{_gb(b)}, more than the {_gb(mem)} of memory "
+                          "here")
+    disk_root = _existing_ancestor(Path(os.path.abspath(Path(ds.cache_dir).expanduser())))
+    disk = shutil.disk_usage(disk_root).total
+    d = dataset_bytes(sim, ds)
+    if d > disk:
+        raise ConfigError(f"dataset.n_trajectories={ds.n_trajectories}: the dataset would take "
+                          f"~{_gb(d)}, more than the whole {_gb(disk)} disk of {disk_root}")
+    if trains or cfg["stage"] == "eval_model":
+        if d > mem:  # training and evaluation load every trajectory
+            raise ConfigError(f"dataset.n_trajectories={ds.n_trajectories}: the loaded dataset "
+                              f"would take ~{_gb(d)}, more than the {_gb(mem)} of memory here")
+    if trains:
+        p = n_parameters(model, ds.representation.n_nodes)
+        need = 16 * p  # float32 weights, gradients and AdamW's two moments
+        if need > mem:
+            key = "model.hidden" if model.hidden > 1024 else "model.layers"
+            raise ConfigError(f"{key}={getattr(model, key.split('.')[1])}: {p:.3g} parameters "
+                              f"need ~{_gb(need)} with their gradients and optimizer state, "
+                              f"more than the {_gb(mem)} of memory here")
+    if cfg["stage"] == "control":
+        c = control_bytes(cfg["controller"], cfg["eval"], sim, ds.representation.n_nodes)
+        if c > mem:
+            ctrl, ev = cfg["controller"], cfg["eval"]
+            noise = ctrl.n_samples * ctrl.noise_window * 48.0 * min(ev.batch, ev.n_trials)
+            key, value = (("controller.noise_window", ctrl.noise_window) if noise > c / 2
+                          else ("eval.n_trials", ev.n_trials))
+            raise ConfigError(f"{key}={value}: the closed-loop trials would hold ~{_gb(c)} "
+                              f"(traces and noise buffers), more than the {_gb(mem)} of memory "
+                              "here")
+
+
+def check_cross_stage(cfg: dict, trains: bool) -> None:
+    """Rules between sections that a stage would otherwise meet only after its work."""
+    sim, ds, t = cfg["sim"], cfg["dataset"], cfg["train"]
+    ctrl, ev = cfg["controller"], cfg["eval"]
+    T = n_samples(ds, sim)
+    n_steps = round(ev.max_time / ctrl.dt)
+    if n_steps < 1:
+        raise ConfigError(f"eval.max_time={ev.max_time}: shorter than one control step "
+                          f"(controller.dt={ctrl.dt})")
+    if ctrl.horizon > n_steps:
+        raise ConfigError(f"controller.horizon={ctrl.horizon}: plans beyond a whole trial "
+                          f"({n_steps} control steps of eval.max_time={ev.max_time})")
+    if trains or cfg["stage"] == "eval_model":
+        if t.eval_horizon > T - 1:
+            raise ConfigError(f"train.eval_horizon={t.eval_horizon}: trajectories have only "
+                              f"{T - 1} steps (dataset.duration / sim.timestep / "
+                              "dataset.record_every)")
+    if not trains:
+        return
+    N = ds.n_trajectories
+    if N < 2:
+        raise ConfigError(f"dataset.n_trajectories={N}: training needs at least 2 trajectories "
+                          "(one for validation)")
+    n_val = max(1, int(round(t.val_fraction * N)))
+    if n_val >= N:
+        raise ConfigError(f"train.val_fraction={t.val_fraction}: leaves no training trajectory "
+                          f"of dataset.n_trajectories={N}")
+    if t.rollout_steps >= T:
+        raise ConfigError(f"train.rollout_steps={t.rollout_steps}: trajectories have only {T} "
+                          "samples")
+    n_train = (N - n_val) * (T - t.rollout_steps)
+    if t.batch_size > n_train:
+        raise ConfigError(f"train.batch_size={t.batch_size}: larger than the {n_train} training "
+                          f"samples ({N - n_val} trajectories x {T - t.rollout_steps})")
+
+
+def check_checkpoint_meta(key: str, value, meta: dict, ds: DatasetConfig, sim: SimConfig) -> None:
+    """A checkpoint's model must fit this dataset: node count, sample interval, architecture."""
+    try:
+        ModelConfig.from_dict(meta["model"], prefix=f"{key}:model")
+        n_nodes, dt = meta["n_nodes"], meta["dt"]
+    except (KeyError, TypeError) as e:
+        raise ConfigError(f"{key}={value!r}: its config.json lacks {e}") from None
+    except ConfigError as e:
+        raise ConfigError(f"{key}={value!r}: its config.json holds a bad model ({e})") from None
+    sample_dt = ds.record_every * sim.timestep
+    if n_nodes != ds.representation.n_nodes or not math.isclose(dt, sample_dt, abs_tol=1e-9):
+        raise ConfigError(f"{key}={value!r}: a model of {n_nodes} nodes at {dt:g} s; this "
+                          f"dataset has dataset.representation.n_nodes="
+                          f"{ds.representation.n_nodes} at {sample_dt:g} s "
+                          "(dataset.record_every x sim.timestep)")
+    trained = (meta.get("data") or {}).get("sim", {}).get("model")
+    if trained is not None and trained != sim.model:
+        raise ConfigError(f"{key}={value!r}: trained on the {trained} cable model, this run "
+                          f"simulates sim.model={sim.model}")
