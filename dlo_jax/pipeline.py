@@ -9,8 +9,11 @@ import json
 import time
 from pathlib import Path
 
+from dlo_jax import preflight
 from dlo_jax.config import (ConfigError, ControllerConfig, DatasetConfig, EvalConfig,
                             ModelConfig, SimConfig, TrainConfig)
+from dlo_jax.model.checkpoint import CheckpointError, read_meta
+from dlo_jax.model.train import init_meta
 from dlo_jax.train_stage import eval_stage, load_data, train_stage
 
 STAGES = ("generate", "train", "eval_model", "control")
@@ -38,14 +41,28 @@ def parse(raw: dict) -> dict:
     ckpt = raw.get("checkpoint")
     if ckpt is not None and not isinstance(ckpt, str):
         raise ConfigError(f"checkpoint={ckpt!r}: expected a path or null")
-    if ckpt is not None and not (Path(ckpt).expanduser() / "config.json").exists():
+    if ckpt is not None and not (Path(ckpt).expanduser() / "config.json").is_file():
         raise ConfigError(f"checkpoint={ckpt!r}: no model checkpoint there (no config.json)")
+    cfg = {"stage": stage, "sim": sim, "dataset": ds, "model": model, "train": train,
+           "checkpoint": ckpt, "controller": controller, "eval": ev, "distributed": distributed}
+    # the control stage trains its own model unless it is given one (auto: on a GPU)
+    trains = stage == "train" or (stage == "control" and ckpt is None
+                                  and ev.model in ("train", "auto"))
+    if stage == "eval_model" and ckpt is not None:
+        trains = False
+    preflight.check_paths(ds)
+    preflight.check_cross_stage(cfg, trains)
+    preflight.check_sizes(cfg, trains)
+    if ckpt is not None and stage in ("eval_model", "control"):
+        # a foreign checkpoint is checked before the dataset is generated for it
+        try:
+            meta = read_meta(Path(ckpt).expanduser())
+        except CheckpointError as e:
+            raise ConfigError(f"checkpoint={ckpt!r}: {e}") from None
+        preflight.check_checkpoint_meta("checkpoint", ckpt, meta, ds, sim)
     if stage in ("train", "control") and train.init_from is not None:
-        from dlo_jax.model.train import init_meta
-
         init_meta(train, model, ds.representation.n_nodes, sample_dt)  # raises naming the key
-    return {"stage": stage, "sim": sim, "dataset": ds, "model": model, "train": train,
-            "checkpoint": ckpt, "controller": controller, "eval": ev, "distributed": distributed}
+    return cfg
 
 
 def _distributed(d, stage: str) -> dict | None:
@@ -89,6 +106,29 @@ def enable_compilation_cache(cache_dir: str) -> None:
 def run(raw: dict, run_dir: str | Path) -> dict:
     cfg = parse(raw)
     run_dir = Path(run_dir)
+    preflight.check_dir("hydra.run.dir", str(run_dir), run_dir)
+    try:
+        return _run(cfg, run_dir)
+    except OSError as e:
+        # a full disk, a permission or a path that turned into a file while running: one
+        # line naming the path and the key that chose it
+        raise ConfigError(_os_error_line(e, cfg, run_dir)) from None
+
+
+def _os_error_line(e: OSError, cfg: dict, run_dir: Path) -> str:
+    path = Path(e.filename).absolute() if e.filename else None
+    roots = [("dataset.cache_dir", cfg["dataset"].cache_dir), ("hydra.run.dir", str(run_dir))]
+    if cfg["checkpoint"] is not None:
+        roots.insert(0, ("checkpoint", cfg["checkpoint"]))
+    if cfg["train"].init_from not in (None, "pretrained"):
+        roots.insert(0, ("train.init_from", cfg["train"].init_from))
+    key, value = roots[0] if path is None else next(
+        ((k, v) for k, v in roots
+         if Path(v).expanduser().absolute() in (path, *path.parents)), roots[0])
+    return f"{key}={value!r}: {e.filename or ''}: {e.strerror or e}"
+
+
+def _run(cfg: dict, run_dir: Path) -> dict:
     if cfg["distributed"] is not None:
         import jax
 

@@ -59,6 +59,10 @@ def write_json_atomic(path: Path, obj) -> None:
     _write_atomic(path, "w", lambda f: json.dump(obj, f, indent=1, sort_keys=True))
 
 
+def write_text_atomic(path: Path, text: str) -> None:
+    _write_atomic(path, "w", lambda f: f.write(text))
+
+
 def write_npy_atomic(path: Path, array: np.ndarray) -> None:
     _write_atomic(path, "wb", lambda f: np.save(f, np.ascontiguousarray(array)))
 

@@ -21,8 +21,8 @@ import optax
 
 from dlo_jax import faults
 from dlo_jax.config import ConfigError, ModelConfig, TrainConfig
-from dlo_jax.data.store import read_json
-from dlo_jax.model.checkpoint import CheckpointError, Checkpoints
+from dlo_jax.data.store import read_json, write_text_atomic
+from dlo_jax.model.checkpoint import CheckpointError, Checkpoints, read_meta, read_norm
 from dlo_jax.model.dynamics import LoadedModel, init_params, make_dynamics
 from dlo_jax.model.networks import Normalizer
 from dlo_jax.model.pretrained import DEFAULT_NAME, PRETRAINED_DIR, load_pretrained
@@ -92,8 +92,8 @@ def init_meta(train_cfg: TrainConfig, model_cfg: ModelConfig, n_nodes: int, dt: 
     path = (PRETRAINED_DIR / f"{DEFAULT_NAME}.card.json" if shipped
             else Path(src).expanduser() / "config.json")
     try:
-        meta = read_json(path, CheckpointError, "missing; is it a model checkpoint?")
-        meta = meta["model_meta"] if shipped else meta
+        meta = (read_json(path, CheckpointError, "missing; is it a model checkpoint?")["model_meta"]
+                if shipped else read_meta(path.parent))
         m_cfg, m_nodes, m_dt = ModelConfig(**meta["model"]), meta["n_nodes"], meta["dt"]
     except CheckpointError as e:
         raise ConfigError(f"train.init_from={src!r}: {e}") from None
@@ -246,6 +246,7 @@ def _train(model_cfg, train_cfg, state, dt, ckpt_dir, run_dir, meta, progress) -
     run_dir.mkdir(parents=True, exist_ok=True)
     writer = _tensorboard(run_dir)
     metrics_path = run_dir / "metrics.jsonl"
+    _continue_metrics(metrics_path, history, writer)
     bar = tqdm(total=train_cfg.epochs, initial=start, unit="epoch", disable=None if progress else True,
                desc=f"train {model_cfg.kind}")
     t_train = t_rest = 0.0
@@ -312,6 +313,32 @@ def _train(model_cfg, train_cfg, state, dt, ckpt_dir, run_dir, meta, progress) -
     }
 
 
+def _continue_metrics(path: Path, history: list, writer) -> None:
+    """A resumed training's metrics.jsonl (and TensorBoard) start with the committed
+    epochs of the earlier runs, so the curves hold the whole training, not only the last
+    process's epochs. Lines of this run directory beyond the committed epochs (an epoch
+    killed after its line) are dropped: that epoch is recomputed."""
+    old = {}
+    if path.exists():
+        for line in path.read_text().splitlines():
+            try:
+                rec = json.loads(line)
+                old[rec["epoch"]] = rec
+            except (json.JSONDecodeError, KeyError, TypeError):
+                continue  # a line cut by a kill
+    lines = [json.dumps({**h, **{k: v for k, v in old.get(h["epoch"], {}).items()
+                                 if k not in h}}) for h in history]
+    if not history:  # a fresh training appends to what the directory holds
+        return
+    write_text_atomic(path, "".join(line + "\n" for line in lines))
+    if writer is not None:
+        for h in history:
+            if h["epoch"] not in old:  # not yet in this run directory's event files
+                for k in ("train_loss", "val_loss", "samples_per_s"):
+                    writer.add_scalar(k, h[k], h["epoch"])
+        writer.flush()
+
+
 def _tensorboard(run_dir: Path):
     try:
         from tensorboardX import SummaryWriter
@@ -327,17 +354,13 @@ def load_model(path):
     Returns ``LoadedModel(params, cfg, n_nodes, dt, step, rollout, velocity, meta)``;
     ``params`` holds the best-validation weights and the normalisation statistics.
     """
-    from dlo_jax.model.checkpoint import _norm_from_json
-
     root = Path(path).expanduser()
+    meta = read_meta(root)
+    norm = read_norm(root)
     try:
-        meta = json.loads((root / "config.json").read_text())
-        norm = _norm_from_json(json.loads((root / "norm.json").read_text()))
-    except FileNotFoundError as e:
-        raise CheckpointError(f"{e.filename}: missing; is {root} a model checkpoint?") from None
-    except json.JSONDecodeError as e:
-        raise CheckpointError(f"{root}: corrupt config.json or norm.json ({e})") from None
-    cfg = ModelConfig(**meta["model"])
+        cfg = ModelConfig(**meta["model"])
+    except (KeyError, TypeError) as e:
+        raise CheckpointError(f"{root / 'config.json'}: no valid model config ({e})") from None
     n_nodes, dt = meta["n_nodes"], meta["dt"]
     net_like = init_params(cfg, n_nodes, norm, jax.random.PRNGKey(0))["net"]
     net = Checkpoints(root).restore_best_net(net_like)
