@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 from dlo_jax import preflight
+from dlo_jax.control import targets
 from dlo_jax.config import (ConfigError, ControllerConfig, DatasetConfig, EvalConfig,
                             ModelConfig, SimConfig, TrainConfig)
 from dlo_jax.model.checkpoint import CheckpointError, read_meta
@@ -60,6 +61,8 @@ def parse(raw: dict) -> dict:
         except CheckpointError as e:
             raise ConfigError(f"checkpoint={ckpt!r}: {e}") from None
         preflight.check_checkpoint_meta("checkpoint", ckpt, meta, ds, sim)
+    if stage == "control" and ev.task == "u_shape":
+        targets.check_u_pose(ev, controller)  # the controller's box holds the pose
     if stage in ("train", "control") and train.init_from is not None:
         init_meta(train, model, ds.representation.n_nodes, sample_dt)  # raises naming the key
     return cfg

@@ -17,7 +17,8 @@ import shutil
 from pathlib import Path
 
 from dlo_jax.config import (ConfigError, ControllerConfig, DatasetConfig, EvalConfig,
-                            ModelConfig, SimConfig, TrainConfig, n_samples)
+                            ModelConfig, SimConfig, n_samples)
+from dlo_jax.data.store import DatasetError, read_manifest
 
 # pseudo-filesystems: writing a cache there fails late or does something else entirely
 _SYSTEM_ROOTS = ("/proc", "/sys", "/dev")
@@ -195,7 +196,13 @@ def check_checkpoint_meta(key: str, value, meta: dict, ds: DatasetConfig, sim: S
                           f"dataset has dataset.representation.n_nodes="
                           f"{ds.representation.n_nodes} at {sample_dt:g} s "
                           "(dataset.record_every x sim.timestep)")
-    trained = (meta.get("data") or {}).get("sim", {}).get("model")
+    # the cable model it was trained on, from its dataset's manifest where that still exists
+    trained = None
+    if isinstance(meta.get("dataset_dir"), str):
+        try:
+            trained = read_manifest(Path(meta["dataset_dir"]))["config"]["sim"]["model"]
+        except (DatasetError, KeyError, TypeError, OSError):
+            pass  # moved or deleted: nothing to compare
     if trained is not None and trained != sim.model:
         raise ConfigError(f"{key}={value!r}: trained on the {trained} cable model, this run "
                           f"simulates sim.model={sim.model}")

@@ -1,4 +1,6 @@
 """Bad input is rejected before any work, with an error naming the key."""
+import copy
+import json
 import math
 
 import pytest
@@ -84,3 +86,247 @@ def test_spatial_allows_out_of_plane_targets():
 def test_reach_is_the_free_cable_length():
     sim = SimConfig()
     assert math.isclose(sim.reach, 0.485)
+
+
+# ---------------------------------------------------------------------------------------
+# Issue 22: every value, list item, seed, size, cross-stage rule and path, refused by
+# pipeline.parse before any work (each case: the error type, one line, the key first,
+# nothing written). Sizes are refused against this machine's memory or disk with the
+# estimate named; the cases are far beyond any machine.
+nan, inf = float("nan"), float("inf")
+BAD_MORE = [
+    # list items: type, finiteness, range
+    ({"sim": {"grip_solref": [0.002, nan]}}, "sim.grip_solref"),
+    ({"sim": {"grip_solref": ["a", "b"]}}, "sim.grip_solref"),
+    ({"sim": {"grip_solref": [0.002, -1.0]}}, "sim.grip_solref"),
+    ({"sim": {"grip_solref": [inf, 1.0]}}, "sim.grip_solref"),
+    ({"sim": {"grip_solref": [0.002]}}, "sim.grip_solref"),
+    ({"sim": {"grip_solref": "0.002,1"}}, "sim.grip_solref"),
+    ({"sim": {"grip_solref": [0.002, None]}}, "sim.grip_solref"),
+    ({"sim": {"grip_solref": [0.002, True]}}, "sim.grip_solref"),
+    ({"sim": {"grip_solimp": [0.9, 0.95, nan, 0.5, 2.0]}}, "sim.grip_solimp"),
+    ({"sim": {"grip_solimp": [0.9, 0.95, 0.001, 0.5, nan]}}, "sim.grip_solimp"),
+    ({"sim": {"grip_solimp": [0.9, 0.95, -0.001]}}, "sim.grip_solimp"),
+    ({"sim": {"grip_solimp": [0.9, 0.95, 0.001, 1.5, 2.0]}}, "sim.grip_solimp"),
+    ({"sim": {"grip_solimp": [0.9, 0.95, 0.001, 0.5, 0.5]}}, "sim.grip_solimp"),
+    ({"sim": {"grip_solimp": [0.9, 1.0, 0.001]}}, "sim.grip_solimp"),
+    ({"sim": {"grip_solimp": [0.9, 0.95, 0.001, 0.5]}}, "sim.grip_solimp"),
+    ({"dataset": {"x_range": ["a", 0.3]}}, "dataset.x_range"),
+    ({"dataset": {"x_range": [0.05, nan]}}, "dataset.x_range"),
+    ({"dataset": {"y_range": [-inf, 0.2]}}, "dataset.y_range"),
+    ({"dataset": {"psi_range": [-1.0]}}, "dataset.psi_range"),
+    ({"dataset": {"x_range": {"lo": 0.1}}}, "dataset.x_range"),
+    ({"controller": {"noise_std": [0.5, 0.5, 0.0, nan]}}, "controller.noise_std"),
+    ({"controller": {"noise_std": [0.5, 0.5, 0.0]}}, "controller.noise_std"),
+    ({"controller": {"noise_std": [0.5, 0.5, 0.0, -3.0]}}, "controller.noise_std"),
+    ({"controller": {"q": [nan]}}, "controller.q"),
+    ({"controller": {"q": []}}, "controller.q"),
+    ({"controller": {"r": [5.0, 5.0]}}, "controller.r"),
+    ({"controller": {"r": ["x"]}}, "controller.r"),
+    ({"controller": {"q": [1.0, 2.0, 3.0]}}, "controller.q"),  # 10 nodes
+    ({"controller": {"x_bounds": [0.0, inf]}}, "controller.x_bounds"),
+    ({"controller": {"psi_bounds": [-4.0, 1.0]}}, "controller.psi_bounds"),
+    ({"eval": {"u_shape_pose": [0.3, 0.0, nan]}}, "eval.u_shape_pose"),
+    ({"eval": {"u_shape_pose": [0.3, 0.0]}}, "eval.u_shape_pose"),
+    ({"eval": {"u_shape_pose": ["x", 0.0, 1.0]}}, "eval.u_shape_pose"),
+    ({"eval": {"u_shape_pose": [1.0, 0.0, 1.0]}}, "eval.u_shape_pose"),  # out of reach
+    ({"stage": "control", "eval": {"u_shape_pose": [0.3, 0.0, 5.0]}}, "eval.u_shape_pose"),
+    ({"stage": "control", "eval": {"u_shape_pose": [0.4, 0.0, 1.0]}}, "eval.u_shape_pose"),
+    # scalars: type, finiteness
+    ({"sim": {"timestep": nan}}, "sim.timestep"),
+    ({"sim": {"timestep": "fast"}}, "sim.timestep"),
+    ({"sim": {"timestep": True}}, "sim.timestep"),
+    ({"sim": {"solver": {"tolerance": nan}}}, "sim.solver.tolerance"),
+    ({"sim": {"cable": {"n_capsules": 6.5}}}, "sim.cable.n_capsules"),
+    ({"sim": {"tcp_height": inf}}, "sim.tcp_height"),
+    ({"sim": {"cable": {"armature": -1e-4}}}, "sim.cable.armature"),
+    ({"sim": {"integrator": "RK4"}}, "sim.integrator"),
+    ({"sim": {"solver": {"name": "PGS"}}}, "sim.solver.name"),
+    ({"sim": {"solver": {"jacobian": "banded"}}}, "sim.solver.jacobian"),
+    ({"sim": {"cable": 3}}, "sim.cable"),
+    ({"dataset": {"max_speed": inf}}, "dataset.max_speed"),
+    ({"dataset": {"move_time": -1.0}}, "dataset.move_time"),
+    ({"dataset": {"reach_margin": 1.5}}, "dataset.reach_margin"),
+    ({"dataset": {"max_grip_error": 0.0}}, "dataset.max_grip_error"),
+    ({"dataset": {"n_trajectories": 1e9}}, "dataset.n_trajectories"),  # a float
+    ({"train": {"lr": nan}}, "train.lr"),
+    ({"train": {"lr": "1e-3x"}}, "train.lr"),
+    ({"train": {"weight_decay": -1.0}}, "train.weight_decay"),
+    ({"train": {"val_fraction": 1.0}}, "train.val_fraction"),
+    ({"train": {"epochs": 0}}, "train.epochs"),
+    ({"train": {"init_from": 3}}, "train.init_from"),
+    ({"model": {"kind": "gru"}}, "model.kind"),
+    ({"model": {"hidden": 0}}, "model.hidden"),
+    ({"model": {"layers": "3"}}, "model.layers"),
+    ({"controller": {"temperature": nan}}, "controller.temperature"),
+    ({"controller": {"noise_beta": 5.0}}, "controller.noise_beta"),
+    ({"controller": {"warm_start": "last"}}, "controller.warm_start"),
+    ({"controller": {"temperature_mode": "auto"}}, "controller.temperature_mode"),
+    ({"controller": {"model_dtype": "float16"}}, "controller.model_dtype"),
+    ({"eval": {"n_trials": 1e9}}, "eval.n_trials"),  # a float
+    ({"eval": {"success_tol": 0.0}}, "eval.success_tol"),
+    ({"eval": {"early_stop_hold_s": nan}}, "eval.early_stop_hold_s"),
+    ({"eval": {"model": "oracle"}}, "eval.model"),
+    ({"eval": {"render": "yes"}}, "eval.render"),
+    ({"eval": {"n_trials_cpu": -1}}, "eval.n_trials_cpu"),
+    ({"checkpoint": 5}, "checkpoint"),
+    # seeds
+    ({"dataset": {"seed": -1}}, "dataset.seed"),
+    ({"dataset": {"seed": 2**32}}, "dataset.seed"),
+    ({"dataset": {"seed": 10**30}}, "dataset.seed"),
+    ({"train": {"seed": -7}}, "train.seed"),
+    ({"train": {"seed": 2**63}}, "train.seed"),
+    ({"controller": {"seed": -1}}, "controller.seed"),
+    ({"controller": {"seed": 2**40}}, "controller.seed"),
+    ({"eval": {"goal_seed": -1}}, "eval.goal_seed"),
+    ({"eval": {"seed": 3}}, "eval.seed"),  # removed: controller.seed seeds MPPI
+    ({"dataset": {"seed": 1.5}}, "dataset.seed"),
+]
+# sizes against memory / disk: each refusal names its estimate (GB)
+BAD_SIZES = [
+    ({"dataset": {"duration": 1e9}}, "dataset.duration"),
+    ({"dataset": {"n_trajectories": 10**12}}, "dataset.n_trajectories"),
+    ({"stage": "train", "dataset": {"n_trajectories": 10**8}}, "dataset.n_trajectories"),
+    ({"stage": "train", "model": {"hidden": 1_000_000}}, "model.hidden"),
+    ({"stage": "train", "model": {"layers": 100_000}}, "model.layers"),
+    ({"stage": "train", "model": {"kind": "mlp", "hidden": 10_000_000}}, "model.hidden"),
+    ({"stage": "control", "eval": {"n_trials": 10**9}}, "eval.n_trials"),
+    ({"stage": "control", "controller": {"noise_window": 10**9}}, "controller.noise_window"),
+    ({"sim": {"backend": "jax", "mjx_batch": 10**8}}, "sim.mjx_batch"),
+    ({"dataset": {"shard_size": 10**8, "n_trajectories": 10**8}}, "dataset.shard_size"),
+]
+BAD_MORE += [
+    # a horizon longer than the trial (it hung planning 10^6 steps ahead)
+    ({"stage": "control", "controller": {"horizon": 10**6, "noise_window": 10**6}},
+     "controller.horizon"),
+    ({"sim": {"n_threads": 100_000}}, "sim.n_threads"),
+    ({"dataset": {"shard_size": 600, "n_trajectories": 500}}, "dataset.shard_size"),
+    ({"dataset": {"n_trajectories": 12, "shard_size": 500}}, "dataset.shard_size"),
+    # cross-stage rules
+    ({"stage": "train", "train": {"eval_horizon": 300}}, "train.eval_horizon"),
+    ({"stage": "eval_model", "train": {"eval_horizon": 251}}, "train.eval_horizon"),
+    ({"stage": "train", "train": {"rollout_steps": 251}}, "train.rollout_steps"),
+    ({"stage": "train", "dataset": {"n_trajectories": 1, "shard_size": 1}}, "dataset.n_trajectories"),
+    ({"stage": "train", "dataset": {"n_trajectories": 2, "shard_size": 1},
+      "train": {"val_fraction": 0.9}}, "train.val_fraction"),
+    ({"stage": "train", "dataset": {"n_trajectories": 4, "shard_size": 4},
+      "train": {"batch_size": 10_000}}, "train.batch_size"),
+    ({"stage": "control", "eval": {"model": "train"}, "dataset": {"n_trajectories": 1, "shard_size": 1}},
+     "dataset.n_trajectories"),
+    ({"eval": {"max_time": 0.1}}, "eval.max_time"),  # controller.dt 0.2
+    ({"eval": {"max_time": 0.4}, "controller": {"horizon": 5}}, "controller.horizon"),
+    ({"controller": {"dt": 0.03}}, "controller.dt"),
+    # paths
+    ({"dataset": {"cache_dir": ""}}, "dataset.cache_dir"),
+    ({"dataset": {"cache_dir": "   "}}, "dataset.cache_dir"),
+    ({"dataset": {"cache_dir": "/proc/dlo_cache"}}, "dataset.cache_dir"),
+    ({"dataset": {"cache_dir": "/sys/x"}}, "dataset.cache_dir"),
+    ({"dataset": {"name": "../../../x"}}, "dataset.name"),
+    ({"dataset": {"name": "a/b"}}, "dataset.name"),
+    ({"dataset": {"name": ""}}, "dataset.name"),
+    ({"dataset": {"name": ".hidden"}}, "dataset.name"),
+    ({"dataset": {"name": ".."}}, "dataset.name"),
+    ({"checkpoint": "/nonexistent/model"}, "checkpoint"),
+    ({"train": {"init_from": "/nonexistent/model"}, "stage": "train"}, "train.init_from"),
+]
+
+def _parse_writes_nothing(raw, tmp_path):
+    """parse(raw) with a fresh cache under tmp_path -> the error; the cache never appears."""
+    raw = copy.deepcopy(raw)
+    raw.setdefault("dataset", {}).setdefault("cache_dir", str(tmp_path / "cache"))
+    with pytest.raises(ConfigError) as e:
+        parse(raw)
+    assert not (tmp_path / "cache").exists()
+    return str(e.value)
+
+
+@pytest.mark.parametrize("raw,key", BAD_MORE, ids=[f"{i}-{k}" for i, (_, k) in enumerate(BAD_MORE)])
+def test_every_bad_value_is_refused_before_any_work(raw, key, tmp_path):
+    msg = _parse_writes_nothing(raw, tmp_path)
+    assert msg.startswith(key + "=") and "\n" not in msg, msg
+
+
+@pytest.mark.parametrize("raw,key", BAD_SIZES, ids=[f"{i}-{k}" for i, (_, k) in enumerate(BAD_SIZES)])
+def test_sizes_beyond_this_machine_are_refused_naming_the_estimate(raw, key, tmp_path):
+    msg = _parse_writes_nothing(raw, tmp_path)
+    assert msg.startswith(key + "=") and "\n" not in msg, msg
+    assert " GB" in msg and ("of memory here" in msg or " disk of " in msg), msg
+
+
+def test_size_refusals_name_the_estimate(tmp_path):
+    msg = _parse_writes_nothing({"dataset": {"duration": 1e9}}, tmp_path)
+    assert "500 trajectories x 50000000001 samples" in msg and "GB of memory here" in msg
+    msg = _parse_writes_nothing({"dataset": {"n_trajectories": 10**12}}, tmp_path)
+    assert "the dataset would take ~" in msg and "disk" in msg
+
+
+def _file(tmp_path):
+    f = tmp_path / "a_file"
+    f.write_text("x")
+    return f
+
+
+PATHS = [
+    (lambda t: {"dataset": {"cache_dir": str(_file(t))}}, "dataset.cache_dir", "not a directory"),
+    (lambda t: {"dataset": {"cache_dir": str(_file(t) / "sub")}}, "dataset.cache_dir", "is a file"),
+    (lambda t: {"checkpoint": str(_file(t))}, "checkpoint", "no config.json"),
+    (lambda t: {"stage": "eval_model", "checkpoint": str(_ckpt(t, n_nodes=5))}, "checkpoint",
+     "5 nodes"),
+    (lambda t: {"stage": "eval_model", "checkpoint": str(_ckpt(t, dt=0.05))}, "checkpoint",
+     "0.05 s"),
+    (lambda t: {"stage": "control", "checkpoint": str(_ckpt(t, kind="gru"))}, "checkpoint",
+     "model.kind"),
+    (lambda t: {"stage": "eval_model", "checkpoint": str(_ckpt(t, tamper=True))}, "checkpoint",
+     "checksum mismatch"),
+    (lambda t: {"stage": "eval_model", "checkpoint": str(_ckpt(t, drop="n_nodes"))}, "checkpoint",
+     "lacks"),
+]
+
+
+def _ckpt(tmp_path, n_nodes=10, dt=0.02, kind="bilstm", tamper=False, drop=None):
+    """A checkpoint directory holding only a (sealed) config.json."""
+    from dlo_jax.data.store import seal
+
+    d = tmp_path / "ckpt"
+    d.mkdir()
+    meta = {"model": {"kind": kind, "hidden": 8, "layers": 1}, "n_nodes": n_nodes, "dt": dt,
+            "hash": "0" * 16}
+    meta.pop(drop, None)
+    meta = seal(meta)
+    if tamper:
+        meta["dt"] = 0.04
+    (d / "config.json").write_text(json.dumps(meta))
+    return d
+
+
+@pytest.mark.parametrize("make,key,why", PATHS, ids=[f"{i}-{k}" for i, (_, k, _) in enumerate(PATHS)])
+def test_bad_paths_and_foreign_checkpoints_are_refused_first(make, key, why, tmp_path):
+    msg = _parse_writes_nothing(make(tmp_path), tmp_path)
+    assert msg.startswith(key + "=") and why in msg and "\n" not in msg, msg
+
+
+def test_run_dir_that_is_a_file_and_os_errors_name_the_key(tmp_path):
+    from dlo_jax import pipeline
+
+    with pytest.raises(ConfigError, match=r"^hydra\.run\.dir=.*not a directory"):
+        pipeline.run({"dataset": {"cache_dir": str(tmp_path / "c")}}, _file(tmp_path))
+    assert not (tmp_path / "c").exists()
+    cfg = parse({"dataset": {"cache_dir": str(tmp_path / "c")}})
+    e = PermissionError(13, "Permission denied", str(tmp_path / "c" / "datasets" / "x"))
+    line = pipeline._os_error_line(e, cfg, tmp_path / "run")
+    assert line.startswith("dataset.cache_dir=") and "Permission denied" in line
+
+
+def test_unwritable_cache_is_refused(tmp_path):
+    import os
+
+    if os.geteuid() == 0:
+        pytest.skip("root writes anywhere")
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o500)
+    try:
+        msg = _parse_writes_nothing({"dataset": {"cache_dir": str(ro / "c")}}, tmp_path)
+        assert msg.startswith("dataset.cache_dir=") and "not writable" in msg
+    finally:
+        ro.chmod(0o700)
