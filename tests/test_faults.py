@@ -151,3 +151,249 @@ def test_diverging_plant_fails_its_trial_only():
     assert list(s["per_trial"]["reason"]) == ["success", "plant_diverged"]
     assert tr["ok"][0].all() and not tr["ok"][1].all()
     assert np.isfinite(tr["err"]).all() and np.isfinite(tr["final_nodes"]).all()
+
+
+# ---------------------------------------------------------------------------------------
+# Integrity (issue 22): a manifest or checkpoint altered after it was written is named on
+# load; a sealed file's checksum covers itself, so an edit that keeps the JSON valid is
+# caught too. Each case alters a copy of one tiny dataset or checkpoint.
+
+
+@pytest.fixture(scope="module")
+def tiny_dataset(tmp_path_factory):
+    from dlo_jax.data.generate import generate
+    from tests.conftest import tiny_ds, tiny_sim
+
+    return generate(tiny_sim(), tiny_ds(tmp_path_factory.mktemp("ds")), progress=False)["dataset_dir"]
+
+
+def _resealed(edit):
+    """An edit made by someone who also recomputed the manifest's own checksum."""
+    def f(man, root):
+        edit(man, root)
+        return "reseal"
+    return f
+
+
+def _copy_shard(man, root):
+    """Shard 1's directory replaced by a copy of shard 0, checksums copied along."""
+    import shutil
+
+    shutil.rmtree(root / "shards" / "00001")
+    shutil.copytree(root / "shards" / "00000", root / "shards" / "00001")
+    man["shards"][1]["sha256"] = dict(man["shards"][0]["sha256"])
+    man["shards"][1]["n"] = man["shards"][0]["n"]
+    man["n_trajectories_done"] = sum(e["n"] for e in man["shards"])
+    man["n_trajectories"] = man["n_trajectories_done"]
+
+
+def _nan_waypoint(man, root):
+    from dlo_jax.data.store import sha256
+
+    p = root / "shards" / "00000" / "waypoints.npy"
+    w = np.load(p)
+    w[0, 1, 0] = np.nan
+    np.save(p, w)
+    man["shards"][0]["sha256"]["waypoints"] = sha256(p)
+
+
+def _dup_entry(man, root):
+    man["shards"].append(dict(man["shards"][0]))
+
+
+def _drop_shard(man, root):
+    man["n_trajectories_done"] -= man["shards"].pop(0)["n"]
+
+
+def _count(man, root):
+    man["n_trajectories_done"] += 1
+
+
+def _record_every(man, root):
+    man["config"]["dataset"]["record_every"] = 10
+
+
+def _ids(man, root):
+    man["shards"][1]["ids"] = [0, 3]
+
+
+def _rename(man, root):
+    man["shards"][1]["name"] = "00000"
+
+
+MANIFEST_EDITS = [
+    (lambda man, root: man.__setitem__("n_rejected", 5), "checksum mismatch"),  # not resealed
+    (lambda man, root: man["shards"][0].__setitem__("n", 3), "checksum mismatch"),
+    (_resealed(_dup_entry), "listed twice"),
+    (_resealed(_drop_shard), "shards [0] are missing"),
+    (_resealed(_count), "the shards hold"),
+    (_resealed(_record_every), "does not hash to its config_hash"),
+    (_resealed(_ids), "lists ids [0, 3]"),
+    (_resealed(_rename), "is named '00000'"),
+    (_resealed(_copy_shard), "outside shard 1's"),
+    (_resealed(_nan_waypoint), "waypoints holds non-finite"),
+]
+
+
+@pytest.mark.parametrize("edit,why", MANIFEST_EDITS, ids=[w for _, w in MANIFEST_EDITS])
+def test_altered_manifest_is_named_on_load(tiny_dataset, tmp_path, edit, why):
+    import shutil
+    from pathlib import Path
+
+    from dlo_jax import DatasetError, load_dataset
+    from dlo_jax.data import store
+
+    root = tmp_path / Path(tiny_dataset).name
+    shutil.copytree(tiny_dataset, root)
+    man = json.loads((root / store.MANIFEST).read_text())
+    if edit(man, root) == "reseal":
+        store.write_manifest(root, man)
+    else:
+        (root / store.MANIFEST).write_text(json.dumps(man))
+    before = {p: p.read_bytes() for p in root.rglob("*") if p.is_file()}
+    with pytest.raises(DatasetError) as e:
+        load_dataset(root)
+    assert why in str(e.value) and "\n" not in str(e.value), str(e.value)
+    assert before == {p: p.read_bytes() for p in root.rglob("*") if p.is_file()}
+
+
+def test_unsealed_manifest_of_earlier_versions_still_loads(tiny_dataset, tmp_path):
+    import shutil
+
+    from dlo_jax import load_dataset
+    from dlo_jax.data import store
+
+    root = tmp_path / "old"
+    shutil.copytree(tiny_dataset, root)
+    man = json.loads((root / store.MANIFEST).read_text())
+    man.pop(store.SEAL)
+    (root / store.MANIFEST).write_text(json.dumps(man))
+    assert len(load_dataset(root)) == 6
+
+
+def test_temporaries_left_by_a_kill_are_cleaned_on_the_next_run(tmp_path):
+    """A kill between a JSON file's write and its rename leaves .<name>.tmp<pid>: the next
+    run (holding the lock) removes it, in a dataset and in a checkpoint directory."""
+    from dlo_jax.data import store
+    from dlo_jax.data.generate import dataset_dir, generate
+    from tests.conftest import tiny_ds, tiny_sim
+
+    sim, ds = tiny_sim(), tiny_ds(tmp_path / "c")
+    generate(sim, ds, progress=False)
+    root = dataset_dir(sim, ds)
+    man = store.read_manifest(root)  # the last shard "not yet written" (as after a kill)
+    last = man["shards"].pop()
+    man["n_trajectories_done"] -= last["n"]
+    man["complete"] = False
+    store.write_manifest(root, man)
+    stray = root / ".manifest.json.tmp99999"
+    stray.write_text('{"half": ')
+    fig = generate(sim, ds, progress=False)
+    assert not stray.exists() and fig["n_trajectories"] == 6 and not fig["reused"]
+    from dlo_jax.model.checkpoint import Checkpoints
+
+    ck = tmp_path / "ck"
+    ck.mkdir()
+    (ck / ".state.json.tmp4242").write_text("{")
+    Checkpoints(ck).claim({"hash": "h"})
+    assert not (ck / ".state.json.tmp4242").exists() and (ck / "config.json").exists()
+
+
+@pytest.fixture(scope="module")
+def tiny_checkpoint(tmp_path_factory):
+    from dlo_jax.model.train import train
+
+    base = tmp_path_factory.mktemp("ck")
+    train(*_TINY_TRAIN, base / "m", base / "run", _TINY_META, progress=False)
+    return base / "m"
+
+
+def _tiny_train_args():
+    """An MLP (it compiles in a fraction of the biLSTM's time) on the synthetic data."""
+    from dlo_jax.config import ModelConfig, TrainConfig
+    from tests.test_model_train import DT, synthetic_state
+
+    model = ModelConfig(kind="mlp", hidden=8, layers=1)
+    cfg = TrainConfig(epochs=2, batch_size=64, lr=1e-2, steps_per_call=64, eval_rollouts=2,
+                      eval_horizon=5)
+    return (model, cfg, synthetic_state(n_traj=6, T=20), DT)
+
+
+_TINY_TRAIN = _tiny_train_args()
+_TINY_META = {"hash": "mlp", "model": {"kind": "mlp", "hidden": 8, "layers": 1}, "n_nodes": 3,
+              "dt": 0.02}
+
+
+def _flip_weights(root, name):
+    """One bit of the largest weight file of ``name``'s newest step."""
+    steps = sorted((root / name).iterdir(), key=lambda p: int(p.name) if p.name.isdigit() else -1)
+    f = max((p for p in steps[-1].rglob("*") if p.is_file()), key=lambda p: p.stat().st_size)
+    b = bytearray(f.read_bytes())
+    b[len(b) // 2] ^= 0x10
+    f.write_bytes(bytes(b))
+
+
+def _edit_json(name, edit, reseal):
+    def f(root):
+        from dlo_jax.data.store import SEAL, seal
+
+        d = json.loads((root / name).read_text())
+        edit(d)  # the old seal kept, unless resealed
+        if reseal:
+            d = seal({k: v for k, v in d.items() if k != SEAL})
+        (root / name).write_text(json.dumps(d))
+    return f
+
+
+def _scale(k, factor):
+    return lambda d: d.__setitem__(k, [v * factor for v in d[k]])
+
+
+CHECKPOINT_EDITS = [
+    (lambda r: _flip_weights(r, "best"), "checksum mismatch"),
+    (_edit_json("norm.json", _scale("pos_std", 10.0), reseal=False), "norm.json: checksum mismatch"),
+    (_edit_json("norm.json", _scale("vel_std", float("nan")), reseal=True), "vel_std holds non-finite"),
+    (_edit_json("norm.json", _scale("out_std", -1.0), reseal=True), "out_std holds a standard deviation <= 0"),
+    (_edit_json("norm.json", _scale("tcp_std", 0.0), reseal=True), "tcp_std holds a standard deviation <= 0"),
+    (_edit_json("norm.json", lambda d: d.pop("pos_mean"), reseal=True), "expected the statistics"),
+    (_edit_json("config.json", lambda d: d.__setitem__("dt", 0.04), reseal=False), "config.json: checksum mismatch"),
+    (_edit_json("state.json", lambda d: d.__setitem__("best_val_loss", 0.0), reseal=False), "state.json: checksum mismatch"),
+]
+
+
+@pytest.mark.parametrize("edit,why", CHECKPOINT_EDITS, ids=[w for _, w in CHECKPOINT_EDITS])
+def test_altered_checkpoint_is_named_on_load(tiny_checkpoint, tmp_path, edit, why):
+    import shutil
+
+    from dlo_jax import load_model
+    from dlo_jax.model.checkpoint import CheckpointError
+
+    root = tmp_path / "m"
+    shutil.copytree(tiny_checkpoint, root)
+    edit(root)
+    with pytest.raises(CheckpointError) as e:
+        load_model(root)
+    assert why in str(e.value) and "\n" not in str(e.value), str(e.value)
+
+
+def test_resuming_from_altered_latest_weights_is_refused(tiny_checkpoint, tmp_path):
+    import shutil
+
+    from dlo_jax.config import TrainConfig
+    from dlo_jax.model.checkpoint import CheckpointError
+    from dlo_jax.model.train import train
+
+    root = tmp_path / "m"
+    shutil.copytree(tiny_checkpoint, root)
+    _flip_weights(root, "latest")
+    model, cfg, state, dt = _TINY_TRAIN
+    more = TrainConfig(**{**cfg.__dict__, "epochs": 3})
+    with pytest.raises(CheckpointError, match=r"latest.1: checksum mismatch"):
+        train(model, more, state, dt, root, tmp_path / "run", _TINY_META, progress=False)
+
+
+def test_unaltered_checkpoint_loads(tiny_checkpoint):
+    from dlo_jax import load_model
+
+    m = load_model(tiny_checkpoint)
+    assert m.n_nodes == 3 and np.isfinite(np.asarray(m.params["norm"].pos_std)).all()
