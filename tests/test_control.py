@@ -366,3 +366,18 @@ def test_summary_tells_held_success_from_a_first_crossing():
     s = summarize(tr, 0.5, tol)
     np.testing.assert_array_equal(s["per_trial"]["held"], [True, False, False, True, True])
     assert s["held_checked_until_s"] == 1.0
+
+
+def test_controller_seed_seeds_the_trials_mppi_noise():
+    """controller.seed was recorded but never read (eval.seed seeded MPPI): now it is the
+    seed of the trials' keys, and eval.seed is refused naming it."""
+    from dlo_jax.control.stage import trial_keys
+    from dlo_jax.pipeline import parse
+
+    k0 = np.asarray(trial_keys(ControllerConfig(), 3))
+    np.testing.assert_array_equal(k0, np.asarray(jax.random.split(jax.random.PRNGKey(0), 3)))
+    np.testing.assert_array_equal(k0, np.asarray(trial_keys(ControllerConfig(seed=0), 3)))
+    assert not np.array_equal(k0, np.asarray(trial_keys(ControllerConfig(seed=7), 3)))
+    assert parse({"controller": {"seed": 7}})["controller"].seed == 7
+    with pytest.raises(ConfigError, match=r"^eval\.seed=1: removed: controller\.seed"):
+        parse({"eval": {"seed": 1}})

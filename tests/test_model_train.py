@@ -126,6 +126,10 @@ def test_training_learns_and_resumes_bit_identically(tmp_path):
     train(SMALL, one, st, DT, tmp_path / "b", tmp_path / "run_b", _meta(), progress=False)
     resumed = train(SMALL, TRAIN, st, DT, tmp_path / "b", tmp_path / "run_b2", _meta(), progress=False)
     assert resumed["resumed_from_epoch"] == 1
+    # the resumed run's metrics continue the earlier run's history (they held epoch 2 only)
+    lines = [json.loads(x) for x in (tmp_path / "run_b2" / "metrics.jsonl").read_text().splitlines()]
+    assert [h["epoch"] for h in lines] == [0, 1, 2]
+    assert [h["val_loss"] for h in lines] == [h["val_loss"] for h in hist]
     a, b = load_model(tmp_path / "a"), load_model(tmp_path / "b")
     for x, y in zip(jax.tree_util.tree_leaves(a.params), jax.tree_util.tree_leaves(b.params)):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))

@@ -60,6 +60,12 @@ def controller_step(model, ctrl):
                          node_major=True)[1]
 
 
+def trial_keys(ctrl, n_trials: int):
+    """The MPPI noise keys of the trials, from ``controller.seed`` (the same seed, the same
+    trials; eval.seed did this before and defaulted to the same 0, so earlier figures hold)."""
+    return jax.random.split(jax.random.PRNGKey(ctrl.seed), n_trials)
+
+
 def control_stage(cfg: dict, run_dir: Path) -> dict:
     from tqdm.auto import tqdm
 
@@ -99,7 +105,7 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
     mppi = make_mppi(ctrl, controller_step(model, ctrl), model.params, n_nodes, model.dt, sim.tcp_height,
                      (sim.clamp_vertex_x, 0.0), ds.reach_margin * sim.reach_xy)
     n_steps = int(round(ev.max_time / ctrl.dt))
-    keys = jax.random.split(jax.random.PRNGKey(ctrl.seed), n_trials)
+    keys = trial_keys(ctrl, n_trials)
     from dlo_jax import sharding
 
     B = sharding.round_up(min(ev.batch, n_trials))  # trials split over all local devices
