@@ -181,3 +181,30 @@ def test_generation_over_two_jax_distributed_processes(tmp_path):
     two = load_dataset(fig["dataset_dir"])
     np.testing.assert_array_equal(two.traj_id, one.traj_id)
     np.testing.assert_array_equal(two.capsule_pos, one.capsule_pos)
+
+
+def _foreign_checkpoint(tmp_path):
+    """A checkpoint of 5 nodes (config.json only): the default dataset has 10."""
+    d = tmp_path / "foreign"
+    d.mkdir()
+    (d / "config.json").write_text(json.dumps(
+        {"model": {"kind": "bilstm", "hidden": 8, "layers": 1}, "n_nodes": 5, "dt": 0.02}))
+    return d
+
+
+# a handful through the real command line (each costs a process start); the tables of
+# tests/test_config.py and tests/test_faults.py hold the rest, in-process
+@pytest.mark.parametrize("args, key", [
+    (["+experiment=generate", "sim.grip_solref=[a,b]"], "sim.grip_solref"),
+    (["+experiment=generate", "dataset.duration=1e9"], "dataset.duration"),
+    (["+experiment=generate", "dataset.name=../../../x"], "dataset.name"),
+    (["+experiment=eval_model", "checkpoint=FOREIGN"], "checkpoint"),
+], ids=["list-item", "size", "name-escapes-cache", "foreign-checkpoint"])
+def test_bad_input_exits_2_with_one_line_before_any_work(tmp_path, args, key):
+    if "checkpoint=FOREIGN" in args:
+        args = [*args[:-1], f"checkpoint={_foreign_checkpoint(tmp_path)}"]
+    cache, run = tmp_path / "c", tmp_path / "run"
+    r = run_cli([*args, f"dataset.cache_dir={cache}", f"hydra.run.dir={run}"], cwd=ROOT)
+    err = [line for line in r.stderr.splitlines() if line.strip()]
+    assert r.returncode == 2 and len(err) == 1 and err[0].startswith(f"error: {key}="), r.stderr
+    assert not cache.exists() and not run.exists()  # nothing generated, no run directory
