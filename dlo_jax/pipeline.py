@@ -12,10 +12,11 @@ from pathlib import Path
 from dlo_jax import preflight
 from dlo_jax.control import targets
 from dlo_jax.config import (ConfigError, ControllerConfig, DatasetConfig, EvalConfig,
-                            ModelConfig, SimConfig, TrainConfig)
+                            ModelConfig, SimConfig, TrainConfig, config_hash)
 from dlo_jax.model.checkpoint import CheckpointError, read_meta
 from dlo_jax.model.train import init_meta
-from dlo_jax.train_stage import eval_stage, load_data, train_stage
+from dlo_jax.data.generate import content_configs
+from dlo_jax.train_stage import eval_stage, load_data, model_dir, model_meta, train_stage
 
 STAGES = ("generate", "train", "eval_model", "control")
 
@@ -49,8 +50,6 @@ def parse(raw: dict) -> dict:
     # the control stage trains its own model unless it is given one (auto: on a GPU)
     trains = stage == "train" or (stage == "control" and ckpt is None
                                   and ev.model in ("train", "auto"))
-    if stage == "eval_model" and ckpt is not None:
-        trains = False
     preflight.check_paths(ds)
     preflight.check_cross_stage(cfg, trains)
     preflight.check_sizes(cfg, trains)
@@ -61,6 +60,14 @@ def parse(raw: dict) -> dict:
         except CheckpointError as e:
             raise ConfigError(f"checkpoint={ckpt!r}: {e}") from None
         preflight.check_checkpoint_meta("checkpoint", ckpt, meta, ds, sim)
+    if stage == "eval_model" and ckpt is None:
+        # this config's own model: named before its dataset is generated (eval_model never
+        # runs distributed, so resolving sim.backend=auto through JAX here is safe)
+        h = config_hash(content_configs(sim, ds))
+        path = model_dir(cfg, model_meta(cfg, h, ds.representation.n_nodes, sample_dt))
+        if not (path / "config.json").is_file():
+            raise ConfigError(f"checkpoint=None: no trained model for this config at {path}; "
+                              "run +experiment=train first or pass checkpoint=PATH")
     if stage == "control" and ev.task == "u_shape":
         targets.check_u_pose(ev, controller)  # the controller's box holds the pose
     if stage in ("train", "control") and train.init_from is not None:
@@ -137,7 +144,14 @@ def _run(cfg: dict, run_dir: Path) -> dict:
 
         # one process per host; each simulates its share of the shards into the shared
         # dataset directory (before any JAX computation, as JAX requires)
-        jax.distributed.initialize(**cfg["distributed"])
+        try:
+            jax.distributed.initialize(**cfg["distributed"])
+        except (RuntimeError, ValueError) as e:  # no cluster found, coordinator unreachable
+            first = (str(e).strip().splitlines() or [type(e).__name__])[0]
+            raise ConfigError(f"distributed.enabled=True: jax.distributed.initialize failed "
+                              f"({first}); outside Slurm/Open MPI/Cloud TPU give "
+                              "distributed.coordinator_address, num_processes and "
+                              "process_id") from None
     enable_compilation_cache(cfg["dataset"].cache_dir)
     t0 = time.perf_counter()
     run_dir.mkdir(parents=True, exist_ok=True)

@@ -227,6 +227,7 @@ BAD_MORE += [
     ({"dataset": {"name": ".hidden"}}, "dataset.name"),
     ({"dataset": {"name": ".."}}, "dataset.name"),
     ({"checkpoint": "/nonexistent/model"}, "checkpoint"),
+    ({"stage": "eval_model"}, "checkpoint"),  # no model trained for this config: before generating
     ({"train": {"init_from": "/nonexistent/model"}, "stage": "train"}, "train.init_from"),
 ]
 
