@@ -9,6 +9,8 @@ import json
 import time
 from pathlib import Path
 
+import jax
+
 from dlo_jax import preflight
 from dlo_jax.control import targets
 from dlo_jax.config import (ConfigError, ControllerConfig, DatasetConfig, EvalConfig,
@@ -47,12 +49,16 @@ def parse(raw: dict) -> dict:
         raise ConfigError(f"checkpoint={ckpt!r}: no model checkpoint there (no config.json)")
     cfg = {"stage": stage, "sim": sim, "dataset": ds, "model": model, "train": train,
            "checkpoint": ckpt, "controller": controller, "eval": ev, "distributed": distributed}
-    # the control stage trains its own model unless it is given one (auto: on a GPU)
-    trains = stage == "train" or (stage == "control" and ckpt is None
-                                  and ev.model in ("train", "auto"))
+    # the control stage trains its own model unless it is given one; auto: on a GPU, as
+    # its trials are eval.n_trials_cpu there are none (control never runs distributed, so
+    # asking JAX for its backend here is safe)
+    gpu = stage == "control" and jax.default_backend() == "gpu"
+    trains = stage == "train" or (stage == "control" and ckpt is None and (
+        ev.model == "train" or (ev.model == "auto" and gpu)))
+    n_trials = ev.n_trials if gpu or not ev.n_trials_cpu else min(ev.n_trials, ev.n_trials_cpu)
     preflight.check_paths(ds)
     preflight.check_cross_stage(cfg, trains)
-    preflight.check_sizes(cfg, trains)
+    preflight.check_sizes(cfg, trains, n_trials)
     if ckpt is not None and stage in ("eval_model", "control"):
         # a foreign checkpoint is checked before the dataset is generated for it
         try:
@@ -106,8 +112,6 @@ def _distributed(d, stage: str) -> dict | None:
 
 
 def enable_compilation_cache(cache_dir: str) -> None:
-    import jax
-
     path = Path(cache_dir).expanduser() / "jax"
     jax.config.update("jax_compilation_cache_dir", str(path))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
@@ -140,8 +144,6 @@ def _os_error_line(e: OSError, cfg: dict, run_dir: Path) -> str:
 
 def _run(cfg: dict, run_dir: Path) -> dict:
     if cfg["distributed"] is not None:
-        import jax
-
         # one process per host; each simulates its share of the shards into the shared
         # dataset directory (before any JAX computation, as JAX requires)
         try:
@@ -160,8 +162,6 @@ def _run(cfg: dict, run_dir: Path) -> dict:
 
         figures = generate(cfg["sim"], cfg["dataset"])
         if cfg["distributed"] is not None:
-            import jax
-
             if jax.process_index() != 0:  # process 0 writes the run's files
                 return figures
         from dlo_jax import plots, sharding

@@ -94,16 +94,19 @@ def n_parameters(model: ModelConfig, n_nodes: int) -> float:
     return n_in * h + (model.layers - 1) * h * h + h * 2 * n_nodes
 
 
-def control_bytes(ctrl: ControllerConfig, ev: EvalConfig, sim: SimConfig, n_nodes: int) -> float:
+def control_bytes(ctrl: ControllerConfig, ev: EvalConfig, sim: SimConfig, n_nodes: int,
+                  n_trials: int) -> float:
     """Traces of every trial, and one batch's noise buffers and K x H rollouts."""
     n_steps = max(1, round(ev.max_time / ctrl.dt))
     per_step = (_nq(sim) + 8 + 4 * n_nodes) * 4
-    batch = min(ev.batch, ev.n_trials)
+    batch = min(ev.batch, n_trials)
     per_trial = ctrl.n_samples * (ctrl.noise_window * 4 + ctrl.horizon * (4 * n_nodes + 8)) * 4 * 3
-    return float(ev.n_trials) * n_steps * per_step + float(batch) * per_trial
+    return float(n_trials) * n_steps * per_step + float(batch) * per_trial
 
 
-def check_sizes(cfg: dict, trains: bool) -> None:
+def check_sizes(cfg: dict, trains: bool, n_trials: int) -> None:
+    """``n_trials``: the closed-loop trials this machine would run (eval.n_trials_cpu
+    without a GPU)."""
     sim, ds, model = cfg["sim"], cfg["dataset"], cfg["model"]
     mem = memory_bytes()
     b, batch, S = generation_bytes(sim, ds)
@@ -134,10 +137,11 @@ def check_sizes(cfg: dict, trains: bool) -> None:
                               f"need ~{_gb(need)} with their gradients and optimizer state, "
                               f"more than the {_gb(mem)} of memory here")
     if cfg["stage"] == "control":
-        c = control_bytes(cfg["controller"], cfg["eval"], sim, ds.representation.n_nodes)
+        c = control_bytes(cfg["controller"], cfg["eval"], sim, ds.representation.n_nodes,
+                          n_trials)
         if c > mem:
             ctrl, ev = cfg["controller"], cfg["eval"]
-            noise = ctrl.n_samples * ctrl.noise_window * 48.0 * min(ev.batch, ev.n_trials)
+            noise = ctrl.n_samples * ctrl.noise_window * 48.0 * min(ev.batch, n_trials)
             key, value = (("controller.noise_window", ctrl.noise_window) if noise > c / 2
                           else ("eval.n_trials", ev.n_trials))
             raise ConfigError(f"{key}={value}: the closed-loop trials would hold ~{_gb(c)} "

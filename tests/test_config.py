@@ -190,7 +190,8 @@ BAD_SIZES = [
     ({"stage": "train", "model": {"hidden": 1_000_000}}, "model.hidden"),
     ({"stage": "train", "model": {"layers": 100_000}}, "model.layers"),
     ({"stage": "train", "model": {"kind": "mlp", "hidden": 10_000_000}}, "model.hidden"),
-    ({"stage": "control", "eval": {"n_trials": 10**9}}, "eval.n_trials"),
+    ({"stage": "control", "eval": {"n_trials": 10**9, "n_trials_cpu": 0}}, "eval.n_trials"),
+    ({"stage": "control", "eval": {"n_trials": 10**9, "n_trials_cpu": 10**9}}, "eval.n_trials"),
     ({"stage": "control", "controller": {"noise_window": 10**9}}, "controller.noise_window"),
     ({"sim": {"backend": "jax", "mjx_batch": 10**8}}, "sim.mjx_batch"),
     ({"dataset": {"shard_size": 10**8, "n_trajectories": 10**8}}, "dataset.shard_size"),
@@ -213,6 +214,8 @@ BAD_MORE += [
       "train": {"batch_size": 10_000}}, "train.batch_size"),
     ({"stage": "control", "eval": {"model": "train"}, "dataset": {"n_trajectories": 1, "shard_size": 1}},
      "dataset.n_trajectories"),
+    ({"stage": "control", "eval": {"model": "train"}, "train": {"eval_horizon": 251}},
+     "train.eval_horizon"),
     ({"eval": {"max_time": 0.1}}, "eval.max_time"),  # controller.dt 0.2
     ({"eval": {"max_time": 0.4}, "controller": {"horizon": 5}}, "controller.horizon"),
     ({"controller": {"dt": 0.03}}, "controller.dt"),
