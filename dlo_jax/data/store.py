@@ -281,7 +281,8 @@ def load_dataset(path, verify: bool = True, mmap: bool = True) -> Dataset:
         if not np.isfinite(arrays[k]).all():
             raise DatasetError(f"{root}: field {k} holds non-finite values")
     c = man["config"]
-    S = int(round(c["dataset"]["duration"] / c["sim"]["timestep"])) // c["dataset"]["record_every"] + 1
+    steps = int(round(c["dataset"]["duration"] / c["sim"]["timestep"]))
+    S = steps // c["dataset"]["record_every"] + 1
     if arrays["tcp_pose"].shape[1:2] != (S,):
         raise DatasetError(f"{root}: trajectories of {arrays['tcp_pose'].shape[1]} samples, "
                            f"the manifest's config records {S}")

@@ -318,6 +318,8 @@ def _continue_metrics(path: Path, history: list, writer) -> None:
     epochs of the earlier runs, so the curves hold the whole training, not only the last
     process's epochs. Lines of this run directory beyond the committed epochs (an epoch
     killed after its line) are dropped: that epoch is recomputed."""
+    if not history:  # a fresh training appends to what the directory holds
+        return
     old = {}
     if path.exists():
         for line in path.read_text().splitlines():
@@ -328,8 +330,6 @@ def _continue_metrics(path: Path, history: list, writer) -> None:
                 continue  # a line cut by a kill
     lines = [json.dumps({**h, **{k: v for k, v in old.get(h["epoch"], {}).items()
                                  if k not in h}}) for h in history]
-    if not history:  # a fresh training appends to what the directory holds
-        return
     write_text_atomic(path, "".join(line + "\n" for line in lines))
     if writer is not None:
         for h in history:
