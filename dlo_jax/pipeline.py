@@ -10,9 +10,16 @@ import logging
 import time
 from pathlib import Path
 
+import jax
+
+from dlo_jax import preflight
+from dlo_jax.control import targets
 from dlo_jax.config import (ConfigError, ControllerConfig, DatasetConfig, EvalConfig,
-                            ModelConfig, SimConfig, TrainConfig)
-from dlo_jax.train_stage import eval_stage, load_data, train_stage
+                            ModelConfig, SimConfig, TrainConfig, config_hash)
+from dlo_jax.model.checkpoint import CheckpointError, read_meta
+from dlo_jax.model.train import init_meta
+from dlo_jax.data.generate import content_configs
+from dlo_jax.train_stage import eval_stage, load_data, model_dir, model_meta, train_stage
 
 log = logging.getLogger(__name__)
 
@@ -46,14 +53,40 @@ def parse(raw: dict) -> dict:
     ckpt = raw.get("checkpoint")
     if ckpt is not None and not isinstance(ckpt, str):
         raise ConfigError(f"checkpoint={ckpt!r}: expected a path or null")
-    if ckpt is not None and not (Path(ckpt).expanduser() / "config.json").exists():
+    if ckpt is not None and not (Path(ckpt).expanduser() / "config.json").is_file():
         raise ConfigError(f"checkpoint={ckpt!r}: no model checkpoint there (no config.json)")
+    cfg = {"stage": stage, "sim": sim, "dataset": ds, "model": model, "train": train,
+           "checkpoint": ckpt, "controller": controller, "eval": ev, "distributed": distributed}
+    # the control stage trains its own model unless it is given one; auto: on a GPU, as
+    # its trials are eval.n_trials_cpu there are none (control never runs distributed, so
+    # asking JAX for its backend here is safe)
+    gpu = stage == "control" and jax.default_backend() == "gpu"
+    trains = stage == "train" or (stage == "control" and ckpt is None and (
+        ev.model == "train" or (ev.model == "auto" and gpu)))
+    n_trials = ev.n_trials if gpu or not ev.n_trials_cpu else min(ev.n_trials, ev.n_trials_cpu)
+    preflight.check_paths(ds)
+    preflight.check_cross_stage(cfg, trains)
+    preflight.check_sizes(cfg, trains, n_trials)
+    if ckpt is not None and stage in ("eval_model", "control"):
+        # a foreign checkpoint is checked before the dataset is generated for it
+        try:
+            meta = read_meta(Path(ckpt).expanduser())
+        except CheckpointError as e:
+            raise ConfigError(f"checkpoint={ckpt!r}: {e}") from None
+        preflight.check_checkpoint_meta("checkpoint", ckpt, meta, ds, sim)
+    if stage == "eval_model" and ckpt is None:
+        # this config's own model: named before its dataset is generated (eval_model never
+        # runs distributed, so resolving sim.backend=auto through JAX here is safe)
+        h = config_hash(content_configs(sim, ds))
+        path = model_dir(cfg, model_meta(cfg, h, ds.representation.n_nodes, sample_dt))
+        if not (path / "config.json").is_file():
+            raise ConfigError(f"checkpoint=None: no trained model for this config at {path}; "
+                              "run +experiment=train first or pass checkpoint=PATH")
+    if stage == "control" and ev.task == "u_shape":
+        targets.check_u_pose(ev, controller)  # the controller's box holds the pose
     if stage in ("train", "control") and train.init_from is not None:
-        from dlo_jax.model.train import init_meta
-
         init_meta(train, model, ds.representation.n_nodes, sample_dt)  # raises naming the key
-    return {"stage": stage, "sim": sim, "dataset": ds, "model": model, "train": train,
-            "checkpoint": ckpt, "controller": controller, "eval": ev, "distributed": distributed}
+    return cfg
 
 
 def _distributed(d, stage: str) -> dict | None:
@@ -87,8 +120,6 @@ def _distributed(d, stage: str) -> dict | None:
 
 
 def enable_compilation_cache(cache_dir: str) -> None:
-    import jax
-
     path = Path(cache_dir).expanduser() / "jax"
     jax.config.update("jax_compilation_cache_dir", str(path))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
@@ -97,12 +128,40 @@ def enable_compilation_cache(cache_dir: str) -> None:
 def run(raw: dict, run_dir: str | Path) -> dict:
     cfg = parse(raw)
     run_dir = Path(run_dir)
-    if cfg["distributed"] is not None:
-        import jax
+    preflight.check_dir("hydra.run.dir", str(run_dir), run_dir)
+    try:
+        return _run(cfg, run_dir)
+    except OSError as e:
+        # a full disk, a permission or a path that turned into a file while running: one
+        # line naming the path and the key that chose it
+        raise ConfigError(_os_error_line(e, cfg, run_dir)) from None
 
+
+def _os_error_line(e: OSError, cfg: dict, run_dir: Path) -> str:
+    path = Path(e.filename).absolute() if e.filename else None
+    roots = [("dataset.cache_dir", cfg["dataset"].cache_dir), ("hydra.run.dir", str(run_dir))]
+    if cfg["checkpoint"] is not None:
+        roots.insert(0, ("checkpoint", cfg["checkpoint"]))
+    if cfg["train"].init_from not in (None, "pretrained"):
+        roots.insert(0, ("train.init_from", cfg["train"].init_from))
+    key, value = roots[0] if path is None else next(
+        ((k, v) for k, v in roots
+         if Path(v).expanduser().absolute() in (path, *path.parents)), roots[0])
+    return f"{key}={value!r}: {e.filename or ''}: {e.strerror or e}"
+
+
+def _run(cfg: dict, run_dir: Path) -> dict:
+    if cfg["distributed"] is not None:
         # one process per host; each simulates its share of the shards into the shared
         # dataset directory (before any JAX computation, as JAX requires)
-        jax.distributed.initialize(**cfg["distributed"])
+        try:
+            jax.distributed.initialize(**cfg["distributed"])
+        except (RuntimeError, ValueError) as e:  # no cluster found, coordinator unreachable
+            first = (str(e).strip().splitlines() or [type(e).__name__])[0]
+            raise ConfigError(f"distributed.enabled=True: jax.distributed.initialize failed "
+                              f"({first}); outside Slurm/Open MPI/Cloud TPU give "
+                              "distributed.coordinator_address, num_processes and "
+                              "process_id") from None
     enable_compilation_cache(cfg["dataset"].cache_dir)
     log.info(f"{cfg['stage']}: run directory {run_dir}, cache {cfg['dataset'].cache_dir}")
     t0 = time.perf_counter()
@@ -112,8 +171,6 @@ def run(raw: dict, run_dir: str | Path) -> dict:
 
         figures = generate(cfg["sim"], cfg["dataset"])
         if cfg["distributed"] is not None:
-            import jax
-
             if jax.process_index() != 0:  # process 0 writes the run's files
                 return figures
         from dlo_jax import plots, sharding

@@ -10,7 +10,6 @@ batch: 1000            # trials per compiled call
 model: auto            # auto | train | pretrained
 render: true
 render_trials: 2
-seed: 0
 # what the controller sees (docs/observation.md): exact = the model's nodes as simulated
 # (the paper's simulation); markers / markerless = the paper's lab camera, through a
 # state estimator. Success is judged on the true cable either way.
