@@ -5,7 +5,6 @@ simulate (MuJoCo / MJX) -> learn (Flax biLSTM) -> control (MPPI) -> evaluate.
 import os as _os
 
 
-
 def _cpu_xla_flags() -> None:
     """XLA CPU flags for jaxlib 0.10, set before JAX starts its backend (a user's own
     XLA_FLAGS win; jaxlib 0.11 aborts on flags it does not know, so 0.10 only):
@@ -35,23 +34,11 @@ def _cpu_xla_flags() -> None:
 
 _cpu_xla_flags()
 
-from dlo_jax.data.store import Dataset, DatasetError, load_dataset  # noqa: E402
 from dlo_jax.config import ConfigError  # noqa: E402
+from dlo_jax.data.store import Dataset, DatasetError, load_dataset  # noqa: E402
+from dlo_jax.model.pretrained import load_pretrained  # noqa: E402
+from dlo_jax.model.train import load_model  # noqa: E402
 
 __version__ = "0.1.0"
 __all__ = ["load_dataset", "Dataset", "DatasetError", "ConfigError", "load_model",
            "load_pretrained"]
-
-
-def load_model(path):
-    """A trained model directory -> LoadedModel (see ``dlo_jax.model.train.load_model``)."""
-    from dlo_jax.model.train import load_model as _load
-
-    return _load(path)
-
-
-def load_pretrained(name: str = "bilstm_paper"):
-    """The model shipped in ``dlo_jax/pretrained/`` -> LoadedModel, no Hydra needed."""
-    from dlo_jax.model.pretrained import load_pretrained as _load
-
-    return _load(name)

@@ -664,7 +664,7 @@ INTERPOLATIONS = ("cubic", "linear")
 @dataclass(frozen=True)
 class ObservationConfig:
     """How the controller sees the cable in closed-loop trials (``eval.observation``); see
-    ``dlo_jax/control/observe.py`` and docs/observation.md.
+    ``dlo_jax/eval/observe.py`` and docs/observation.md.
 
     ``exact`` (default): the model's nodes as simulated, every control step (the paper's
     simulation). ``markers``: ``n_markers`` markers evenly spaced along the cable, seen by
@@ -756,7 +756,7 @@ class EvalConfig:
     # this long or diverged (held success is judged up to there); >= max_time: never
     early_stop_hold_s: float = 2.0
     # U target = the equilibrium the cable settles in when the TCP moves (as in the data)
-    # to this pose (x, y, psi) and holds; see dlo_jax/control/targets.py
+    # to this pose (x, y, psi) and holds; see dlo_jax/eval/targets.py
     u_shape_pose: tuple[float, ...] = (0.3, 0.0, 1.0)
     goal_seed: int = 1  # random_goals: held-out trajectory ids drawn from this seed
     batch: int = 1000  # trials per compiled call

@@ -5,7 +5,7 @@ job of a basic-sweeper multirun too) and validates it with ``pipeline.parse``; a
 override, value, or a dataset or checkpoint that is missing, corrupt or of another config
 ends the call with one line naming the key or file and exit status 2, before Hydra
 creates a run directory. Then Hydra runs ``main``, which hands the resolved config as a
-plain dict to ``dlo_jax.pipeline``.
+plain dict to ``dlo_jax.stages.pipeline``.
 """
 from __future__ import annotations
 
@@ -24,10 +24,10 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from omegaconf import DictConfig, OmegaConf
 
-from dlo_jax import pipeline
 from dlo_jax.config import ConfigError
 from dlo_jax.data.store import DatasetError
 from dlo_jax.model.checkpoint import CheckpointError
+from dlo_jax.stages import pipeline
 
 CONF_MODULE = "dlo_jax.conf"
 # Hydra's own flags that print or change the config source instead of running: these

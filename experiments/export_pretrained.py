@@ -19,7 +19,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import jax  # noqa: E402
 
 from dlo_jax.data.store import load_dataset  # noqa: E402
-from dlo_jax.model import evaluate  # noqa: E402
+from dlo_jax.eval import open_loop as evaluate  # noqa: E402
 from dlo_jax.model.pretrained import DEFAULT_NAME, export, round_weights  # noqa: E402
 from dlo_jax.model.train import load_model, split_by_trajectory  # noqa: E402
 

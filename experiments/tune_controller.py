@@ -27,8 +27,8 @@ import jax.numpy as jnp  # noqa: E402
 from dlo_jax.config import ControllerConfig, DatasetConfig, EvalConfig, SimConfig, to_dict  # noqa: E402
 from dlo_jax.control import closed_loop, targets  # noqa: E402
 from dlo_jax.control.mppi import make_mppi  # noqa: E402
-from dlo_jax.control.stage import controller_step  # noqa: E402
-from dlo_jax.control.plant import JaxPlant  # noqa: E402
+from dlo_jax.stages.control import controller_step  # noqa: E402
+from dlo_jax.eval.plant import JaxPlant  # noqa: E402
 
 
 def load_preset(name: str) -> dict:
@@ -74,7 +74,7 @@ def main():
         tgt, _ = targets.random_goals(sim, ds, ev, args.trials)
     observe, m = None, None
     if args.model == "oracle":
-        from dlo_jax.control.oracle import make_oracle
+        from dlo_jax.eval.oracle import make_oracle
 
         step, observe = make_oracle(plant)
         params = jnp.zeros(())

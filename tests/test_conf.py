@@ -10,7 +10,7 @@ import pytest
 from hydra import compose, initialize_config_module
 from omegaconf import OmegaConf
 
-from dlo_jax import pipeline
+from dlo_jax.stages import pipeline
 from dlo_jax.config import (ControllerConfig, DatasetConfig, EvalConfig, ModelConfig, SimConfig,
                             TrainConfig, to_dict)
 from dlo_jax.main import CONF_MODULE

@@ -6,7 +6,7 @@ import math
 import pytest
 
 from dlo_jax.config import ConfigError, DatasetConfig, SimConfig
-from dlo_jax.pipeline import parse
+from dlo_jax.stages.pipeline import parse
 
 BAD = [
     ({"sim": {"timestep": 0}}, "sim.timestep"),
@@ -310,7 +310,7 @@ def test_bad_paths_and_foreign_checkpoints_are_refused_first(make, key, why, tmp
 
 
 def test_run_dir_that_is_a_file_and_os_errors_name_the_key(tmp_path):
-    from dlo_jax import pipeline
+    from dlo_jax.stages import pipeline
 
     with pytest.raises(ConfigError, match=r"^hydra\.run\.dir=.*not a directory"):
         pipeline.run({"dataset": {"cache_dir": str(tmp_path / "c")}}, _file(tmp_path))

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from dlo_jax.config import ConfigError, ControllerConfig, EvalConfig, SimConfig
-from dlo_jax.control import closed_loop, targets
+from dlo_jax.eval import closed_loop, targets
 from dlo_jax.sim import tracking
 from dlo_jax.control.mppi import make_mppi
 from dlo_jax.control.noise import colored_noise, spectral_slope
@@ -241,7 +241,7 @@ def test_u_pose_outside_the_controllers_box_is_refused():
 
 
 def test_closed_loop_is_deterministic_for_a_seed():
-    from dlo_jax.control.plant import JaxPlant
+    from dlo_jax.eval.plant import JaxPlant
     from tests.conftest import tiny_ds, tiny_sim
 
     sim, ds = tiny_sim(), tiny_ds("/tmp")
@@ -258,7 +258,7 @@ def test_closed_loop_is_deterministic_for_a_seed():
 
 
 def test_c_plant_early_stop_leaves_the_figures_unchanged():
-    from dlo_jax.control.plant import MujocoPlant
+    from dlo_jax.eval.plant import MujocoPlant
     from tests.conftest import tiny_ds, tiny_sim
 
     sim, ds = tiny_sim(), tiny_ds("/tmp")
@@ -281,8 +281,8 @@ def test_oracle_predicts_exactly_what_the_plant_then_does():
     """With the simulator as MPPI's model, the cost of a sequence is the cost of what the
     plant does when the sequence is applied (tiny 6-capsule cable, jax plant)."""
     from dlo_jax.config import RepresentationConfig
-    from dlo_jax.control.oracle import make_oracle
-    from dlo_jax.control.plant import JaxPlant
+    from dlo_jax.eval.oracle import make_oracle
+    from dlo_jax.eval.plant import JaxPlant
     from tests.conftest import tiny_sim
 
     sim = tiny_sim()
@@ -344,7 +344,7 @@ def test_summary_tells_held_success_from_a_first_crossing():
     paper counts it, held success does not); trial 2 never gets there; trial 3 holds until
     an early-stopped batch ended (held up to there, and the summary says until when);
     trial 4 holds to that stop and leaves the tolerance after it."""
-    from dlo_jax.control.closed_loop import summarize
+    from dlo_jax.eval.closed_loop import summarize
 
     tol, T = 0.02, 6
     e = np.array([[0.05, 0.03, 0.01, 0.01, 0.01, 0.01, 0.01],
@@ -371,8 +371,8 @@ def test_summary_tells_held_success_from_a_first_crossing():
 def test_controller_seed_seeds_the_trials_mppi_noise():
     """controller.seed was recorded but never read (eval.seed seeded MPPI): now it is the
     seed of the trials' keys, and eval.seed is refused naming it."""
-    from dlo_jax.control.stage import trial_keys
-    from dlo_jax.pipeline import parse
+    from dlo_jax.stages.control import trial_keys
+    from dlo_jax.stages.pipeline import parse
 
     k0 = np.asarray(trial_keys(ControllerConfig(), 3))
     np.testing.assert_array_equal(k0, np.asarray(jax.random.split(jax.random.PRNGKey(0), 3)))

@@ -128,9 +128,9 @@ def test_diverging_plant_fails_its_trial_only():
     import jax.numpy as jnp
 
     from dlo_jax.config import ControllerConfig
-    from dlo_jax.control import closed_loop
+    from dlo_jax.eval import closed_loop
     from dlo_jax.control.mppi import make_mppi
-    from dlo_jax.control.plant import JaxPlant
+    from dlo_jax.eval.plant import JaxPlant
     from dlo_jax.model.dynamics import ModelState
     from tests.conftest import tiny_ds, tiny_sim
 

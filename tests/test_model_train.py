@@ -9,7 +9,7 @@ import pytest
 from dlo_jax.config import ConfigError, ModelConfig, TrainConfig
 from dlo_jax.model.checkpoint import CheckpointError
 from dlo_jax.model.dynamics import ModelState, init_params, make_dynamics
-from dlo_jax.model.evaluate import errors, evaluate
+from dlo_jax.eval.open_loop import errors, evaluate
 from dlo_jax.model.train import fit_normalizer, load_model, split_by_trajectory, train
 
 DT = 0.02
@@ -98,7 +98,7 @@ def test_perfect_model_has_zero_rollout_error():
     def rollout(params, s0, tcp):  # replays the truth: the metrics must be zero
         return params
 
-    from dlo_jax.model import evaluate as ev
+    from dlo_jax.eval import open_loop as ev
 
     N, T = st["pos"].shape[:2]
     ii, t0 = ev.rollout_starts(N, T, 5, 10, 0)
@@ -158,8 +158,8 @@ def test_multi_step_loss_trains(tmp_path):
 
 
 def test_bfloat16_training_step_learns_the_same_model_and_keeps_float32_hashes(tmp_path):
-    from dlo_jax.pipeline import parse
-    from dlo_jax.train_stage import model_meta
+    from dlo_jax.stages.pipeline import parse
+    from dlo_jax.stages.model import model_meta
 
     st = synthetic_state()
     out = {}

@@ -11,7 +11,7 @@ import pytest
 
 from dlo_jax.config import (CableConfig, ConfigError, ControllerConfig, EvalConfig,
                             ObservationConfig, RepresentationConfig, SimConfig)
-from dlo_jax.control import closed_loop, observe
+from dlo_jax.eval import closed_loop, observe
 from dlo_jax.control.mppi import make_mppi
 from dlo_jax.model.dynamics import ModelState
 
@@ -289,7 +289,7 @@ def test_closed_loop_trial_on_markers_is_judged_on_the_true_cable(plant_kind):
     """Tiny cable, 0.4 s, markers with 1 mm noise, latency and dropout: the trial runs,
     stays finite, the controller's estimate is off the true nodes (obs_err > 0), and the
     errors that decide success are the true cable's distances to the target."""
-    from dlo_jax.control.plant import JaxPlant, MujocoPlant
+    from dlo_jax.eval.plant import JaxPlant, MujocoPlant
     from tests.conftest import tiny_ds, tiny_sim
 
     sim, ds, dt = tiny_sim(), tiny_ds("/tmp"), 0.02

@@ -63,7 +63,7 @@ def test_installed_wheel_generates_outside_the_checkout(installed, tmp_path):
         fig = json.loads((run / "generate.json").read_text())
         assert fig["n_trajectories"] == 6
         log = (run / "main.log").read_text()  # the run's messages, not only the console's
-        assert "[dlo_jax.pipeline][INFO] dataset:" in log and "trajectories 6" in log
+        assert "[dlo_jax.stages.pipeline][INFO] dataset:" in log and "trajectories 6" in log
         # the configs came from the package (pkg:// source), which resolves to the wheel's
         assert "path: dlo_jax.conf\n      schema: pkg" in (run / ".hydra" / "hydra.yaml").read_text()
     r = _run([str(script), "--help"], site, away)

@@ -428,7 +428,7 @@ def test_closed_loop_with_the_arm_is_refused_naming_the_key():
     """Closed-loop trials still drive the mocap TCP: with an arm they would silently run
     without it, so the control stage refuses sim.robot=panda before any work."""
     from dlo_jax.config import ConfigError
-    from dlo_jax.pipeline import parse
+    from dlo_jax.stages.pipeline import parse
 
     with pytest.raises(ConfigError, match=r"^sim.robot='panda': closed-loop"):
         parse({"stage": "control", "sim": dict(ARM)})

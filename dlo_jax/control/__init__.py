@@ -1,1 +1,1 @@
-"""Control: colored noise, the TCP tracking law, MPPI, plants and closed-loop trials."""
+"""The controller: colored noise and MPPI over a learned model (the TCP law it predicts with is ``dlo_jax.sim.tracking``)."""

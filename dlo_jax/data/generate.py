@@ -16,14 +16,13 @@ from pathlib import Path
 
 import numpy as np
 
+from dlo_jax import faults, panda_kinematics
 from dlo_jax.config import DatasetConfig, SimConfig, config_hash, n_physics_steps, to_dict
-from dlo_jax import faults
 from dlo_jax.data import store
-from dlo_jax import panda_kinematics
+from dlo_jax.data.lock import exclusive
 from dlo_jax.sim import tcp_path
 from dlo_jax.sim.backends import Simulator, make_simulator, resolve_backend
 from dlo_jax.sim.model import capsule_centers, chain
-
 
 # Version of each ``jax`` step, part of the hash of the data it simulates. planar: 2 = the
 # weld's velocity term (Jdot qdot) included, exact off rest (1, unrecorded, before);
@@ -136,7 +135,6 @@ def generate(sim: SimConfig, ds: DatasetConfig, simulator: Simulator | None = No
     exactly as one process would have (same rejections, same truncation of the last
     shard), writes the manifest, and the others wait for it.
     """
-    from dlo_jax.data.lock import exclusive
 
     if process is None:
         import jax
@@ -222,7 +220,6 @@ def _wait_for(ready, what: str) -> None:
 
 def _generate_multi(root, sim, ds, simulator, progress, index, count) -> dict:
     """``generate`` with ``count`` processes sharing ``root`` (see there)."""
-    from dlo_jax.data.lock import exclusive
 
     t_start = time.perf_counter()
     man_path = root / store.MANIFEST

@@ -24,7 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from dlo_jax import faults
-from dlo_jax.config import config_hash
+from dlo_jax.config import RepresentationConfig, config_hash
+from dlo_jax.data.representation import model_state
 
 FORMAT_VERSION = 1
 MANIFEST = "manifest.json"
@@ -218,8 +219,6 @@ class Dataset:
         return c["dataset"]["record_every"] * c["sim"]["timestep"]
 
     def model_state(self) -> dict:
-        from dlo_jax.config import RepresentationConfig
-        from dlo_jax.data.representation import model_state
 
         rep = RepresentationConfig(**self.manifest["config"]["dataset"]["representation"])
         return model_state(self.capsule_pos, self.tcp_pose, self.tcp_vel, rep, self.sample_dt)

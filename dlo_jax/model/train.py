@@ -21,6 +21,7 @@ import optax
 
 from dlo_jax import faults
 from dlo_jax.config import ConfigError, ModelConfig, TrainConfig
+from dlo_jax.data.lock import exclusive
 from dlo_jax.data.store import read_json, write_text_atomic
 from dlo_jax.model.checkpoint import CheckpointError, Checkpoints, read_meta, read_norm
 from dlo_jax.model.dynamics import LoadedModel, init_params, make_dynamics
@@ -222,7 +223,6 @@ class Trainer:
 def train(model_cfg: ModelConfig, train_cfg: TrainConfig, state: dict, dt: float,
           ckpt_dir: Path, run_dir: Path, meta: dict, progress: bool = True) -> dict:
     """Trains (or resumes, or reuses) the model in ``ckpt_dir``; returns its figures."""
-    from dlo_jax.data.lock import exclusive
 
     with exclusive(Path(ckpt_dir), "train"):
         return _train(model_cfg, train_cfg, state, dt, Path(ckpt_dir), run_dir, meta, progress)

@@ -22,6 +22,7 @@ from dlo_jax.config import DatasetConfig, SimConfig, n_samples
 from dlo_jax.sim import tcp_path
 from dlo_jax.sim.arm_plant import ArmSimulator
 from dlo_jax.sim.batching import run_batched
+from dlo_jax.sim.elasticity import cable_qfrc, stiffness
 from dlo_jax.sim.model import build_model
 from dlo_jax.sim.planar_jax import JaxPlanarSimulator
 from dlo_jax.sim.spatial_jax import JaxSpatialSimulator
@@ -120,8 +121,6 @@ class MjxSimulator:
         import jax
         import jax.numpy as jnp
         from mujoco import mjx
-
-        from dlo_jax.sim.elasticity import cable_qfrc, stiffness
 
         self.sim, self.ds = sim, ds
         if jax.default_backend() == "gpu":

@@ -22,10 +22,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from dlo_jax.sim import tracking
 from dlo_jax.control.mppi import MPPI
-from dlo_jax.control.observe import Observer
+from dlo_jax.eval.observe import Observer
 from dlo_jax.model.dynamics import ModelState
+from dlo_jax.sim import tracking
 
 
 def make_jax_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int,

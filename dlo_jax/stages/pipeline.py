@@ -12,14 +12,18 @@ from pathlib import Path
 
 import jax
 
-from dlo_jax import preflight
-from dlo_jax.control import targets
-from dlo_jax.config import (ConfigError, ControllerConfig, DatasetConfig, EvalConfig,
-                            ModelConfig, SimConfig, TrainConfig, config_hash)
+from dlo_jax import plots, sharding
+from dlo_jax.config import (ConfigError, ControllerConfig, DatasetConfig, EvalConfig, ModelConfig,
+                            SimConfig, TrainConfig, config_hash)
+from dlo_jax.data.generate import content_configs, generate
+from dlo_jax.data.store import load_dataset
+from dlo_jax.eval import targets
+from dlo_jax.eval.report import format_table
 from dlo_jax.model.checkpoint import CheckpointError, read_meta
 from dlo_jax.model.train import init_meta
-from dlo_jax.data.generate import content_configs
-from dlo_jax.train_stage import eval_stage, load_data, model_dir, model_meta, train_stage
+from dlo_jax.stages import preflight
+from dlo_jax.stages.control import control_stage
+from dlo_jax.stages.model import eval_stage, model_dir, model_meta, train_stage
 
 log = logging.getLogger(__name__)
 
@@ -167,23 +171,19 @@ def _run(cfg: dict, run_dir: Path) -> dict:
     t0 = time.perf_counter()
     run_dir.mkdir(parents=True, exist_ok=True)
     if cfg["stage"] == "generate":
-        from dlo_jax.data.generate import generate
 
         figures = generate(cfg["sim"], cfg["dataset"])
         if cfg["distributed"] is not None:
             if jax.process_index() != 0:  # process 0 writes the run's files
                 return figures
-        from dlo_jax import plots, sharding
 
         figures["n_devices"] = sharding.n_devices() if figures["backend"] != "mujoco" else 1
-        from dlo_jax.data.store import load_dataset
 
         figures["plot"] = plots.dataset_coverage(load_dataset(figures["dataset_dir"]),
                                                  run_dir / "dataset_coverage.png")
     elif cfg["stage"] == "train":
         figures = train_stage(cfg, run_dir)
     elif cfg["stage"] == "control":
-        from dlo_jax.control.stage import control_stage
 
         figures = control_stage(cfg, run_dir)
     else:
@@ -216,6 +216,5 @@ def _print_summary(stage: str, figures: dict) -> None:
                  f"  backend {figures['backend']}, model {figures['model']}, "
                  f"{figures['steps_per_second']:.3g} cable steps/s")
     if stage == "control":
-        from dlo_jax.control.report import format_table
 
         log.info(format_table(figures["task"], figures))

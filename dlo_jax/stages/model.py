@@ -10,7 +10,7 @@ from dlo_jax import plots
 from dlo_jax.config import ConfigError, config_hash, to_dict
 from dlo_jax.data.generate import generate
 from dlo_jax.data.store import load_dataset
-from dlo_jax.model import evaluate
+from dlo_jax.eval import open_loop as evaluate
 from dlo_jax.model.train import init_meta, load_model, split_by_trajectory, train
 
 

@@ -17,11 +17,19 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from dlo_jax import sharding
 from dlo_jax.config import ConfigError, to_dict
-from dlo_jax.control import closed_loop, observe, report, targets
 from dlo_jax.control.mppi import make_mppi
+from dlo_jax.data.generate import content_configs
+from dlo_jax.eval import closed_loop, observe, report, targets
+from dlo_jax.eval.plant import JaxPlant, MujocoPlant
+from dlo_jax.eval.render import render_trials
+from dlo_jax.model.dynamics import make_dynamics
+from dlo_jax.model.pretrained import DEFAULT_NAME, load_pretrained, shipped_for
+from dlo_jax.model.train import load_model
 from dlo_jax.sim.backends import resolve_backend
-from dlo_jax.train_stage import train_stage
+from dlo_jax.sim.model import build_model
+from dlo_jax.stages.model import train_stage
 
 log = logging.getLogger(__name__)
 
@@ -32,9 +40,6 @@ def _on_gpu() -> bool:
 
 def load_control_model(cfg: dict, run_dir: Path):
     """-> (LoadedModel, description of where it came from)."""
-    from dlo_jax.data.generate import content_configs
-    from dlo_jax.model.pretrained import DEFAULT_NAME, load_pretrained, shipped_for
-    from dlo_jax.model.train import load_model
 
     if cfg["checkpoint"] is not None:
         return load_model(cfg["checkpoint"]), f"checkpoint {cfg['checkpoint']}"
@@ -57,7 +62,6 @@ def controller_step(model, ctrl):
     """The model step MPPI rolls out, in ``controller.model_dtype`` and the biLSTM's
     node-major inference layout (same weights and outputs as ``model.step``; K 1024, H 8
     bf16 on an H100: 4.57 ms vs 5.48 ms for the training layout, benchmarks/RESULTS.md)."""
-    from dlo_jax.model.dynamics import make_dynamics
 
     return make_dynamics(model.cfg, model.n_nodes, model.dt, ctrl.model_dtype,
                          node_major=True)[1]
@@ -114,17 +118,14 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
     keys = trial_keys(ctrl, n_trials)
     # the camera's own stream: the controller's keys stay those of an exact run
     obs_keys = jax.random.split(jax.random.PRNGKey(ev.observation.seed), n_trials)
-    from dlo_jax import sharding
 
     B = sharding.round_up(min(ev.batch, n_trials))  # trials split over all local devices
     if plant_kind == "jax":
-        from dlo_jax.control.plant import JaxPlant
 
         params = sharding.put_replicated(model.params)
         run = closed_loop.make_jax_batch(JaxPlant(sim, ds.representation, model.dt), mppi,
                                          ctrl, model.dt, n_steps, observer=observer)
     else:
-        from dlo_jax.control.plant import MujocoPlant
 
         plant = MujocoPlant(sim, ds.representation, model.dt)
     hold_steps = int(round(ev.early_stop_hold_s / ctrl.dt))
@@ -183,8 +184,6 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
                                  "end_offset_m": ev.observation.end_offset}
     figures = report.write(summary, traces, tgt, run_dir, ctrl.dt, ev.success_tol, extra)
     if ev.render and ev.render_trials:
-        from dlo_jax.control.render import render_trials
-        from dlo_jax.sim.model import build_model
 
         k = min(ev.render_trials, n_trials)
         q0 = np.broadcast_to(build_model(sim).qpos0, (k, 1, traces["qpos"].shape[-1]))

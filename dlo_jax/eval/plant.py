@@ -20,6 +20,7 @@ from flax import struct
 from dlo_jax.config import RepresentationConfig, SimConfig
 from dlo_jax.sim import tcp_path
 from dlo_jax.sim.model import build_model, capsule_centers, chain
+from dlo_jax.sim.planar_jax import make_step, planar_params
 
 GRIP_LOST = 0.005  # [m] the gripped capsule this far from the TCP: the plant diverged
 
@@ -36,7 +37,6 @@ class PlantState:
 
 class JaxPlant:
     def __init__(self, sim: SimConfig, rep: RepresentationConfig, sample_dt: float):
-        from dlo_jax.sim.planar_jax import make_step, planar_params
 
         self.sim, self.sample_dt = sim, sample_dt
         self.params = planar_params(sim)

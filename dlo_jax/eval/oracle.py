@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from flax import struct
 
-from dlo_jax.control.plant import JaxPlant, PlantState
+from dlo_jax.eval.plant import JaxPlant, PlantState
 
 
 @struct.dataclass

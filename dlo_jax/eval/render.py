@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from dlo_jax.sim import tcp_path
-from dlo_jax.sim.model import build_model
+from dlo_jax.sim.model import build_model, capsule_centers, chain
 
 log = logging.getLogger(__name__)
 
@@ -83,8 +83,6 @@ def _matplotlib_gifs(sim, qpos, tcp, targets, dt: float, run_dir: Path, n: int,
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.animation import FuncAnimation, PillowWriter
-
-    from dlo_jax.sim.model import capsule_centers, chain
 
     ch = chain(sim)
     names = []
