@@ -25,7 +25,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
 from dlo_jax.config import ControllerConfig, DatasetConfig, EvalConfig, SimConfig, to_dict  # noqa: E402
-from dlo_jax.control import closed_loop, targets  # noqa: E402
+from dlo_jax.eval import closed_loop, targets  # noqa: E402
 from dlo_jax.control.mppi import make_mppi  # noqa: E402
 from dlo_jax.stages.control import controller_step  # noqa: E402
 from dlo_jax.eval.plant import JaxPlant  # noqa: E402
