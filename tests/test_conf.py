@@ -11,7 +11,7 @@ from hydra import compose, initialize_config_module
 from omegaconf import OmegaConf
 
 from dlo_jax.stages import pipeline
-from dlo_jax.config import (ControllerConfig, DatasetConfig, EvalConfig, ModelConfig, SimConfig,
+from dlo_jax.config import (ConfigError, ControllerConfig, DatasetConfig, EvalConfig, ModelConfig, SimConfig,
                             TrainConfig, to_dict)
 from dlo_jax.main import CONF_MODULE
 
@@ -43,10 +43,15 @@ GROUPS = ["sim/cable", "dataset", "model", "train", "controller", "eval"]
 
 @pytest.mark.parametrize("override", [f"{g}={p}" for g in GROUPS for p in _presets(g)]
                          + [f"+experiment={e}" for e in _presets("experiment")])
-def test_every_preset_composes_and_validates(override):
+def test_every_preset_composes_and_validates(override, tmp_path):
     if override == "+experiment=sweep_bilstm_random":
         pytest.importorskip("hydra_plugins.hydra_optuna_sweeper")
-    pipeline.parse(_compose([override]))
+    raw = _compose([override, f"dataset.cache_dir={tmp_path}"])
+    if override == "+experiment=eval_model":  # valid, but no model trained in this cache
+        with pytest.raises(ConfigError, match="checkpoint"):
+            pipeline.parse(raw)
+        return
+    pipeline.parse(raw)
 
 
 @pytest.mark.parametrize("preset", _presets("dataset"))
