@@ -1,4 +1,9 @@
-"""MPPI over TCP target poses with colored noise and the learned model as its predictor.
+"""The cable's MPPI: TCP target poses, the learned model as predictor, the paper's cost.
+
+It is one instance of the generic sampler (``control/generic.py``): state = the model's
+``ModelState``, one control step = ``dt / sample_dt`` model steps through the tracking
+law, running cost = the shape cost, action cost = the R term; ``args`` = (model params,
+target).
 
     mppi = make_mppi(cfg, step, params, n_nodes, sample_dt, tcp_height)
     state = mppi.init(key)
@@ -27,19 +32,12 @@ from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
-from flax import struct
 
 from dlo_jax.config import ControllerConfig
+from dlo_jax.control.generic import MPPIConfig, MPPIState, make_generic_mppi
 from dlo_jax.sim import tracking
-from dlo_jax.control.noise import colored_noise
 
-
-@struct.dataclass
-class MPPIState:
-    U: jnp.ndarray  # [H, 4] nominal target poses
-    noise: jnp.ndarray  # [K, L, 4] unit-variance colored noise
-    t: jnp.ndarray  # int32 index of the next unused noise step
-    key: jnp.ndarray
+__all__ = ["MPPI", "MPPIState", "make_mppi"]
 
 
 class MPPI(NamedTuple):
@@ -52,14 +50,14 @@ class MPPI(NamedTuple):
 def make_mppi(cfg: ControllerConfig, step: Callable, params, n_nodes: int, sample_dt: float,
               tcp_height: float, clamp_xy=(0.485, 0.0), reach: float = 0.485 * 0.99,
               unroll: int = 1) -> MPPI:
-    """``clamp_xy``, ``reach``: targets farther than ``reach`` from the clamp's vertex are
+    """``step(params, ModelState, tcp_next [8]) -> ModelState``: the model.
+    ``clamp_xy``, ``reach``: targets farther than ``reach`` from the clamp's vertex are
     pulled onto that circle (the box corners would overstretch the cable). ``unroll``:
     of the scan over the horizon (unrolling all 8 steps of K 1024 made a step slower on
     an H100, benchmarks/RESULTS.md)."""
     cfg.check_against(sample_dt, n_nodes)
-    K, H, L = cfg.n_samples, cfg.horizon, cfg.noise_window
+    H = cfg.horizon
     n_sub = round(cfg.dt / sample_dt)
-    sigma = jnp.asarray(cfg.noise_std, jnp.float32)
     lo = jnp.asarray([cfg.x_bounds[0], cfg.y_bounds[0], tcp_height, cfg.psi_bounds[0]], jnp.float32)
     hi = jnp.asarray([cfg.x_bounds[1], cfg.y_bounds[1], tcp_height, cfg.psi_bounds[1]], jnp.float32)
     q = jnp.broadcast_to(jnp.asarray(cfg.q, jnp.float32), (n_nodes,))
@@ -76,72 +74,33 @@ def make_mppi(cfg: ControllerConfig, step: Callable, params, n_nodes: int, sampl
         xy = c + d * jnp.minimum(1.0, reach / jnp.maximum(n, 1e-12))
         return jnp.concatenate([xy, u[..., 2:]], -1)
 
-    zero_pose = clip(jnp.zeros((4,), jnp.float32))
+    def dynamics(s, u, args):  # one control step: n_sub model steps towards the pose u
+        net, _ = args
 
-    def init(key) -> MPPIState:
-        k_noise, key = jax.random.split(key)
-        return MPPIState(U=jnp.tile(zero_pose, (H, 1)),
-                         noise=colored_noise(k_noise, cfg.noise_beta, (K, L, 4)),
-                         t=jnp.zeros((), jnp.int32), key=key)
+        def model_step(s, _):
+            return step(net, s, track(s.tcp, u)), None
 
-    def sequence_cost(net, obs, target, v):  # v [H, 4] -> scalar
-        def control_step(s, u):
-            def model_step(s, _):
-                return step(net, s, track(s.tcp, u)), None
+        s, _ = jax.lax.scan(model_step, s, None, length=n_sub)
+        return s
 
-            s, _ = jax.lax.scan(model_step, s, None, length=n_sub)
-            e = s.pos + s.tcp[None, :2] - target
-            return s, 0.5 * jnp.sum(q * jnp.sum(e * e, -1))
+    def shape_cost(s, u, h, args):  # C_S after step h; the last one weighted terminal_weight
+        e = s.pos + s.tcp[None, :2] - args[1]
+        return hw[h] * (0.5 * jnp.sum(q * jnp.sum(e * e, -1)))
 
-        _, shape = jax.lax.scan(control_step, obs, v, unroll=unroll)
+    def displacement_cost(v, obs, args):  # C_R on V_h - V_{h-1}, V_{-1} = the current pose
         du = v - jnp.concatenate([obs.tcp[None, :4], v[:-1]], 0)
-        return jnp.sum(hw * shape) + 0.5 * jnp.sum(r * du * du)
+        return 0.5 * jnp.sum(r * du * du)
+
+    core = make_generic_mppi(dynamics, shape_cost, None, MPPIConfig.from_controller(cfg),
+                             jnp.zeros((4,), jnp.float32), clip, displacement_cost, unroll)
 
     def costs(obs, target, V, net=None):
-        net = params if net is None else net
-        return jax.vmap(sequence_cost, in_axes=(None, None, None, 0))(net, obs, target, V)
-
-    calls_per_window = L // H
+        return core.costs(obs, (params if net is None else net, target), V)
 
     def command(state: MPPIState, obs, target, net=None, i=None):
         """``net``: the model params; pass them (jit argument, vmap axis None) rather than
         let the closure bake 15 MB of weights into the program as constants. ``i``: this
-        call's index in the episode (0, 1, ...), the same for every trial: pass it unbatched
-        (vmap axis None) and the noise buffer is redrawn only when a window is used up. The
-        per-trial ``state.t`` gives the same schedule, but vmapped over trials its cond
-        becomes a select that draws a fresh window on every call."""
-        key, k_noise = jax.random.split(state.key)
-        if i is None:
-            fresh = state.t + H > L
-            t = jnp.where(fresh, 0, state.t)
-        else:
-            j = jnp.asarray(i, jnp.int32) % calls_per_window
-            fresh = (j == 0) & (jnp.asarray(i) > 0)
-            t = j * H
-        noise = jax.lax.cond(fresh, lambda: colored_noise(k_noise, cfg.noise_beta, (K, L, 4)),
-                             lambda: state.noise)
-        eps = jax.lax.dynamic_slice_in_dim(noise, t, H, axis=1) * sigma  # [K, H, 4]
-        V = clip(state.U[None] + eps)
-        s = costs(obs, target, V, net)
-        finite = jnp.isfinite(s)
-        any_finite = finite.any()
-        s_ok = jnp.where(finite, s, jnp.inf)
-        s_min = jnp.min(s_ok)
-        n_ok = jnp.maximum(finite.sum(), 1)
-        s_mean = jnp.sum(jnp.where(finite, s, 0.0)) / n_ok
-        if cfg.temperature_mode == "adaptive":
-            lam = jnp.maximum(cfg.adaptive_scale * (s_mean - s_min), 1e-12)
-        else:
-            lam = jnp.asarray(cfg.temperature, jnp.float32)
-        w = jnp.where(finite, jnp.exp(-(jnp.where(finite, s, s_min) - s_min) / lam), 0.0)
-        w = w / jnp.maximum(w.sum(), 1e-30)
-        U_new = clip(state.U + jnp.einsum("k,khd->hd", w, V - state.U[None]))
-        U_new = jnp.where(any_finite, U_new, state.U)
-        fill = zero_pose if cfg.warm_start == "zero" else U_new[-1]
-        U_next = jnp.concatenate([U_new[1:], fill[None]], 0)
-        info = {"cost_min": jnp.where(any_finite, s_min, jnp.nan), "cost_mean": s_mean,
-                "n_nonfinite": K - finite.sum(), "all_nonfinite": ~any_finite,
-                "temperature": lam}
-        return U_new[0], MPPIState(U_next, noise, t + H, key), info
+        call's index in the episode (see ``generic.make_generic_mppi``)."""
+        return core.command(state, obs, (params if net is None else net, target), i)
 
-    return MPPI(init, command, costs, clip)
+    return MPPI(core.init, command, costs, clip)

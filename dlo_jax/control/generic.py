@@ -1,0 +1,195 @@
+"""Generic MPPI with colored noise: any dynamics, any cost, pure JAX over pytrees.
+
+    mppi = make_generic_mppi(dynamics, running_cost, terminal_cost, cfg, u_rest)
+    state = mppi.init(key)
+    u, state, info = mppi.command(state, x0, args[, i])     # jit at the outermost call
+
+User functions (pure JAX; ``x`` any pytree, ``u [nu]``, ``args`` any pytree handed to
+``command`` each call: network weights, the goal, ... so they are jit arguments, not
+constants baked into the program):
+
+* ``dynamics(x, u, args) -> x'``: one control step;
+* ``running_cost(x', u, h, args) -> scalar``: the cost of step ``h`` (0 .. H-1) judged on
+  the state it leads to (pytorch_mppi's order: step, then cost);
+* ``terminal_cost(x_H, args) -> scalar`` or None;
+* ``action_cost(V [H, nu], x0, args) -> scalar`` or None: terms over the whole sequence
+  (smoothness: V_h - V_{h-1} with V_{-1} taken from ``x0``).
+
+The cost of a sequence is sum_h running_cost + terminal_cost + action_cost (in that order:
+the cable controller's float32 sums are the same as before this module existed).
+
+Per call: V_k = clip(U + sigma * eps_k) for K samples, eps a window of H steps of one
+unit-variance 1/f^beta buffer [K, L, nu] drawn every L / H calls (so its spectrum is 1/f
+over L steps, not over H); every V_k is rolled out (vmap over K, lax.scan over H);
+w_k = exp(-(s_k - min s) / lambda), normalised, zero for non-finite costs;
+U <- clip(U + sum_k w_k (V_k - U)); u_0 is returned; U shifts one step, its last entry
+``u_rest`` (warm_start="zero") or held. All samples non-finite: U is kept and
+``info["all_nonfinite"]`` is set.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from dlo_jax.config import TEMPERATURES, WARM_STARTS, ConfigError, ControllerConfig
+from dlo_jax.control.noise import colored_noise
+
+
+@dataclass(frozen=True)
+class MPPIConfig:
+    """The sampler's settings, independent of the system (``ControllerConfig`` holds
+    these for the cable plus its workspace and tracking law: ``from_controller``)."""
+
+    n_samples: int = 256  # K
+    horizon: int = 16  # H control steps
+    noise_std: tuple[float, ...] = (1.0,)  # sigma per action dim (nu of them)
+    noise_beta: float = 1.0  # 1/f^beta: 1 pink, 0 white
+    noise_window: int = 256  # L control steps per noise buffer, >= horizon
+    temperature: float = 1.0  # lambda (fixed mode)
+    temperature_mode: str = "fixed"  # adaptive: lambda = adaptive_scale * (mean - min cost)
+    adaptive_scale: float = 0.1
+    warm_start: str = "zero"  # the entry appended after the shift: zero (= u_rest) or hold
+
+    def validate(self, p: str = "mppi") -> None:
+        for k in ("n_samples", "horizon", "noise_window"):
+            v = getattr(self, k)
+            if not isinstance(v, int) or v < 1:
+                raise ConfigError(f"{p}.{k}={v!r}: must be an integer >= 1")
+        if self.noise_window < self.horizon:
+            raise ConfigError(f"{p}.noise_window={self.noise_window}: must be >= "
+                              f"{p}.horizon={self.horizon}")
+        if len(self.noise_std) < 1 or not all(math.isfinite(s) and s >= 0 for s in self.noise_std):
+            raise ConfigError(f"{p}.noise_std={list(self.noise_std)}: must be finite numbers "
+                              ">= 0, one per action dim")
+        if not 0 <= self.noise_beta <= 3:
+            raise ConfigError(f"{p}.noise_beta={self.noise_beta}: must be in [0, 3]")
+        for k in ("temperature", "adaptive_scale"):
+            v = getattr(self, k)
+            if not (math.isfinite(v) and v > 0):
+                raise ConfigError(f"{p}.{k}={v!r}: must be a finite number > 0")
+        if self.temperature_mode not in TEMPERATURES:
+            raise ConfigError(f"{p}.temperature_mode={self.temperature_mode!r}: allowed: "
+                              f"{', '.join(TEMPERATURES)}")
+        if self.warm_start not in WARM_STARTS:
+            raise ConfigError(f"{p}.warm_start={self.warm_start!r}: allowed: "
+                              f"{', '.join(WARM_STARTS)}")
+
+    @classmethod
+    def from_controller(cls, c: ControllerConfig) -> "MPPIConfig":
+        return cls(n_samples=c.n_samples, horizon=c.horizon, noise_std=tuple(c.noise_std),
+                   noise_beta=c.noise_beta, noise_window=c.noise_window,
+                   temperature=c.temperature, temperature_mode=c.temperature_mode,
+                   adaptive_scale=c.adaptive_scale, warm_start=c.warm_start)
+
+
+@struct.dataclass
+class MPPIState:
+    U: jnp.ndarray  # [H, nu] nominal sequence
+    noise: jnp.ndarray  # [K, L, nu] unit-variance colored noise
+    t: jnp.ndarray  # int32 index of the next unused noise step
+    key: jnp.ndarray
+
+
+class GenericMPPI(NamedTuple):
+    init: Callable  # key -> MPPIState
+    command: Callable  # (state, x0, args, i=None) -> (u [nu], state, info)
+    costs: Callable  # (x0, args, V [K, H, nu]) -> [K] total cost
+    clip: Callable  # u [..., nu] -> u inside the admissible set
+
+
+def box(lo, hi) -> Callable:
+    """A ``clip`` for box bounds ``lo``/``hi`` [nu]."""
+    lo, hi = jnp.asarray(lo, jnp.float32), jnp.asarray(hi, jnp.float32)
+    return lambda u: jnp.clip(u, lo, hi)
+
+
+def make_generic_mppi(dynamics: Callable, running_cost: Callable,
+                      terminal_cost: Callable | None, cfg: MPPIConfig, u_rest,
+                      clip: Callable | None = None, action_cost: Callable | None = None,
+                      unroll: int = 1) -> GenericMPPI:
+    """``u_rest [nu]``: the initial nominal action and, with warm_start="zero", the one
+    appended after each shift (clipped). ``clip``: u [..., nu] -> admissible u (identity
+    if None); it must be convex-set-like (clip(U + mean of V - U) stays admissible).
+    ``unroll``: of the scan over the horizon."""
+    cfg.validate()
+    clip = (lambda u: u) if clip is None else clip
+    K, H, L = cfg.n_samples, cfg.horizon, cfg.noise_window
+    u_rest = clip(jnp.asarray(u_rest, jnp.float32))
+    if u_rest.ndim != 1:
+        raise ConfigError(f"u_rest: shape {list(u_rest.shape)}, expected [nu]")
+    nu = u_rest.shape[0]
+    if len(cfg.noise_std) not in (1, nu):
+        raise ConfigError(f"mppi.noise_std={list(cfg.noise_std)}: one value or one per action "
+                          f"dim ({nu})")
+    sigma = jnp.broadcast_to(jnp.asarray(cfg.noise_std, jnp.float32), (nu,))
+    calls_per_window = L // H
+
+    def init(key) -> MPPIState:
+        k_noise, key = jax.random.split(key)
+        return MPPIState(U=jnp.tile(u_rest, (H, 1)),
+                         noise=colored_noise(k_noise, cfg.noise_beta, (K, L, nu)),
+                         t=jnp.zeros((), jnp.int32), key=key)
+
+    def sequence_cost(x0, args, v):  # v [H, nu] -> scalar
+        def body(x, hu):
+            h, u = hu
+            x = dynamics(x, u, args)
+            return x, running_cost(x, u, h, args)
+
+        xH, stage = jax.lax.scan(body, x0, (jnp.arange(H), v), unroll=unroll)
+        s = jnp.sum(stage)
+        if terminal_cost is not None:
+            s = s + terminal_cost(xH, args)
+        if action_cost is not None:
+            s = s + action_cost(v, x0, args)
+        return s
+
+    def costs(x0, args, V):
+        return jax.vmap(sequence_cost, in_axes=(None, None, 0))(x0, args, V)
+
+    def command(state: MPPIState, x0, args, i=None):
+        """``i``: this call's index in the episode (0, 1, ...), the same for every trial:
+        pass it unbatched (vmap axis None) and the noise buffer is redrawn only when a
+        window is used up. The per-trial ``state.t`` gives the same schedule, but vmapped
+        over trials its cond becomes a select that draws a fresh window on every call."""
+        key, k_noise = jax.random.split(state.key)
+        if i is None:
+            fresh = state.t + H > L
+            t = jnp.where(fresh, 0, state.t)
+        else:
+            j = jnp.asarray(i, jnp.int32) % calls_per_window
+            fresh = (j == 0) & (jnp.asarray(i) > 0)
+            t = j * H
+        noise = jax.lax.cond(fresh, lambda: colored_noise(k_noise, cfg.noise_beta, (K, L, nu)),
+                             lambda: state.noise)
+        eps = jax.lax.dynamic_slice_in_dim(noise, t, H, axis=1) * sigma  # [K, H, nu]
+        V = clip(state.U[None] + eps)
+        s = costs(x0, args, V)
+        finite = jnp.isfinite(s)
+        any_finite = finite.any()
+        s_ok = jnp.where(finite, s, jnp.inf)
+        s_min = jnp.min(s_ok)
+        n_ok = jnp.maximum(finite.sum(), 1)
+        s_mean = jnp.sum(jnp.where(finite, s, 0.0)) / n_ok
+        if cfg.temperature_mode == "adaptive":
+            lam = jnp.maximum(cfg.adaptive_scale * (s_mean - s_min), 1e-12)
+        else:
+            lam = jnp.asarray(cfg.temperature, jnp.float32)
+        w = jnp.where(finite, jnp.exp(-(jnp.where(finite, s, s_min) - s_min) / lam), 0.0)
+        w = w / jnp.maximum(w.sum(), 1e-30)
+        U_new = clip(state.U + jnp.einsum("k,khd->hd", w, V - state.U[None]))
+        U_new = jnp.where(any_finite, U_new, state.U)
+        fill = u_rest if cfg.warm_start == "zero" else U_new[-1]
+        U_next = jnp.concatenate([U_new[1:], fill[None]], 0)
+        info = {"cost_min": jnp.where(any_finite, s_min, jnp.nan), "cost_mean": s_mean,
+                "n_nonfinite": K - finite.sum(), "all_nonfinite": ~any_finite,
+                "temperature": lam}
+        return U_new[0], MPPIState(U_next, noise, t + H, key), info
+
+    return GenericMPPI(init, command, costs, clip)
+
