@@ -36,11 +36,16 @@ def _cpu_xla_flags() -> None:
 _cpu_xla_flags()
 
 from dlo_jax.data.store import Dataset, DatasetError, load_dataset  # noqa: E402
-from dlo_jax.config import ConfigError  # noqa: E402
+from dlo_jax.config import ConfigError, controller_preset, controller_presets  # noqa: E402
+from dlo_jax.control.generic import MPPIConfig, make_generic_mppi  # noqa: E402
+from dlo_jax.control.interpolate import TargetInterpolator, interpolate  # noqa: E402
+from dlo_jax.controller import InputError, ShapeController  # noqa: E402
 
 __version__ = "0.1.0"
 __all__ = ["load_dataset", "Dataset", "DatasetError", "ConfigError", "load_model",
-           "load_pretrained"]
+           "load_pretrained", "ShapeController", "InputError", "controller_preset",
+           "controller_presets", "TargetInterpolator", "interpolate", "make_generic_mppi",
+           "MPPIConfig"]
 
 
 def load_model(path):

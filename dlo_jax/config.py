@@ -12,7 +12,10 @@ import json
 import math
 import typing
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Mapping
+
+import yaml
 
 
 class ConfigError(ValueError):
@@ -543,6 +546,40 @@ class ControllerConfig:
         cfg = _from_dict(cls, d, prefix)
         cfg.validate(prefix)
         return cfg
+
+
+CONTROLLER_PRESETS_DIR = Path(__file__).resolve().parent / "conf" / "controller"
+
+
+def controller_presets() -> list[str]:
+    """The preset names shipped in ``dlo_jax/conf/controller/`` (paper_sim, paper_exp, ...)."""
+    return sorted(p.stem for p in CONTROLLER_PRESETS_DIR.glob("*.yaml"))
+
+
+def _preset_dict(name: str, seen: tuple = ()) -> dict:
+    """``NAME.yaml`` as Hydra composes a config group option: the presets named in its
+    ``defaults`` first (in order, recursively), then its own keys (``_self_`` last)."""
+    p = CONTROLLER_PRESETS_DIR / f"{name}.yaml"
+    if not p.is_file():
+        raise ConfigError(f"controller={name!r}: no such preset (shipped: "
+                          f"{', '.join(controller_presets())})")
+    if name in seen:
+        raise ConfigError(f"controller={name!r}: its defaults loop back to it ({list(seen)})")
+    own = yaml.safe_load(p.read_text()) or {}
+    out: dict = {}
+    for base in own.pop("defaults", []):
+        if base == "_self_":
+            continue
+        if not isinstance(base, str):
+            raise ConfigError(f"controller={name!r}: defaults entry {base!r}: only names of "
+                              "other controller presets are supported")
+        out.update(_preset_dict(base, seen + (name,)))
+    return {**out, **own}
+
+
+def controller_preset(name: str) -> "ControllerConfig":
+    """A shipped controller preset as a validated ``ControllerConfig``, without Hydra."""
+    return ControllerConfig.from_dict(_preset_dict(name))
 
 
 TASKS = ("u_shape", "random_goals")

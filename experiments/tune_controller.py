@@ -24,24 +24,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
-from dlo_jax.config import ControllerConfig, DatasetConfig, EvalConfig, SimConfig, to_dict  # noqa: E402
+from dlo_jax.config import (ControllerConfig, DatasetConfig, EvalConfig, SimConfig,  # noqa: E402
+                            controller_preset, to_dict)
 from dlo_jax.control import closed_loop, targets  # noqa: E402
 from dlo_jax.control.mppi import make_mppi  # noqa: E402
 from dlo_jax.control.stage import controller_step  # noqa: E402
 from dlo_jax.control.plant import JaxPlant  # noqa: E402
-
-
-def load_preset(name: str) -> dict:
-    """``conf/controller/NAME.yaml`` as Hydra composes it: its ``defaults`` presets first,
-    then its own keys."""
-    import yaml  # hydra-core depends on PyYAML
-
-    p = Path(__file__).resolve().parents[1] / "dlo_jax" / "conf" / "controller" / f"{name}.yaml"
-    own = yaml.safe_load(p.read_text())
-    out = {}
-    for base in own.pop("defaults", []):
-        out.update(load_preset(base))
-    return {**out, **own}
 
 
 def main():
@@ -67,7 +55,7 @@ def main():
     n, sample_dt = ds.representation.n_nodes, ds.record_every * sim.timestep
     plant = JaxPlant(sim, ds.representation, sample_dt)
     if args.task == "u_shape":
-        targets.check_u_pose(ev, ctrl)
+        targets.check_u_pose(ev, controller_preset(args.preset))
         tgt, _ = targets.u_shape(sim, ds, ev)
         tgt = np.repeat(tgt, args.trials, 0)
     else:
@@ -92,7 +80,7 @@ def main():
     res = {"device": getattr(d, "device_kind", str(d)), "date": time.strftime("%Y-%m-%d"),
            "jax": jax.__version__, "model": args.model, "task": args.task,
            "trials": args.trials, "preset": args.preset, "rows": []}
-    base = load_preset(args.preset)
+    base = to_dict(controller_preset(args.preset))  # its defaults resolved as Hydra does
     keys = jax.random.split(jax.random.PRNGKey(args.seed), args.trials)
     print(f"{'variant':28s} {'success':>8s} {'mean t':>7s} {'final max err':>13s} {'wall':>7s}")
     for v in variants:

@@ -19,6 +19,7 @@ import numpy as np
 from dlo_jax.config import ConfigError, to_dict
 from dlo_jax.control import closed_loop, report, targets
 from dlo_jax.control.mppi import make_mppi
+from dlo_jax.model.dynamics import inference_step
 from dlo_jax.sim.backends import resolve_backend
 from dlo_jax.train_stage import train_stage
 
@@ -51,13 +52,9 @@ def load_control_model(cfg: dict, run_dir: Path):
 
 
 def controller_step(model, ctrl):
-    """The model step MPPI rolls out, in ``controller.model_dtype`` and the biLSTM's
-    node-major inference layout (same weights and outputs as ``model.step``; K 1024, H 8
-    bf16 on an H100: 4.57 ms vs 5.48 ms for the training layout, benchmarks/RESULTS.md)."""
-    from dlo_jax.model.dynamics import make_dynamics
-
-    return make_dynamics(model.cfg, model.n_nodes, model.dt, ctrl.model_dtype,
-                         node_major=True)[1]
+    """The model step MPPI rolls out, in ``controller.model_dtype`` (see
+    ``model.dynamics.inference_step``)."""
+    return inference_step(model, ctrl.model_dtype)
 
 
 def control_stage(cfg: dict, run_dir: Path) -> dict:
