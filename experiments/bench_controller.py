@@ -36,7 +36,7 @@ from dlo_jax.sim.model import build_model, capsule_centers, chain  # noqa: E402
 
 SECTION = "## Controller API (`experiments/bench_controller.py`)"
 TABLE_HEAD = ("| date | device | model | preset (K, H, dt) | calls | median | p90 | p99 | max "
-              "| compile | versions |\n|---|---|---|---|---|---|---|---|---|---|---|")
+              "| compile | load | versions |\n|---|---|---|---|---|---|---|---|---|---|---|---|")
 
 
 def device_name() -> str:
@@ -68,6 +68,7 @@ def versions() -> dict:
 
 
 def bench_one(model: str, preset: str, target, start, sim, calls: int, warmup: int) -> dict:
+    load0 = os.getloadavg()[0]  # other processes on the host skew a CPU figure: say so
     t0 = time.perf_counter()
     ctrl = dlo_jax.ShapeController(model, preset, sim=sim)
     build_s = time.perf_counter() - t0
@@ -89,17 +90,20 @@ def bench_one(model: str, preset: str, target, start, sim, calls: int, warmup: i
             "step_ms_median": float(np.median(ts)), "step_ms_p90": float(np.percentile(ts, 90)),
             "step_ms_p99": float(np.percentile(ts, 99)), "step_ms_max": float(ts.max()),
             "step_ms_mean": float(ts.mean()), "compile_s": ctrl.compile_s, "build_s": build_s,
+            "load_avg_1min": [load0, os.getloadavg()[0]],
             "within_dt": bool(np.percentile(ts, 99) <= 1e3 * c.dt),
             "within_camera_25ms": bool(np.percentile(ts, 99) <= 25.0)}
 
 
 def md_row(res: dict, r: dict) -> str:
     v = res["versions"]
+    la = r.get("load_avg_1min")
+    load = f"{la[0]:.1f} / {la[1]:.1f}" if la else "?"
     ver = f"jax {v['jax']}, dlo_jax {v['dlo_jax']} ({v.get('git') or '?'})"
     return (f"| {res['date']} | {res['device']} | `{r['model']}` | `{r['preset']}` "
             f"({r['K']}, {r['H']}, {r['dt']:g} s) | {r['calls']} | {r['step_ms_median']:.1f} ms "
             f"| {r['step_ms_p90']:.1f} ms | {r['step_ms_p99']:.1f} ms | {r['step_ms_max']:.1f} ms "
-            f"| {r['compile_s']:.1f} s | {ver} |")
+            f"| {r['compile_s']:.1f} s | {load} | {ver} |")
 
 
 def append_rows(path: Path, rows: list[str]) -> None:
@@ -110,7 +114,9 @@ def append_rows(path: Path, rows: list[str]) -> None:
     if SECTION not in lines:
         lines += ["", SECTION, "", "`ShapeController.step` wall time per call (median / p90 / p99 / "
                   "max over `calls` after warm-up; input checks and both transfers included); "
-                  "compile = the ahead-of-time compilation in the constructor. Raw JSON under "
+                  "compile = the ahead-of-time compilation in the constructor; load = the host's 1-min "
+                  "load average before / after the row (on a shared CPU other processes slow it). "
+                  "Raw JSON under "
                   "`raw/bench_controller_*.json`.", "", *TABLE_HEAD.splitlines()]
         end = len(lines)
     else:

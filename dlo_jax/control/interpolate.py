@@ -7,9 +7,13 @@ segment's last tick (one interval of delay: the target is not known before):
 
 * ``linear``: constant velocity (target - start) / dt over the segment; position is
   continuous, velocity jumps between segments;
-* ``cubic``: cubic Hermite from (start, its velocity) to (target, (target - start) / dt):
-  position and velocity continuous across segments (the velocity leaving the target is
-  the mean velocity of the segment that reached it).
+* ``cubic``: cubic Hermite from (start, v0) to (target, (target - start) / dt): the
+  velocity leaving a target is the mean velocity of the segment that reached it, so
+  position and velocity are continuous while the targets keep moving on. v0 is clamped
+  per axis (Fritsch-Carlson: zero if the next target lies the other way or is the same,
+  at most sqrt(8) x the new segment's mean velocity) so every segment is monotone between
+  its start and its target: the setpoint never overshoots a target, and a held target is
+  held exactly (at the price of a velocity step where the motion stops or reverses).
 
 ``max_velocity [D]`` (per dimension, units / s) limits every tick's step to
 max_velocity / rate: a target too far for one interval is then reached later (the next
@@ -53,13 +57,18 @@ def interpolate_segment(p0, v0, p1, dt: float, rate_hz: float = 1000.0, method: 
     n = ticks_per_interval(dt, rate_hz)
     p0, v0, p1 = (np.asarray(a, np.float64) for a in (p0, v0, p1))
     s = (np.arange(1, n + 1) / n)[:, None]  # [n, 1], s = 1 exactly at the last tick
-    v1 = (p1 - p0) / dt
+    d = p1 - p0
+    v1 = d / dt
     if method == "linear":
-        ref = p0 + (p1 - p0) * s
+        ref = p0 + d * s
     else:
-        h00, h10 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s
-        h01, h11 = -2 * s**3 + 3 * s**2, s**3 - s**2
-        ref = h00 * p0 + h10 * dt * v0 + h01 * p1 + h11 * dt * v1
+        # monotone (no overshoot) for a start slope in [0, sqrt(8)] x the mean slope with
+        # the end slope at 1 x (Fritsch-Carlson: alpha^2 + beta^2 <= 9)
+        v0 = np.where(v0 * d > 0, np.sign(d) * np.minimum(np.abs(v0), np.sqrt(8.0) * np.abs(v1)), 0.0)
+        h10, h01, h11 = s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
+        # written from p0 so that d = 0, v0 = 0 gives p0 exactly (h00 + h01 = 1 only up
+        # to round-off)
+        ref = p0 + h01 * d + h10 * dt * v0 + h11 * dt * v1
     ref[-1] = p1  # the basis gives p1 at s = 1 up to round-off; make it exact
     if max_velocity is None:
         return ref, v1
