@@ -195,11 +195,7 @@ def test_shape_controller_reaches_the_known_optimum_of_a_rigid_toy(toy):
     the TCP at (0.2, 0.1); the tracking law moves the TCP between steps."""
     from dlo_jax.sim import tracking
 
-    import dlo_jax
-
-    c = small_cfg()
-    ctrl = dlo_jax.ShapeController(drift_step, c, n_nodes=3, dt=0.02,
-                                   params={"decay": jnp.asarray(0.0)})
+    c, ctrl = small_cfg(), toy  # the nodes never move relative to the TCP: no drift
     track = tracking.law(c, 0.02, np)
     ctrl.reset(REL3 + [0.2, 0.1])
     tcp = np.array([0.0, 0.0, 0.15, 0.0, 0, 0, 0, 0])
@@ -215,10 +211,6 @@ def test_bad_inputs_name_the_argument(toy):
     from dlo_jax.config import ConfigError
 
     ok_nodes, tcp = REL3 + [0.05, 0.0], np.array([0.0, 0.0, 0.15, 0.0])
-    fresh = dlo_jax.ShapeController(drift_step, small_cfg(n_samples=4), n_nodes=3, dt=0.02,
-                                    params={"decay": jnp.asarray(0.5)})
-    with pytest.raises(RuntimeError, match="reset"):
-        fresh.step(ok_nodes, tcp, 0.0)
     for bad, match in ((REL3[:2], r"target_nodes: shape \[2, 2\], expected \[3, 2\]"),
                        (np.where(REL3 > 0.25, np.nan, REL3), "target_nodes: non-finite"),
                        (REL3 - [1.0, 0.0], "target_nodes: a node .* reaches")):
@@ -264,6 +256,8 @@ def test_shipped_model_controller_commands_what_the_pipeline_would():
     target = np.asarray(README_U, np.float32)
     nodes = np.stack([np.linspace(0.02, 0.47, 10), np.zeros(10)], -1)
     tcp = np.array([0.0, 0.0, 0.15, 0.0])
+    with pytest.raises(RuntimeError, match="reset"):
+        ctrl.step(nodes, tcp, 0.0)
     ctrl.reset(target)
     got = ctrl.step(nodes, tcp, 0.0)
     obs = ModelState(jnp.asarray(nodes, jnp.float32), jnp.zeros((10, 2)), jnp.zeros(8).at[2].set(0.15))
