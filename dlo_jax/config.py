@@ -15,7 +15,10 @@ import re
 import typing
 from dataclasses import dataclass, field
 from fractions import Fraction
+from pathlib import Path
 from typing import Any, Mapping
+
+import yaml
 
 # The arm's kinematics (numpy only, imports nothing of the project): whether a base
 # placement reaches the TCP box is a config rule, checked before any work.
@@ -737,6 +740,40 @@ def frame_ratio(fps: float, sample_dt: float, key: str = "eval.observation.fps")
         _fail(key, fps, f"fps x the model step {sample_dt:g} s must be a ratio of small "
               "integers (e.g. 40 fps x 0.02 s = 4/5)")
     return r.numerator, r.denominator
+
+
+CONTROLLER_PRESETS_DIR = Path(__file__).resolve().parent / "conf" / "controller"
+
+
+def controller_presets() -> list[str]:
+    """The preset names shipped in ``dlo_jax/conf/controller/`` (paper_sim, paper_exp, ...)."""
+    return sorted(p.stem for p in CONTROLLER_PRESETS_DIR.glob("*.yaml"))
+
+
+def _preset_dict(name: str, seen: tuple = ()) -> dict:
+    """``NAME.yaml`` as Hydra composes a config group option: the presets named in its
+    ``defaults`` first (in order, recursively), then its own keys (``_self_`` last)."""
+    p = CONTROLLER_PRESETS_DIR / f"{name}.yaml"
+    if not p.is_file():
+        raise ConfigError(f"controller={name!r}: no such preset (shipped: "
+                          f"{', '.join(controller_presets())})")
+    if name in seen:
+        raise ConfigError(f"controller={name!r}: its defaults loop back to it ({list(seen)})")
+    own = yaml.safe_load(p.read_text()) or {}
+    out: dict = {}
+    for base in own.pop("defaults", []):
+        if base == "_self_":
+            continue
+        if not isinstance(base, str):
+            raise ConfigError(f"controller={name!r}: defaults entry {base!r}: only names of "
+                              "other controller presets are supported")
+        out.update(_preset_dict(base, seen + (name,)))
+    return {**out, **own}
+
+
+def controller_preset(name: str) -> "ControllerConfig":
+    """A shipped controller preset as a validated ``ControllerConfig``, without Hydra."""
+    return ControllerConfig.from_dict(_preset_dict(name))
 
 
 TASKS = ("u_shape", "random_goals")

@@ -1,8 +1,8 @@
 """PNG figures a person would rather look at than read: dataset coverage, training curves,
 a sweep's hyperparameters against validation loss.
 
-(The rollout figure lives in ``model/evaluate.py``, the closed-loop ones in
-``control/report.py``.) Every function writes one file and returns its name.
+(The rollout figure lives in ``eval/open_loop.py``, the closed-loop ones in
+``eval/report.py``.) Every function writes one file and returns its name.
 """
 from __future__ import annotations
 

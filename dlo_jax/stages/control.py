@@ -24,7 +24,7 @@ from dlo_jax.data.generate import content_configs
 from dlo_jax.eval import closed_loop, observe, report, targets
 from dlo_jax.eval.plant import JaxPlant, MujocoPlant
 from dlo_jax.eval.render import render_trials
-from dlo_jax.model.dynamics import make_dynamics
+from dlo_jax.model.dynamics import inference_step
 from dlo_jax.model.pretrained import DEFAULT_NAME, load_pretrained, shipped_for
 from dlo_jax.model.train import load_model
 from dlo_jax.sim.backends import resolve_backend
@@ -59,12 +59,9 @@ def load_control_model(cfg: dict, run_dir: Path):
 
 
 def controller_step(model, ctrl):
-    """The model step MPPI rolls out, in ``controller.model_dtype`` and the biLSTM's
-    node-major inference layout (same weights and outputs as ``model.step``; K 1024, H 8
-    bf16 on an H100: 4.57 ms vs 5.48 ms for the training layout, benchmarks/RESULTS.md)."""
-
-    return make_dynamics(model.cfg, model.n_nodes, model.dt, ctrl.model_dtype,
-                         node_major=True)[1]
+    """The model step MPPI rolls out, in ``controller.model_dtype`` (see
+    ``model.dynamics.inference_step``)."""
+    return inference_step(model, ctrl.model_dtype)
 
 
 def trial_keys(ctrl, n_trials: int):
