@@ -733,7 +733,7 @@ class ObservationConfig:
 
 def frame_ratio(fps: float, sample_dt: float, key: str = "eval.observation.fps"):
     """(p, q) with fps * sample_dt = p / q exactly (small integers), so the camera's frames
-    can be placed in the model's intervals in integer arithmetic (control/observe.py)."""
+    can be placed in the model's intervals in integer arithmetic (eval/observe.py)."""
     x = fps * sample_dt
     r = Fraction(x).limit_denominator(1000)
     if abs(float(r) - x) > 1e-9 * max(1.0, x):

@@ -9,7 +9,7 @@ loop at camera rate), no Hydra.
 Frame and units: the simulator's (the paper's data in our axes): x, y in metres in the
 plane of the cable at the TCP height, psi in radians about z; the clamp's vertex at
 (``sim.clamp_vertex_x``, 0). ``nodes`` are the N tracked points of the cable (the model's
-``n_nodes``, 10 for the shipped models: capsules 4, 9, ..., 49 from the gripped end),
+``n_nodes``, 10 for the shipped models: capsules 2, 7, ..., 47 from the gripped end),
 absolute, as a camera sees them. ``tcp_pose`` is the TCP's measured (x, y, z, psi), or the
 full S_TCP [8] (x, y, z, psi, dx, dy, dz, dpsi) if you have its velocity. ``t`` is the time
 of the observation in seconds (any monotonic clock); velocities are differences of

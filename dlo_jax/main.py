@@ -173,16 +173,29 @@ def _jobs(overrides: list[str], multirun: bool) -> list[list[str]]:
     if not multirun:
         return [overrides]
     base = [o.input_line for o in parsed if not o.is_sweep_override()]
-    axes = [[f"{o.get_key_element()}={v}" for v in o.sweep_string_iterator()]
-            for o in parsed if o.is_sweep_override()]
+    axes = [_sweep_values(o) for o in parsed if o.is_sweep_override()]
     hcfg = _compose(base, return_hydra_config=True)
     if "basic" not in str(OmegaConf.select(hcfg, "hydra.sweeper._target_", default="basic")).lower():
         return [base]  # Optuna & co. draw their jobs later: validate the fixed part
     keys = {o.get_key_element() for o in parsed}
     for k, v in (OmegaConf.select(hcfg, "hydra.sweeper.params", default=None) or {}).items():
-        if k not in keys:
-            axes.append([f"{k}={x.strip()}" for x in str(v).split(",")])
+        if k not in keys:  # the sweeper's own grammar: a,b / range(...) / choice(...) / glob(...)
+            axes.append(_sweep_values(_parse([f"{k}={v}"])[0]))
     return [base + list(c) for c in itertools.islice(itertools.product(*axes), MAX_VALIDATED_JOBS)]
+
+
+def _sweep_values(override) -> list[str]:
+    key = override.get_key_element()
+    if not override.is_sweep_override():
+        return [f"{key}={override.get_value_element_as_str()}"]
+    return [f"{key}={v}" for v in override.sweep_string_iterator()]
+
+
+def _parallel_launcher(args: list[str]) -> bool:
+    """A multirun whose jobs run in other processes (joblib, submitit): validating them
+    must not start JAX's GPU backend here, which would hold most of a GPU they need."""
+    return any(a.startswith(("hydra/launcher=", "+hydra/launcher=")) and not a.endswith("=basic")
+               for a in args)
 
 
 def _job_config(job: list[str], cache: dict) -> dict:
@@ -190,7 +203,7 @@ def _job_config(job: list[str], cache: dict) -> dict:
     composition (the values are set on a copy, as Hydra sets them after composing), so a
     270-job grid costs one compose per group choice, not 270."""
     parsed = _parse(job)
-    groups = tuple(o.input_line for o in parsed if _is_group(o) or o.get_key_element().startswith("hydra."))
+    groups = tuple(o.input_line for o in parsed if _is_group(o) or o.key_or_group.split(".")[0] == "hydra")
     if groups not in cache:
         cache[groups] = _compose(list(groups))
     cfg = cache[groups].copy()
@@ -216,6 +229,9 @@ def validate(args: list[str]) -> int:
     """Composes and validates every job of the call; the number of jobs checked."""
     multirun = any(a in _MULTIRUN_FLAGS for a in args)
     overrides = [a for a in args if a not in _MULTIRUN_FLAGS]
+    # the jobs of a parallel launcher see this machine's GPUs if it has any (a Slurm
+    # launcher's nodes may differ: there the nodes' own checks still run, before any work)
+    gpu = shutil.which("nvidia-smi") is not None if multirun and _parallel_launcher(overrides) else None
     GlobalHydra.instance().clear()
     cache: dict = {}
     try:
@@ -223,7 +239,7 @@ def validate(args: list[str]) -> int:
             jobs = _jobs(overrides, multirun)
             for job in jobs:
                 try:
-                    pipeline.parse(_job_config(job, cache))
+                    pipeline.parse(_job_config(job, cache), gpu=gpu)
                 except ConfigError as e:
                     if multirun:
                         raise ConfigError(f"{e} (job: {' '.join(job)})") from None

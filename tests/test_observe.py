@@ -1,4 +1,4 @@
-"""The observation model and state estimator (control/observe.py), against values derived
+"""The observation model and state estimator (eval/observe.py), against values derived
 by hand: curves with known derivatives, noise and dropout statistics, exact latencies."""
 
 import dataclasses

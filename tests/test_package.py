@@ -90,6 +90,9 @@ def test_bad_overrides_are_refused_in_one_line(args, expect):
 
 def test_a_whole_grid_is_validated_cheaply():
     assert cli_main.validate(["+experiment=sweep_bilstm", "--multirun"]) == 270
+    # the sweeper's own grammar in its params (range, choice) expands as Hydra expands it
+    assert cli_main.validate(["+experiment=sweep_bilstm", "--multirun",
+                              "+hydra.sweeper.params={train.epochs:'range(1,3)'}"]) == 540
     assert cli_main.validate(["+experiment=u_shape"]) == 1
 
 

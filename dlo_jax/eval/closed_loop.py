@@ -33,8 +33,8 @@ def make_jax_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int,
     """-> jitted f(params, keys [B, 2], targets [B, n, 2]) -> traces (one program).
 
     ``observe``: plant state -> the controller's observation (default: the model's
-    ``ModelState``; ``control.oracle`` passes the full plant state). ``observer``
-    (``control.observe``, eval.observation.kind != exact): the controller runs on its
+    ``ModelState``; ``eval.oracle`` passes the full plant state). ``observer``
+    (``eval.observe``, eval.observation.kind != exact): the controller runs on its
     estimate instead; then f(params, keys, targets, obs_keys [B, 2]) and the traces add
     ``obs_err`` [B, T, n], the estimate's node error at each control step."""
     if observer is not None:

@@ -18,7 +18,7 @@ With ``sim.robot=panda`` the Panda (``dlo_jax.sim.panda``) stands in the scene a
 cable (so the cable's qpos come first, the arm's 7 after them) and the weld ties its grip
 frame, not the mocap body, to the gripped capsule; the mocap ``tcp`` stays as the IK's
 target (no constraint acts on it). The arm starts where its grip frame is the mocap's
-start pose (``dlo_jax.sim.model.build_model`` sets qpos0), so the weld's relative pose is
+start pose (the ``home`` keyframe holds that start; qpos0 cannot), so the weld's relative pose is
 the one the mocap's would be: given explicitly, since qpos0 = 0 of the arm is elsewhere.
 """
 from __future__ import annotations

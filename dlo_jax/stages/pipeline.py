@@ -30,8 +30,11 @@ log = logging.getLogger(__name__)
 STAGES = ("generate", "train", "eval_model", "control")
 
 
-def parse(raw: dict) -> dict:
-    """Validates the whole config before any work; raises ConfigError naming the key."""
+def parse(raw: dict, gpu: bool | None = None) -> dict:
+    """Validates the whole config before any work; raises ConfigError naming the key.
+
+    ``gpu``: whether the run will see a GPU (what the control stage's training and trial
+    count depend on); None asks JAX, which starts its backend in this process."""
     known = {"stage", "sim", "dataset", "model", "train", "checkpoint", "controller", "eval",
              "distributed"}
     for k in raw:
@@ -64,7 +67,10 @@ def parse(raw: dict) -> dict:
     # the control stage trains its own model unless it is given one; auto: on a GPU, as
     # its trials are eval.n_trials_cpu there are none (control never runs distributed, so
     # asking JAX for its backend here is safe)
-    gpu = stage == "control" and jax.default_backend() == "gpu"
+    if stage != "control":
+        gpu = False
+    elif gpu is None:
+        gpu = jax.default_backend() == "gpu"
     trains = stage == "train" or (stage == "control" and ckpt is None and (
         ev.model == "train" or (ev.model == "auto" and gpu)))
     n_trials = ev.n_trials if gpu or not ev.n_trials_cpu else min(ev.n_trials, ev.n_trials_cpu)
