@@ -203,7 +203,8 @@ def _job_config(job: list[str], cache: dict) -> dict:
     composition (the values are set on a copy, as Hydra sets them after composing), so a
     270-job grid costs one compose per group choice, not 270."""
     parsed = _parse(job)
-    groups = tuple(o.input_line for o in parsed if _is_group(o) or o.key_or_group.split(".")[0] == "hydra")
+    groups = tuple(o.input_line for o in parsed
+                   if _is_group(o) or o.key_or_group.split(".")[0] == "hydra")
     if groups not in cache:
         cache[groups] = _compose(list(groups))
     cfg = cache[groups].copy()
@@ -213,11 +214,10 @@ def _job_config(job: list[str], cache: dict) -> dict:
                 continue
             if o.is_delete():
                 raise ValueError("deletion")  # rare: let Hydra compose it
-            OmegaConf.update(cfg, o.key_or_group, o.value(), merge=True, force_add=o.is_force_add() or o.is_add())
+            OmegaConf.update(cfg, o.key_or_group, o.value(), merge=True,
+                             force_add=o.is_force_add() or o.is_add())
         return OmegaConf.to_container(cfg, resolve=True)
-    except ValueError:
-        cfg = _compose(job)
-    except Exception:  # noqa: BLE001 - Hydra's own message is the one users know
+    except Exception:  # noqa: BLE001 - Hydra's own composition gives the message users know
         cfg = _compose(job)
     try:
         return OmegaConf.to_container(cfg, resolve=True)
