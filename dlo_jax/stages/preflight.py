@@ -72,8 +72,7 @@ def generation_bytes(sim: SimConfig, ds: DatasetConfig) -> tuple[float, int, int
     """(bytes, trajectories, samples) of one simulator call: float64 joint states, float32
     records and the float64 copies the sanity checks make."""
     batch = ds.shard_size
-    # several shards per call fill the device (auto is jax wherever a GPU makes it matter)
-    if sim.backend in ("mjx", "jax", "auto"):
+    if sim.backend in ("mjx", "jax"):  # several shards per call fill the device
         batch = max(1, sim.mjx_batch // ds.shard_size) * ds.shard_size
     S = n_samples(ds, sim)
     per_sample = 8 * _nq(sim) + sim.cable.n_capsules * 3 * (4 + 8 + 8) + 2 * 4 * 4
