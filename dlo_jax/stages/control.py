@@ -34,10 +34,6 @@ from dlo_jax.stages.model import train_stage
 log = logging.getLogger(__name__)
 
 
-def _on_gpu() -> bool:
-    return jax.default_backend() == "gpu"
-
-
 def load_control_model(cfg: dict, run_dir: Path):
     """-> (LoadedModel, description of where it came from)."""
 
@@ -45,7 +41,7 @@ def load_control_model(cfg: dict, run_dir: Path):
         return load_model(cfg["checkpoint"]), f"checkpoint {cfg['checkpoint']}"
     src = cfg["eval"].model
     if src == "auto":
-        src = "train" if _on_gpu() else "pretrained"
+        src = "train" if cfg["gpu"] else "pretrained"
     if src == "pretrained":
         # the shipped model of this dataset and architecture, else the paper's
         name = shipped_for(content_configs(cfg["sim"], cfg["dataset"])["dataset"], cfg["model"])
@@ -77,9 +73,7 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
     n_nodes = ds.representation.n_nodes
     sample_dt = ds.record_every * sim.timestep
     # every cheap check before the model, the targets or any trial
-    n_trials = ev.n_trials
-    if not _on_gpu() and ev.n_trials_cpu:
-        n_trials = min(ev.n_trials, ev.n_trials_cpu)
+    n_trials = cfg["n_trials"]  # eval.n_trials, or eval.n_trials_cpu without a GPU (parse)
     backend = resolve_backend(sim)
     # the jax plant is the planar step's; the spatial model's trials step in C MuJoCo
     plant_kind = "jax" if backend == "jax" and sim.model == "planar" else "mujoco"

@@ -74,6 +74,8 @@ def parse(raw: dict, gpu: bool | None = None) -> dict:
     trains = stage == "train" or (stage == "control" and ckpt is None and (
         ev.model == "train" or (ev.model == "auto" and gpu)))
     n_trials = ev.n_trials if gpu or not ev.n_trials_cpu else min(ev.n_trials, ev.n_trials_cpu)
+    # resolved once here; the control stage reads them instead of asking again
+    cfg["gpu"], cfg["n_trials"] = gpu, n_trials
     preflight.check_paths(ds)
     preflight.check_cross_stage(cfg, trains)
     preflight.check_sizes(cfg, trains, n_trials)
