@@ -12,7 +12,7 @@ primitive geoms, no file of the sources is copied):
   interface specifications"), the same in MoveIt's ``panda_moveit_config/config/
   joint_limits.yaml``.
 
-This module imports nothing of the project: the config's reachability rule for a base
+This module imports only ``dlo_jax.rotations`` of the project: the config's reachability rule for a base
 placement (``dlo_jax.config``) needs the kinematics, and config sits below the simulator.
 
 Frames: ``link0`` is the base, placed at ``base`` [m] turned by ``yaw`` [rad] about z.
@@ -29,6 +29,8 @@ import functools
 import math
 
 import numpy as np
+
+from dlo_jax.rotations import quat_to_mat, rot_z
 
 _H = math.sqrt(0.5)
 # (pos [m], quat (w, x, y, z)) of link i in link i-1, i = 1..7; the quats are +-pi/2 about x
@@ -101,24 +103,6 @@ BOX_X, BOX_Y, BOX_Z, BOX_PSI = (0.0, 0.35), (-0.2, 0.2), (0.10, 0.15), (-1.0, 1.
 SIGMA_MIN_BOUND = 0.08  # smallest singular value of the grip frame's 6x7 Jacobian
 JOINT_MARGIN = 0.1  # [rad] distance of the box's IK solutions from the joint limits
 REACH_TOL = 5e-4  # [m] the IK converges to this over the box
-
-
-def quat_to_mat(q, xp=np):
-    """Unit quaternions [..., 4] (w, x, y, z) -> rotation matrices [..., 3, 3]."""
-    w, x, y, z = (q[..., i] for i in range(4))
-    return xp.stack([
-        xp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        xp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        xp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-    ], -2)
-
-
-def rot_z(a, xp=np):
-    """Rotations about z by angles a [...] -> [..., 3, 3]."""
-    c, s = xp.cos(a), xp.sin(a)
-    o, i = xp.zeros_like(a), xp.ones_like(a)
-    return xp.stack([xp.stack([c, -s, o], -1), xp.stack([s, c, o], -1),
-                     xp.stack([o, o, i], -1)], -2)
 
 
 _LINK_R = np.stack([quat_to_mat(np.array(q)) for _, q in LINK_OFFSETS])  # [7, 3, 3]

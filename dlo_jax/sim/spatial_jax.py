@@ -34,6 +34,7 @@ import mujoco
 import numpy as np
 
 from dlo_jax.config import SimConfig, n_samples
+from dlo_jax.rotations import quat_to_mat
 from dlo_jax.sim import cable_xml, tcp_path
 from dlo_jax.sim.batching import make_rollout, run_batched
 from dlo_jax.sim.elasticity import cable_qfrc, stiffness
@@ -99,16 +100,6 @@ def spatial_params(sim: SimConfig) -> SpatialParams:
         gravity=tuple(m.opt.gravity), k_over_l=tuple(map(tuple, k / seg[:, None])),
         anchor=tuple(eq[0:3]), relpos=tuple(eq[3:6]), relquat=tuple(eq[6:10]),
         **weld_constants(m, last))
-
-
-def _quat_mat(q):
-    """Rotation matrices [..., 3, 3] of unit quaternions [..., 4]."""
-    w, x, y, z = (q[..., i] for i in range(4))
-    return jnp.stack([
-        jnp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        jnp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        jnp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-    ], -2)
 
 
 def _skew(v):
@@ -200,8 +191,8 @@ def make_step(p: SpatialParams):
         base = jnp.asarray(p.base_quat, dtype)
         qs = q.at[0].set(_quat_mul(jnp, base, q[0]))
         Q = jax.lax.associative_scan(lambda a, b: _quat_mul(jnp, a, b), qs, axis=0)
-        R = _quat_mat(Q)
-        R_all = jnp.concatenate([_quat_mat(base)[None], R[:-1]], 0)
+        R = quat_to_mat(Q, jnp)
+        R_all = jnp.concatenate([quat_to_mat(base, jnp)[None], R[:-1]], 0)
         off = jnp.asarray(p.offset, dtype)
         X = jnp.asarray(p.base_pos, dtype) + jnp.cumsum(jnp.einsum("kij,kj->ki", R_all, off), 0)
         return Q, R, X
@@ -211,7 +202,7 @@ def make_step(p: SpatialParams):
         dtype = q.dtype
         Q, R, X = kinematics(q)
         qt = tcp_path.mocap_quat(tcp[3], jnp).astype(dtype)
-        pos0 = tcp[:3] + _quat_mat(qt) @ jnp.asarray(p.relpos, dtype)
+        pos0 = tcp[:3] + quat_to_mat(qt, jnp) @ jnp.asarray(p.relpos, dtype)
         pos1 = X[-1] + R[-1] @ jnp.asarray(p.anchor, dtype)
         qr = _quat_mul(jnp, qt, jnp.asarray(p.relquat, dtype))
         rot = _quat_mul(jnp, _quat_conj(jnp, Q[-1]), qr)[1:]
