@@ -11,8 +11,8 @@ import time
 import jax
 import numpy as np
 
-from dlo_jax.config import CableConfig, DatasetConfig, SimConfig
 from dlo_jax import panda_kinematics as pk
+from dlo_jax.config import CableConfig, DatasetConfig, SimConfig
 from dlo_jax.sim import ik, tcp_path
 from dlo_jax.sim.arm_plant import ArmPlant, ArmSimulator
 from dlo_jax.sim.model import capsule_centers, chain
@@ -38,9 +38,8 @@ def reach():
 def tracking_targets(sim, n, duration):
     ds = DatasetConfig(name="t", protocol="tracking", n_waypoints=12, move_time=duration / 12,
                        duration=duration, n_trajectories=n)
-    prepare, path = tcp_path.make_path(ds, sim)
-    t = np.arange(1, round(duration / sim.timestep) + 1) * sim.timestep
-    return path(t, prepare(tcp_path.sample_waypoints(ds, sim, range(n))))[0]
+    return tcp_path.step_targets(ds, sim, tcp_path.sample_waypoints(ds, sim, range(n)),
+                                 round(duration / sim.timestep))
 
 
 def ik_figures(sim):

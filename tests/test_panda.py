@@ -2,6 +2,7 @@
 the JAX IK against mink, the arm holding the cable, datasets through the arm."""
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -10,8 +11,15 @@ import mujoco
 import numpy as np
 import pytest
 
+from dlo_jax import load_dataset
 from dlo_jax import panda_kinematics as pk
-from dlo_jax.sim import panda
+from dlo_jax.config import CableConfig, ConfigError, DatasetConfig, SimConfig
+from dlo_jax.data.generate import content_configs, dataset_dir, generate
+from dlo_jax.sim import cable_xml, ik, panda, tcp_path
+from dlo_jax.sim.arm_plant import ArmPlant
+from dlo_jax.sim.model import arm_qpos_slice, build_model, capsule_centers, chain
+from dlo_jax.stages.pipeline import parse
+from tests.conftest import ROOT, TINY_OVERRIDES, run_cli
 
 # Franka's modified (Craig) DH parameters of the Panda, from Franka's FCI documentation
 # ("Robot and interface specifications"): a, d, alpha per joint, then the flange d = 0.107
@@ -161,28 +169,22 @@ IK_STEPS = 1200  # every IK test runs [IK_STEPS, 2] targets: the jitted scan com
 
 @pytest.fixture(scope="module")
 def panda_sim():
-    from dlo_jax.config import SimConfig
 
     return SimConfig(robot="panda", backend="mujoco", integrator="implicitfast")
 
 
 @pytest.fixture(scope="module")
 def jax_scan(panda_sim):
-    from dlo_jax.sim import ik
 
     return ik.make_jax_ik_scan(panda_sim)
 
 
 def _tracking_targets(sim, n=2, duration=IK_STEPS * 1e-3):
     """Tracking-protocol TCP targets at every physics step [n, T, 4] (what the plant gets)."""
-    from dlo_jax.config import DatasetConfig
-    from dlo_jax.sim import tcp_path
-
     ds = DatasetConfig(name="t", protocol="tracking", n_waypoints=4, move_time=duration / 4,
                        duration=duration, n_trajectories=n)
-    prepare, path = tcp_path.make_path(ds, sim)
-    t = np.arange(1, round(duration / sim.timestep) + 1) * sim.timestep
-    return path(t, prepare(tcp_path.sample_waypoints(ds, sim, range(n))))[0]
+    return tcp_path.step_targets(ds, sim, tcp_path.sample_waypoints(ds, sim, range(n)),
+                                 round(duration / sim.timestep))
 
 
 def _start_q(sim):
@@ -193,7 +195,6 @@ def test_jax_ik_equals_mink_on_tracking_targets(panda_sim, jax_scan):
     """The JAX DLS IK (jitted, a batch of 2 in one scan; vmapped) and mink's QP on the same target
     sequences: TCP poses equal to <= 1 mm and 1 mrad (measured 4e-4 mm), and both on the
     target to < 0.1 mm (measured 0.003 mm: the posture task's pull)."""
-    from dlo_jax.sim import ik
 
     sim = panda_sim
     targets = _tracking_targets(sim)
@@ -223,7 +224,6 @@ def test_ik_limits_joint_speeds_and_ranges(panda_sim, jax_scan):
     7.5 mm, 1.6 mm mean: mink's error is the SE(3) log, ours the world-frame difference,
     which part at 0.3 m errors; a clipped instead of active-set JAX step was 389 mm off).
     A target yaw beyond joint 7's range stops both at 0.95 of the way per step, inside it."""
-    from dlo_jax.sim import ik
 
     sim = panda_sim
     jumps = np.array([[0.3, 0.15, 0.12, 0.8], [0.05, -0.2, 0.15, -1.0],
@@ -272,14 +272,12 @@ ARM = {"robot": "panda", "integrator": "implicitfast"}
     ({**ARM, "tcp_height": 0.3}, "sim.tcp_height"),
 ])
 def test_bad_robot_configs_name_their_key(override, key):
-    from dlo_jax.config import ConfigError, SimConfig
 
     with pytest.raises(ConfigError, match=rf"^{key}="):
         SimConfig.from_dict(override)
 
 
 def test_dataset_box_must_lie_in_the_checked_box():
-    from dlo_jax.config import ConfigError, DatasetConfig, SimConfig
 
     sim = SimConfig.from_dict(ARM)
     DatasetConfig.from_dict({}, sim)  # the paper's box is inside
@@ -291,8 +289,6 @@ def test_dataset_box_must_lie_in_the_checked_box():
 def test_robot_keys_leave_existing_dataset_hashes_alone():
     """Without an arm the new keys are never hashed, whatever their values (the README's
     small dataset keeps its name); with one, the base placement is part of the hash."""
-    from dlo_jax.config import DatasetConfig, SimConfig
-    from dlo_jax.data.generate import content_configs, dataset_dir
 
     small = DatasetConfig(name="small", n_trajectories=64, shard_size=16)
     assert dataset_dir(SimConfig(backend="mujoco"), small).name == "small-8bb0fbd202abf9ba"
@@ -314,8 +310,6 @@ def test_scene_starts_with_the_grip_satisfied(model, clamp_height):
     """At the keyframe ``home`` the arm's grip frame is on the TCP's start pose and the
     weld (explicit relpose) has no residual, for both cable models and a raised clamp;
     the cable's joints are at their qpos0 (the straight start)."""
-    from dlo_jax.config import CableConfig, SimConfig
-    from dlo_jax.sim.model import arm_qpos_slice, build_model
 
     sim = SimConfig(model=model, robot="panda", backend="mujoco", integrator="implicitfast",
                     clamp_height=clamp_height, cable=CableConfig(n_capsules=8))
@@ -341,10 +335,6 @@ def test_arm_holds_the_cable_along_a_tracking_path(model, gravity, damping, max_
     (< 1 mm; measured 0.29 mm), the measured TCP follows the target within the stated
     bounds (the cable's damping loads the wrist up to its 12 N m limit in the fast turns)
     and settles on it (< 2 mm, 0.02 rad)."""
-    from dlo_jax.config import CableConfig, SimConfig
-    from dlo_jax.sim import cable_xml
-    from dlo_jax.sim.arm_plant import ArmPlant
-    from dlo_jax.sim.model import capsule_centers, chain
 
     sim = SimConfig(model=model, robot="panda", backend="mujoco", integrator="implicitfast",
                     gravity=gravity, cable=CableConfig(n_capsules=8, damping=damping))
@@ -379,10 +369,6 @@ def test_dataset_through_the_arm(tmp_path):
     the protocol's path (by more than the IK's 3 um: the servos and the cable's load) but
     stays near it, carries the gripped capsule (< 1 mm) and its velocity is the backward
     difference of the poses."""
-    from dlo_jax import load_dataset
-    from dlo_jax.config import DatasetConfig, SimConfig
-    from dlo_jax.data.generate import generate
-    from dlo_jax.sim import tcp_path
 
     sim = SimConfig.from_dict({**ARM, "backend": "mujoco", "cable": {"n_capsules": 10}})
     ds = DatasetConfig.from_dict(dict(
@@ -408,7 +394,6 @@ def test_dataset_through_the_arm(tmp_path):
 def test_cli_generates_through_the_arm(tmp_path):
     """The main command with sim.robot=panda (the refusals of other backends are config
     errors, tested above; the CLI turns every ConfigError into exit 2, tests/test_cli.py)."""
-    from tests.conftest import ROOT, TINY_OVERRIDES, run_cli
 
     arm = ["sim.robot=panda", "sim.integrator=implicitfast"]
     run = tmp_path / "run"
@@ -416,7 +401,6 @@ def test_cli_generates_through_the_arm(tmp_path):
                  "dataset.n_trajectories=2", "dataset.shard_size=2",
                  f"dataset.cache_dir={tmp_path / 'cache'}", f"hydra.run.dir={run}"], cwd=ROOT)
     assert r.returncode == 0, r.stderr[-3000:]
-    import json
 
     fig = json.loads((run / "generate.json").read_text())
     assert fig["n_trajectories"] == 2 and fig["backend"] == "mujoco"
@@ -427,8 +411,6 @@ def test_cli_generates_through_the_arm(tmp_path):
 def test_closed_loop_with_the_arm_is_refused_naming_the_key():
     """Closed-loop trials still drive the mocap TCP: with an arm they would silently run
     without it, so the control stage refuses sim.robot=panda before any work."""
-    from dlo_jax.config import ConfigError
-    from dlo_jax.stages.pipeline import parse
 
     with pytest.raises(ConfigError, match=r"^sim.robot='panda': closed-loop"):
         parse({"stage": "control", "sim": dict(ARM)})

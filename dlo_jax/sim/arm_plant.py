@@ -20,8 +20,8 @@ from typing import Callable
 import mujoco
 import numpy as np
 
-from dlo_jax.config import DatasetConfig, SimConfig, n_samples
 from dlo_jax import panda_kinematics as pk
+from dlo_jax.config import DatasetConfig, SimConfig, n_samples
 from dlo_jax.sim import cable_xml, tcp_path
 from dlo_jax.sim.ik import MinkIK
 from dlo_jax.sim.model import arm_qpos_slice, build_model, chain
@@ -91,12 +91,9 @@ class ArmSimulator:
         self.nq = self.plant.model.nq
 
     def simulate(self, waypoints, progress: Callable[[float], None] | None = None):
-        prepare, path = tcp_path.make_path(self.ds, self.sim)
-        wp = np.asarray(prepare(waypoints), dtype=np.float64)
-        B, R = len(wp), self.ds.record_every
+        B, R = len(waypoints), self.ds.record_every
         S = n_samples(self.ds, self.sim)
-        t = np.arange(1, (S - 1) * R + 1) * self.sim.timestep  # the pose each step moves to
-        targets, _ = path(t, wp)  # [B, (S-1) R, 4]
+        targets = tcp_path.step_targets(self.ds, self.sim, waypoints, (S - 1) * R)  # [B, (S-1) R, 4]
         out = np.empty((B, S, self.nq))
         for b in range(B):
             self.plant.reset()

@@ -104,6 +104,14 @@ def make_path(ds: DatasetConfig, sim: SimConfig):
     return prepare, path
 
 
+def step_targets(ds: DatasetConfig, sim: SimConfig, waypoints, n_steps: int) -> np.ndarray:
+    """The TCP poses [B, n_steps, 4] that physics steps 1..n_steps move to (t = k * dt)
+    along the dataset protocol's path through ``waypoints [B, W+1, 4]``."""
+    prepare, path = make_path(ds, sim)
+    t = np.arange(1, n_steps + 1) * sim.timestep
+    return path(t, np.asarray(prepare(waypoints), dtype=np.float64))[0]
+
+
 def mocap_quat(psi, xp=np):
     """Rotation about z by psi as a MuJoCo quaternion [..., 4] (w, x, y, z)."""
     z = xp.zeros_like(psi)
