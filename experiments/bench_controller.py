@@ -30,6 +30,8 @@ sys.path.insert(0, str(ROOT))
 import jax  # noqa: E402
 
 import dlo_jax  # noqa: E402
+from host import device_name  # noqa: E402  (experiments/host.py)
+
 from dlo_jax.config import EvalConfig, RepresentationConfig, SimConfig  # noqa: E402
 from dlo_jax.eval import targets  # noqa: E402
 from dlo_jax.sim.model import build_model, capsule_centers, chain  # noqa: E402
@@ -37,19 +39,6 @@ from dlo_jax.sim.model import build_model, capsule_centers, chain  # noqa: E402
 SECTION = "## Controller API (`experiments/bench_controller.py`)"
 TABLE_HEAD = ("| date | device | model | preset (K, H, dt) | calls | median | p90 | p99 | max "
               "| compile | load | versions |\n|---|---|---|---|---|---|---|---|---|---|---|---|")
-
-
-def device_name() -> str:
-    d = jax.devices()[0]
-    if d.platform != "cpu":
-        return getattr(d, "device_kind", str(d))
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True).stdout
-        model = next(line.split(":", 1)[1].strip() for line in out.splitlines()
-                     if line.startswith("Model name"))
-    except Exception:
-        model = platform.processor() or platform.machine()
-    return f"CPU ({os.cpu_count()} cores, {model})"
 
 
 def versions() -> dict:

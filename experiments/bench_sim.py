@@ -15,8 +15,6 @@ import argparse
 import dataclasses
 import json
 import os
-import platform
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -28,28 +26,16 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
+from host import cpu_model, device_name  # noqa: E402  (experiments/host.py)
+
 from dlo_jax.config import CableConfig, DatasetConfig, SimConfig, SolverConfig  # noqa: E402
 from dlo_jax.sim import tcp_path  # noqa: E402
 from dlo_jax.sim.backends import MujocoSimulator, make_simulator  # noqa: E402
 from dlo_jax.sim.model import capsule_centers, chain  # noqa: E402
 
 
-def device_name() -> str:
-    d = jax.devices()[0]
-    name = getattr(d, "device_kind", str(d))
-    if d.platform == "cpu":
-        name = f"CPU ({os.cpu_count()} cores, {platform.processor() or platform.machine()})"
-    return name
-
-
 def host_cpu() -> str:
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True).stdout
-        model = next(line.split(":", 1)[1].strip() for line in out.splitlines()
-                     if line.startswith("Model name"))
-    except Exception:
-        model = platform.processor() or platform.machine()
-    return f"{model}, {os.cpu_count()} threads"
+    return f"{cpu_model()}, {os.cpu_count()} threads"
 
 
 class Results:
