@@ -311,7 +311,7 @@ def tiny_checkpoint(tmp_path_factory):
 def _tiny_train_args():
     """An MLP (it compiles in a fraction of the biLSTM's time) on the synthetic data."""
     from dlo_jax.config import ModelConfig, TrainConfig
-    from tests.test_model_train import DT, synthetic_state
+    from tests.toys import DT, synthetic_state
 
     model = ModelConfig(kind="mlp", hidden=8, layers=1)
     cfg = TrainConfig(epochs=2, batch_size=64, lr=1e-2, steps_per_call=64, eval_rollouts=2,

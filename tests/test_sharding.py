@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from tests.conftest import ROOT, TINY_OVERRIDES
-from tests.test_cli import TINY_CONTROL, TINY_MODEL
+from tests.test_main import TINY_CONTROL, TINY_MODEL
 
 
 def cli(args, tmp_path, name, devices):

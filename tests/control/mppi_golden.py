@@ -1,7 +1,7 @@
 """Fixed-seed scenarios of the cable MPPI whose commands were recorded with the code path
 before the generic core (commit 65d6dd9, jax 0.10.2, this 2-core CPU):
-``tests/data/mppi_golden.npz``. ``test_api.py`` replays them through today's ``make_mppi``
-and asserts bit-identical commands. ``python -m tests.mppi_golden`` rewrites the file
+``tests/control/mppi_golden.npz``. ``test_generic.py`` replays them through today's ``make_mppi``
+and asserts bit-identical commands. ``python -m tests.control.mppi_golden`` rewrites the file
 (only meaningful from a code path you trust)."""
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ from dlo_jax.control.mppi import make_mppi
 from dlo_jax.model.dynamics import ModelState, init_params, make_dynamics
 from dlo_jax.model.train import fit_normalizer
 
-GOLDEN = Path(__file__).resolve().parent / "data" / "mppi_golden.npz"
+GOLDEN = Path(__file__).resolve().parent / "mppi_golden.npz"
 DT, N = 0.02, 3
 REL = np.asarray([[0.1, 0.0], [0.2, 0.01], [0.3, -0.01]], np.float32)
 

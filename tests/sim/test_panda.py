@@ -393,7 +393,7 @@ def test_dataset_through_the_arm(tmp_path):
 
 def test_cli_generates_through_the_arm(tmp_path):
     """The main command with sim.robot=panda (the refusals of other backends are config
-    errors, tested above; the CLI turns every ConfigError into exit 2, tests/test_cli.py)."""
+    errors, tested above; the CLI turns every ConfigError into exit 2, tests/test_main.py)."""
 
     arm = ["sim.robot=panda", "sim.integrator=implicitfast"]
     run = tmp_path / "run"

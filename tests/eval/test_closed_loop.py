@@ -1,141 +1,15 @@
-"""MPPI, colored noise, the tracking law and closed-loop bookkeeping (tiny, CPU)."""
-
+"""Closed-loop trials: targets, the summary (first crossing vs held), determinism, the C
+plant's early stop, the oracle, the controller seed (tiny, CPU)."""
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from dlo_jax.config import ConfigError, ControllerConfig, EvalConfig, SimConfig
+from dlo_jax.control.mppi import make_mppi
 from dlo_jax.eval import closed_loop, targets
 from dlo_jax.sim import tracking
-from dlo_jax.control.mppi import make_mppi
-from dlo_jax.control.noise import colored_noise, spectral_slope
-from dlo_jax.model.dynamics import ModelState
-
-DT = 0.02
-N = 3
-REL = jnp.asarray([[0.1, 0.0], [0.2, 0.0], [0.3, 0.0]], jnp.float32)
-
-
-def rigid_step(params, s, tcp_next):
-    """A linear toy plant: the nodes ride rigidly with the TCP (absolute = REL + tcp xy)."""
-    return ModelState(s.pos, jnp.zeros_like(s.vel), tcp_next)
-
-
-def nan_step(params, s, tcp_next):
-    """Non-finite predictions wherever the TCP is right of x = params['x']."""
-    bad = tcp_next[0] > params["x"]
-    return ModelState(jnp.where(bad, jnp.nan, s.pos), s.vel, tcp_next)
-
-
-def obs0():
-    tcp = jnp.zeros((8,), jnp.float32).at[2].set(0.15)
-    return ModelState(REL, jnp.zeros_like(REL), tcp)
-
-
-def cfg(**kw):
-    base = dict(n_samples=64, horizon=4, dt=0.04, noise_std=(0.05, 0.05, 0.0, 0.0),
-                r=(0.0,), q=(100.0,), temperature=0.01, warm_start="hold")
-    return ControllerConfig(**(base | kw))
-
-
-def test_update_is_the_cost_weighted_average_of_the_samples():
-    c = cfg()
-    mp = make_mppi(c, rigid_step, {}, N, DT, 0.15)
-    st = mp.init(jax.random.PRNGKey(0))
-    target = REL + jnp.asarray([0.2, 0.1])
-    u0, st1, info = mp.command(st, obs0(), target)
-    # by hand: the first H noise steps, clipped, weighted by exp(-(s - min s) / lambda)
-    eps = st.noise[:, :c.horizon] * jnp.asarray(c.noise_std)
-    V = mp.clip(st.U[None] + eps)
-    s = np.asarray(mp.costs(obs0(), target, V), np.float64)
-    w = np.exp(-(s - s.min()) / c.temperature)
-    w /= w.sum()
-    U_new = mp.clip(st.U + jnp.einsum("k,khd->hd", jnp.asarray(w, jnp.float32), V - st.U[None]))
-    np.testing.assert_allclose(u0, U_new[0], atol=1e-6)
-    np.testing.assert_allclose(st1.U[:-1], U_new[1:], atol=1e-6)  # warm start: shifted
-    np.testing.assert_allclose(st1.U[-1], U_new[-1], atol=1e-6)  # hold
-    assert int(st1.t) == c.horizon and float(info["cost_min"]) == pytest.approx(s.min(), rel=1e-5)
-
-
-def test_zero_warm_start_fills_the_zero_pose():
-    mp = make_mppi(cfg(warm_start="zero"), rigid_step, {}, N, DT, 0.15)
-    st = mp.init(jax.random.PRNGKey(1))
-    _, st1, _ = mp.command(st, obs0(), REL + 0.1)
-    # the zero pose, pulled inside the reach disk (the straight cable is at full reach)
-    np.testing.assert_allclose(st1.U[-1], mp.clip(jnp.zeros(4)), atol=1e-7)
-    assert float(st1.U[-1][0]) < 0.01 and float(st1.U[-1][2]) == pytest.approx(0.15)
-
-
-def test_closed_loop_reaches_the_known_optimum_of_a_linear_quadratic_problem():
-    """Cost = 1/2 q sum |REL + p - target|^2 is minimal at p* = (0.2, 0.1): MPPI finds it."""
-    c = cfg(noise_beta=0.0)
-    mp = make_mppi(c, rigid_step, {}, N, DT, 0.15)
-    track = tracking.law(c, DT, jnp)
-    target = REL + jnp.asarray([0.2, 0.1])
-    st, ob = mp.init(jax.random.PRNGKey(2)), obs0()
-    command = jax.jit(mp.command)
-    for _ in range(60):
-        u, st, _ = command(st, ob, target)
-        for _ in range(round(c.dt / DT)):
-            ob = ModelState(ob.pos, ob.vel, track(ob.tcp, u))
-    np.testing.assert_allclose(ob.tcp[:2], [0.2, 0.1], atol=0.01)
-
-
-def test_actions_stay_in_the_box_and_within_reach():
-    c = cfg(noise_std=(5.0, 5.0, 1.0, 50.0), x_bounds=(0.0, 0.35), y_bounds=(-0.2, 0.2))
-    mp = make_mppi(c, rigid_step, {}, N, DT, 0.15, clamp_xy=(0.485, 0.0), reach=0.48)
-    st = mp.init(jax.random.PRNGKey(3))
-    for i in range(5):
-        u, st, _ = mp.command(st, obs0(), REL + jnp.asarray([-1.0, 1.0]) * i)
-        assert 0.0 <= float(u[0]) <= 0.35 and -0.2 <= float(u[1]) <= 0.2
-        assert float(u[2]) == pytest.approx(0.15) and -1.0 <= float(u[3]) <= 1.0
-        assert np.hypot(float(u[0]) - 0.485, float(u[1])) <= 0.48 + 1e-6
-
-
-def test_nonfinite_samples_get_zero_weight_and_all_nonfinite_keeps_the_plan():
-    c = cfg(noise_beta=0.0)
-    mp = make_mppi(c, nan_step, {"x": jnp.asarray(0.02)}, N, DT, 0.15)
-    st = mp.init(jax.random.PRNGKey(4))
-    u, st1, info = mp.command(st, obs0(), REL + 0.1)
-    assert 0 < int(info["n_nonfinite"]) < c.n_samples and not bool(info["all_nonfinite"])
-    assert np.isfinite(np.asarray(u)).all() and np.isfinite(np.asarray(st1.U)).all()
-    mp_all = make_mppi(c, nan_step, {"x": jnp.asarray(-10.0)}, N, DT, 0.15)
-    st = mp_all.init(jax.random.PRNGKey(4))
-    u, st1, info = mp_all.command(st, obs0(), REL + 0.1)
-    assert bool(info["all_nonfinite"]) and int(info["n_nonfinite"]) == c.n_samples
-    np.testing.assert_allclose(u, st.U[0])  # the previous nominal sequence is kept
-
-
-@pytest.mark.parametrize("beta", [0.0, 1.0, 2.0])
-def test_noise_spectrum_has_the_requested_slope(beta):
-    x = colored_noise(jax.random.PRNGKey(5), beta, (128, 512, 2))
-    assert float(x.std()) == pytest.approx(1.0, abs=0.05)
-    assert spectral_slope(jnp.moveaxis(x, -2, -1)) == pytest.approx(-beta, abs=0.1)
-
-
-def test_noise_buffer_is_consumed_across_calls_then_redrawn():
-    """H-step windows of one long buffer: concatenated they are the buffer (1/f over L)."""
-    c = cfg(horizon=4, noise_window=12, n_samples=8)
-    mp = make_mppi(c, rigid_step, {}, N, DT, 0.15)
-    st = mp.init(jax.random.PRNGKey(6))
-    buf = st.noise
-    for k in range(3):
-        assert int(st.t) == 4 * k
-        _, st, _ = mp.command(st, obs0(), REL)
-        np.testing.assert_array_equal(st.noise, buf)
-    _, st, _ = mp.command(st, obs0(), REL)  # exhausted: a fresh buffer
-    assert int(st.t) == 4 and not np.allclose(st.noise, buf)
-
-
-def test_tracking_law_limits_speed_and_does_not_overshoot():
-    tcp = np.zeros(8)
-    u = np.array([1.0, 0.0, 0.0, 3.0])
-    nxt = tracking.tcp_next(tcp, u, 0.02, 0.1, 0.4, 1.5)
-    np.testing.assert_allclose(nxt[[4, 7]], [0.4, 1.5])
-    np.testing.assert_allclose(nxt[[0, 3]], [0.008, 0.03])
-    near = tracking.tcp_next(tcp, np.array([0.001, 0, 0, 0]), 0.02, 0.01, 0.4, 1.5)
-    assert nxt.shape == (8,) and near[0] == pytest.approx(0.001)  # no overshoot
+from tests.toys import DT, cfg, rigid_step
 
 
 def test_summary_counts_success_time_and_failure_reasons():
@@ -150,30 +24,6 @@ def test_summary_counts_success_time_and_failure_reasons():
     assert s["n_success"] == 1 and s["mean_time_s"] == pytest.approx(0.4)
     assert list(s["per_trial"]["reason"]) == ["success", "timeout", "plant_diverged"]
     assert s["mppi_all_nonfinite_events"] == 1 and s["n_plant_diverged"] == 1
-
-
-@pytest.mark.parametrize("kw, key", [
-    ({"n_samples": 0}, "controller.n_samples"), ({"horizon": 0}, "controller.horizon"),
-    ({"temperature": 0.0}, "controller.temperature"),
-    ({"temperature": -1.0}, "controller.temperature"),
-    ({"noise_std": (0.1, -0.1, 0.0, 0.0)}, "controller.noise_std"),
-    ({"noise_std": (0.1, 0.1)}, "controller.noise_std"),
-    ({"noise_beta": -1.0}, "controller.noise_beta"), ({"warm_start": "x"}, "controller.warm_start"),
-    ({"temperature_mode": "hot"}, "controller.temperature_mode"),
-    ({"r": (1.0, 2.0)}, "controller.r"), ({"noise_window": 2}, "controller.noise_window"),
-    ({"psi_bounds": (-4.0, 1.0)}, "controller.psi_bounds"),
-    ({"model_dtype": "float16"}, "controller.model_dtype"),
-])
-def test_bad_controller_values_name_the_key(kw, key):
-    with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
-        ControllerConfig.from_dict(kw)
-
-
-def test_control_dt_must_be_a_multiple_of_the_model_step_and_q_per_node():
-    with pytest.raises(ConfigError, match=r"controller\.dt"):
-        ControllerConfig(dt=0.03).check_against(0.02, 10)
-    with pytest.raises(ConfigError, match=r"controller\.q"):
-        ControllerConfig(q=(1.0, 2.0)).check_against(0.02, 10)
 
 
 def test_bad_targets_and_eval_values():
@@ -308,35 +158,6 @@ def test_oracle_predicts_exactly_what_the_plant_then_does():
     by_hand += sum(shape[:-1]) + 2.0 * shape[-1]
     assert bool(ps.ok) and shape[-1] > 0
     assert s == pytest.approx(by_hand, rel=1e-5)
-
-
-def test_noise_buffer_is_drawn_once_per_window_under_vmap():
-    """Vmapped over trials, the call index i keeps the redraw a real cond (drawn only when
-    a window is used up); from the batched per-trial counter it is a select that draws on
-    every call. The schedule and every result are the same either way."""
-    c = cfg(horizon=4, noise_window=12, n_samples=8)
-    mp = make_mppi(c, rigid_step, {}, N, DT, 0.15)
-    B = 3
-    st = jax.vmap(mp.init)(jax.random.split(jax.random.PRNGKey(6), B))
-    obs = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (B,) + x.shape), obs0())
-    tgt = jnp.broadcast_to(REL, (B,) + REL.shape)
-    by_index = jax.vmap(mp.command, in_axes=(0, 0, 0, None, None))
-    by_counter = jax.vmap(mp.command, in_axes=(0, 0, 0, None))
-
-    def conds(fn, *args):
-        return str(jax.make_jaxpr(fn)(st, obs, tgt, *args)).count("cond[")
-
-    assert conds(by_index, None, jnp.int32(0)) == 1
-    assert conds(by_counter, None) == 0  # the predicate is batched: both branches run
-    a, b = st, st
-    run_index, run_counter = jax.jit(by_index, static_argnums=3), jax.jit(by_counter,
-                                                                          static_argnums=3)
-    for i in range(5):  # across a redraw (calls 3 and later use a fresh window)
-        ua, a, _ = run_index(a, obs, tgt, None, jnp.int32(i))
-        ub, b, _ = run_counter(b, obs, tgt, None)
-        np.testing.assert_allclose(ua, ub, rtol=1e-5, atol=1e-6)
-        np.testing.assert_allclose(a.noise, b.noise, rtol=1e-5, atol=1e-6)
-        np.testing.assert_array_equal(a.t, b.t)
 
 
 def test_summary_tells_held_success_from_a_first_crossing():

@@ -1,4 +1,5 @@
-"""The dynamics model: shapes, normalisation, metrics, training, resume, bad input."""
+"""The dynamics models and their training: shapes, normalisation, the split, checkpoints and
+resume, bfloat16, the fused biLSTM layer and its hand-written backward, shipped models (tiny, CPU)."""
 import json
 
 import jax
@@ -9,29 +10,12 @@ import pytest
 from dlo_jax.config import ConfigError, ModelConfig, TrainConfig
 from dlo_jax.model.checkpoint import CheckpointError
 from dlo_jax.model.dynamics import ModelState, init_params, make_dynamics
-from dlo_jax.eval.open_loop import errors, evaluate
 from dlo_jax.model.train import fit_normalizer, load_model, split_by_trajectory, train
-
-DT = 0.02
-
-
-def synthetic_state(n_traj=20, T=40, n=3, seed=0):
-    """Smooth fake trajectories: nodes drift with the TCP; velocities are differences."""
-    rng = np.random.default_rng(seed)
-    t = np.arange(T) * DT
-    tcp = np.zeros((n_traj, T, 8), np.float32)
-    tcp[..., 0] = rng.uniform(0.05, 0.3, (n_traj, 1)) * np.sin(t)[None]
-    tcp[..., 1] = rng.uniform(-0.2, 0.2, (n_traj, 1)) * t[None]
-    tcp[..., 2] = 0.15
-    tcp[..., 4] = np.gradient(tcp[..., 0], DT, axis=1)
-    pos = (0.1 * np.arange(1, n + 1)[None, None, :, None]
-           + 0.05 * np.sin(3 * t)[None, :, None, None] * rng.normal(size=(n_traj, 1, n, 2)))
-    pos = pos.astype(np.float32)
-    vel = np.concatenate([np.zeros_like(pos[:, :1]), np.diff(pos, axis=1) / DT], 1)
-    return {"pos": pos, "vel": vel.astype(np.float32), "tcp": tcp}
-
+from tests.toys import DT, synthetic_state
 
 SMALL = ModelConfig(kind="bilstm", hidden=8, layers=2)
+
+
 TRAIN = TrainConfig(epochs=3, batch_size=16, lr=1e-2, steps_per_call=16, eval_rollouts=4,
                     eval_horizon=10)
 
@@ -79,35 +63,6 @@ def test_split_is_by_trajectory():
     tr, va = split_by_trajectory(10, 0.2, 0)  # noqa
     assert len(va) == 2 and len(tr) == 8 and not set(tr) & set(va)
     assert sorted(np.concatenate([tr, va]).tolist()) == list(range(10))
-
-
-def test_metrics_on_hand_computed_values():
-    pt = np.zeros((2, 3, 4, 2))
-    pp = pt.copy()
-    pp[..., 0] = 0.03  # every node 3 cm off
-    vt = np.ones((2, 3, 4, 2))
-    vp = vt * 1.5  # 50 % velocity error
-    e_shape, e_vel = errors(pt, pp, vt, vp)
-    np.testing.assert_allclose(e_shape, [3.0, 3.0, 3.0])
-    np.testing.assert_allclose(e_vel, [50.0, 50.0, 50.0])
-
-
-def test_perfect_model_has_zero_rollout_error():
-    st = synthetic_state()
-
-    def rollout(params, s0, tcp):  # replays the truth: the metrics must be zero
-        return params
-
-    from dlo_jax.eval import open_loop as ev
-
-    N, T = st["pos"].shape[:2]
-    ii, t0 = ev.rollout_starts(N, T, 5, 10, 0)
-    idx = t0[:, None] + np.arange(1, 11)[None]
-    truth = ModelState(jnp.asarray(st["pos"][ii[:, None], idx].swapaxes(0, 1)),
-                       jnp.asarray(st["vel"][ii[:, None], idx].swapaxes(0, 1)),
-                       jnp.asarray(st["tcp"][ii[:, None], idx].swapaxes(0, 1)))
-    m, _ = evaluate(truth, rollout, st, 5, 10, 0)
-    assert m["e_shape_cm"]["1"] == 0.0 and m["e_vel_pct"]["10"] == 0.0
 
 
 def test_training_learns_and_resumes_bit_identically(tmp_path):
@@ -158,8 +113,8 @@ def test_multi_step_loss_trains(tmp_path):
 
 
 def test_bfloat16_training_step_learns_the_same_model_and_keeps_float32_hashes(tmp_path):
-    from dlo_jax.stages.pipeline import parse
     from dlo_jax.stages.model import model_meta
+    from dlo_jax.stages.pipeline import parse
 
     st = synthetic_state()
     out = {}
@@ -292,8 +247,8 @@ def test_node_major_layout_matches_the_training_layout():
 
 
 def test_pretrained_export_round_trip_and_corrupt_file(tmp_path):
-    from dlo_jax.model.pretrained import export, load_pretrained, round_weights
     from dlo_jax.model.dynamics import LoadedModel
+    from dlo_jax.model.pretrained import export, load_pretrained, round_weights
 
     cfg = ModelConfig(hidden=8, layers=1)
     rng = np.random.default_rng(0)
@@ -390,7 +345,7 @@ def test_the_shipped_model_is_chosen_by_dataset_config_and_architecture():
     from dlo_jax.data.generate import content_configs
     from dlo_jax.model.pretrained import shipped_for
 
-    conf = Path(__file__).resolve().parents[1] / "dlo_jax" / "conf" / "dataset"
+    conf = Path(__file__).resolve().parents[2] / "dlo_jax" / "conf" / "dataset"
     sim = SimConfig()
 
     def content(name, **kw):

@@ -255,7 +255,7 @@ def test_two_concurrent_processes_generate_one_dataset(cache, tmp_path):
     import sys
     from pathlib import Path
 
-    repo = str(Path(__file__).resolve().parents[1])
+    repo = str(Path(__file__).resolve().parents[2])
     code = """
 import sys; sys.path.insert(0, {repo!r})
 from tests.conftest import tiny_sim

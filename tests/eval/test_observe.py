@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from dlo_jax.config import (CableConfig, ConfigError, ControllerConfig, EvalConfig,
+from dlo_jax.config import (ConfigError, ControllerConfig, EvalConfig,
                             ObservationConfig, RepresentationConfig, SimConfig)
 from dlo_jax.eval import closed_loop, observe
 from dlo_jax.control.mppi import make_mppi

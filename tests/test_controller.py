@@ -1,5 +1,4 @@
-"""The controller API: the generic MPPI core, the cable instance's golden commands,
-presets without Hydra, ShapeController, the 1 kHz interpolator, the README snippet."""
+"""dlo_jax.ShapeController and the presets read without Hydra; the README snippet."""
 from __future__ import annotations
 
 import jax
@@ -7,108 +6,6 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from tests import mppi_golden
-
-
-@pytest.mark.parametrize("name", sorted(mppi_golden.SCENARIOS))
-def test_cable_mppi_gives_the_recorded_commands_bit_for_bit(name):
-    """Commands recorded from the code path before the generic core (fixed seeds); on the
-    CPU they must come back bit-identical, elsewhere to float32 round-off."""
-    want = np.load(mppi_golden.GOLDEN)
-    got = mppi_golden.run(name)
-    exact = jax.default_backend() == "cpu" and str(want["jax_version"]) == jax.__version__
-    for k, v in got.items():
-        if exact:
-            np.testing.assert_array_equal(v, want[f"{name}/{k}"], err_msg=k)
-        else:
-            np.testing.assert_allclose(v, want[f"{name}/{k}"], rtol=1e-5, atol=1e-6, err_msg=k)
-
-
-# -- the generic core on a system that is not a cable ---------------------------------------
-
-DI_DT = 0.1
-GOAL = jnp.asarray([1.0, -0.5])
-
-
-def di_dynamics(x, u, args):
-    """2D double integrator, exact zero-order-hold discretisation; state a pytree."""
-    return {"p": x["p"] + DI_DT * x["v"] + 0.5 * DI_DT**2 * u, "v": x["v"] + DI_DT * u}
-
-
-def di_running(x, u, h, goal):
-    e = x["p"] - goal
-    return jnp.sum(e * e) + 0.1 * jnp.sum(x["v"] ** 2) + 0.01 * jnp.sum(u * u)
-
-
-def di_terminal(x, goal):
-    e = x["p"] - goal
-    return 10.0 * (jnp.sum(e * e) + jnp.sum(x["v"] ** 2))
-
-
-def di_mppi(**kw):
-    from dlo_jax.control.generic import MPPIConfig, box, make_generic_mppi
-
-    cfg = MPPIConfig(**({"n_samples": 256, "horizon": 15, "noise_std": (0.6,), "noise_beta": 1.0,
-                         "noise_window": 60, "temperature_mode": "adaptive", "warm_start": "hold"} | kw))
-    return make_generic_mppi(di_dynamics, di_running, di_terminal, cfg, jnp.zeros(2),
-                             clip=box([-1.0, -1.0], [1.0, 1.0]))
-
-
-def test_generic_costs_are_the_hand_rolled_sum():
-    mp = di_mppi()
-    x0 = {"p": jnp.asarray([0.2, 0.1]), "v": jnp.asarray([0.0, 0.3])}
-    V = jax.random.uniform(jax.random.PRNGKey(0), (3, 15, 2), minval=-1.0, maxval=1.0)
-    got = np.asarray(mp.costs(x0, GOAL, V), np.float64)
-    g = np.asarray(GOAL, np.float64)
-    for k in range(3):
-        p, v, s = np.array([0.2, 0.1]), np.array([0.0, 0.3]), 0.0
-        for u in np.asarray(V[k], np.float64):
-            p, v = p + DI_DT * v + 0.5 * DI_DT**2 * u, v + DI_DT * u
-            s += np.sum((p - g) ** 2) + 0.1 * np.sum(v**2) + 0.01 * np.sum(u**2)
-        s += 10.0 * (np.sum((p - g) ** 2) + np.sum(v**2))
-        assert got[k] == pytest.approx(s, rel=1e-5)
-
-
-def test_generic_mppi_drives_a_double_integrator_to_its_goal():
-    """|u_i| <= 1 from rest: the minimum time to stop at distance d is 2 sqrt(d) (bang-bang:
-    2 s for x's 1 m, 1.41 s for y's 0.5 m). MPPI must get there and stay, within 3 x that,
-    and never leave the box."""
-    mp = di_mppi()
-
-    def loop(key):
-        def body(carry, i):
-            x, st = carry
-            u, st, info = mp.command(st, x, GOAL, i)
-            return (di_dynamics(x, u, None), st), (x["p"], u)
-
-        x0 = {"p": jnp.zeros(2), "v": jnp.zeros(2)}
-        (x, _), (ps, us) = jax.lax.scan(body, (x0, mp.init(key)), jnp.arange(70))
-        return x, ps, us
-
-    x, ps, us = jax.jit(loop)(jax.random.PRNGKey(0))
-    ps, us = np.asarray(ps), np.asarray(us)
-    t_min = 2 * np.sqrt(np.abs(np.asarray(GOAL)))  # [2.0, 1.41] s
-    late = slice(int(round(3 * t_min.max() / DI_DT)), None)  # from 6 s to 7 s
-    np.testing.assert_array_less(np.abs(ps[late] - np.asarray(GOAL)).max(0), 0.05)
-    np.testing.assert_array_less(np.abs(np.asarray(x["v"])), 0.1)
-    assert np.abs(us).max() <= 1.0 + 1e-6
-    # no faster than physics allows: after 1 s from rest, |p_i| <= 1/2 a t^2 = 0.5
-    assert np.abs(ps[10]).max() <= 0.5 + 1e-6
-
-
-@pytest.mark.parametrize("kw, key", [({"n_samples": 0}, "mppi.n_samples"),
-                                     ({"noise_window": 4}, "mppi.noise_window"),
-                                     ({"temperature": 0.0}, "mppi.temperature"),
-                                     ({"warm_start": "x"}, "mppi.warm_start"),
-                                     ({"noise_std": (0.1, 0.2, 0.3)}, "mppi.noise_std")])
-def test_generic_mppi_refuses_bad_settings_naming_the_key(kw, key):
-    from dlo_jax.config import ConfigError
-
-    with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
-        di_mppi(**kw)
-
-
-# -- presets without Hydra --------------------------------------------------------------------
 
 def test_presets_read_without_hydra_equal_hydras_composition():
     from hydra import compose, initialize_config_dir
@@ -131,6 +28,7 @@ def test_presets_read_without_hydra_equal_hydras_composition():
 
 
 # -- ShapeController ---------------------------------------------------------------------------
+
 
 REL3 = np.asarray([[0.1, 0.0], [0.2, 0.0], [0.3, 0.0]])
 
@@ -244,8 +142,8 @@ def test_shipped_model_controller_commands_what_the_pipeline_would():
     import dlo_jax
     from dlo_jax.config import DatasetConfig
     from dlo_jax.control.mppi import make_mppi
-    from dlo_jax.stages.control import controller_step
     from dlo_jax.model.dynamics import ModelState
+    from dlo_jax.stages.control import controller_step
 
     ctrl = dlo_jax.ShapeController("mlp_tracking", "paper_exp")
     m = dlo_jax.load_pretrained("mlp_tracking")
@@ -271,57 +169,6 @@ README_U = [[0.308, 0.018], [0.311, 0.068], [0.305, 0.117], [0.314, 0.166], [0.3
 
 
 # -- the 1 kHz interpolator --------------------------------------------------------------------
-
-def test_linear_segment_hits_the_target_at_constant_velocity():
-    from dlo_jax.control.interpolate import interpolate_segment
-
-    p0, p1 = np.array([0.1, -0.05, 0.15, 0.3]), np.array([0.103, -0.049, 0.15, 0.29])
-    seg, v = interpolate_segment(p0, np.zeros(4), p1, 0.02, method="linear")
-    assert seg.shape == (20, 4)
-    np.testing.assert_array_equal(seg[-1], p1)
-    vel = np.diff(np.vstack([p0, seg]), axis=0) * 1000.0
-    np.testing.assert_allclose(vel, np.broadcast_to((p1 - p0) / 0.02, vel.shape), atol=1e-9)
-    np.testing.assert_allclose(v, (p1 - p0) / 0.02)
-
-
-def test_cubic_is_velocity_continuous_and_peaks_at_four_thirds_of_the_mean():
-    """From rest to d with leaving slope d/dt: p(s) = d (2 s^2 - s^3), whose velocity peaks
-    at s = 2/3 with 4/3 d/dt (by hand)."""
-    from dlo_jax.control.interpolate import interpolate
-
-    d = 0.004
-    tg = np.array([[0.0], [d], [2 * d], [2 * d]])
-    sp = interpolate(tg, 0.02, start=np.zeros(1))  # [80, 1]
-    assert sp.shape == (80, 1)
-    np.testing.assert_array_equal(sp[[19, 39, 59, 79], 0], tg[:, 0])  # exact at every end
-    vel = np.diff(np.vstack([[0.0], sp]), axis=0)[:, 0] * 1000.0
-    # the first segment starts from the first target (0): at rest throughout
-    np.testing.assert_allclose(sp[:20], 0.0)
-    peak = vel[20:40].max()
-    assert 4 / 3 * d / 0.02 * 0.97 <= peak <= 4 / 3 * d / 0.02 + 1e-9
-    assert abs(vel[40] - vel[39]) < 0.05 * d / 0.02  # no velocity jump at a segment end
-    np.testing.assert_array_equal(sp[60:, 0], 2 * d)  # a held target: held, no overshoot
-    # a reversal: no segment leaves the range between its start and its target
-    sp = interpolate(np.array([[0.0], [d], [2 * d], [0.0]]), 0.02)
-    assert sp.max() <= 2 * d and sp[60:].min() >= 0.0
-
-
-def test_velocity_limit_is_never_exceeded_and_the_target_is_reached_later():
-    from dlo_jax import TargetInterpolator
-
-    vmax = np.array([0.4, 0.4, 0.4, 1.5])
-    it = TargetInterpolator(0.02, 1000.0, "cubic", max_velocity=vmax)
-    it.reset([0.0, 0.0, 0.15, 0.0])
-    target = np.array([0.05, -0.02, 0.15, 0.2])  # 0.05 m: 125 ms at 0.4 m/s, not 20
-    sp = np.vstack([it.push(target) for _ in range(15)])  # 300 ms
-    vel = np.diff(np.vstack([[0.0, 0.0, 0.15, 0.0], sp]), axis=0) * 1000.0
-    assert (np.abs(vel) <= vmax + 1e-9).all()
-    first = np.argmax((sp == target).all(1))
-    assert (sp[first:] == target).all() and first + 1 >= 0.05 / 0.4 * 1000  # not before 125 ms
-    with pytest.raises(ValueError, match="whole number"):
-        TargetInterpolator(0.0205)
-    with pytest.raises(RuntimeError, match="reset"):
-        TargetInterpolator(0.02).push(target)
 
 
 def test_readme_snippet_runs():
