@@ -4,6 +4,11 @@ Latency does not depend on the weights, so the networks are freshly initialised.
 control intervals are timed: dt = 0.02 s (paper_exp: one model step per control step)
 and dt = 0.2 s (paper_sim: ten).
 
+Each row also carries the step's matmul FLOPs (counted from its jaxpr), the achieved
+FLOP/s, and two references measured or known for this device (``roofline.py``): the time
+the same matmuls take when each shape is timed alone (``bound_ms``, ``x_bound`` = step /
+bound) and, on a known card, the dense peak (``x_peak`` = peak / achieved).
+
     python experiments/bench_mppi.py --out DIR [--K 20,200,1024,4096] [--H 5,8] [--dt 0.02,0.2]
 """
 from __future__ import annotations
@@ -27,6 +32,8 @@ from dlo_jax.config import ControllerConfig, ModelConfig  # noqa: E402
 from dlo_jax.control.mppi import make_mppi  # noqa: E402
 from dlo_jax.model.dynamics import ModelState, init_params, make_dynamics  # noqa: E402
 from dlo_jax.model.train import fit_normalizer  # noqa: E402
+from experiments import roofline  # noqa: E402
+from experiments.host import device_name  # noqa: E402
 
 
 def main():
@@ -41,16 +48,19 @@ def main():
                     help="biLSTM layouts: batch_major (training's), node_major (inference)")
     ap.add_argument("--unroll", default="1", help="make_mppi unroll values of the horizon scan")
     ap.add_argument("--reps", type=int, default=20)
+    ap.add_argument("--no-roofline", action="store_true",
+                    help="skip the FLOP count and the per-shape matmul timing")
     args = ap.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     d = jax.devices()[0]
-    res = {"device": getattr(d, "device_kind", str(d)), "date": time.strftime("%Y-%m-%d"),
+    res = {"device": device_name(), "date": time.strftime("%Y-%m-%d"),
            "jax": jax.__version__, "rows": []}
     rng = np.random.default_rng(0)
     x = rng.normal(size=(100, 10, 2)).astype(np.float32)
     norm = fit_normalizer(x, x, rng.normal(size=(100, 8)).astype(np.float32))
     n = 10
+    bounds = {}  # the per-shape timings, shared by rows with the same matmuls
     for kind in args.kinds.split(","):
         mcfg = ModelConfig(kind=kind) if kind == "bilstm" else ModelConfig(kind="mlp", hidden=512)
         params = init_params(mcfg, n, norm, jax.random.PRNGKey(0))
@@ -83,9 +93,21 @@ def main():
                    "step_ms_median": 1e3 * float(np.median(ts)),
                    "step_ms_p90": 1e3 * float(np.percentile(ts, 90)),
                    "compile_s": compile_s}
+            if not args.no_roofline:
+                counts = roofline.dot_counts(jax.make_jaxpr(mp.command)(st, obs, target, params))
+                b = bounds.setdefault(frozenset(counts.items()), roofline.matmul_bound(counts))
+                achieved = b["flops"] / (row["step_ms_median"] * 1e-3)
+                peak = roofline.peak_flops(d, dtype)
+                row |= {"gflop_per_call": b["flops"] / 1e9, "achieved_tflop_s": achieved / 1e12,
+                        "bound_ms": 1e3 * b["seconds"],
+                        "bound_tflop_s": b["flops_per_s"] / 1e12,
+                        "x_bound": row["step_ms_median"] / (1e3 * b["seconds"]),
+                        "peak_tflop_s": peak / 1e12 if peak else None,
+                        "x_peak": peak / achieved if peak else None,
+                        "matmuls": b["shapes"]}
             res["rows"].append(row)
             (out / "bench_mppi.json").write_text(json.dumps(res, indent=1))
-            print(json.dumps(row), flush=True)
+            print(json.dumps({k: v for k, v in row.items() if k != "matmuls"}), flush=True)
 
 
 if __name__ == "__main__":
