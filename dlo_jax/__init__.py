@@ -9,8 +9,8 @@ def _cpu_xla_flags() -> None:
     """XLA CPU flags for jaxlib 0.10, set before JAX starts its backend (a user's own
     XLA_FLAGS win; jaxlib 0.11 aborts on flags it does not know, so 0.10 only):
 
-    * no fusion emitters: small CPU programs (the tests, the CPU demo) ran ~300x faster
-      (an 8-capsule mjx.kinematics: 303 ms -> 0.9 ms per call);
+    * no fusion emitters: small CPU programs (the tests, the CPU demo) run two orders of
+      magnitude faster without them (benchmarks/RESULTS.md, "XLA CPU flags");
     * no concurrency-optimized scheduler: with it, vmapped programs of nested while loops
       (the closed loop with the simulator as MPPI's model: H 5 x 10 model steps x 20
       physics steps per sample) compiled and then waited forever at 0 % CPU on 2 cores;

@@ -135,7 +135,7 @@ class CableConfig:
     # [kg m^2] per dof. Not in the paper: MuJoCo's constraint solver sees the mass
     # matrix without the implicit damping h*D (1e-3 here, against capsule inertias of
     # 4e-8), so with no armature the grip weld cannot transmit torque and the gripped
-    # end turns like a pin. 1e-4 makes the grip hold (< 1 deg); see README "The grip".
+    # end turns like a pin. 1e-4 makes the grip hold (< 1 deg); see docs/simulation.md.
     armature: float = 1e-4
     # [1/m] the unloaded cable's curvature in the xy plane (a pre-bent wire), positive
     # counter-clockwise seen from +z walking from the clamp to the TCP; the cable still
@@ -195,7 +195,8 @@ ROBOT_BACKENDS = ("mujoco", "auto")
 # singular value 0.11 and damping 1e-2 only half, beyond that it lags by several steps
 IK_DAMPING_MAX = 1e-2
 # the posture task pulls the TCP off its target by about cost^2 |q_home - q| / sigma^2:
-# 1e-3 measured 0.010 mm over the box, so 3e-3 ~0.1 mm and 1e-2 ~1 mm (scaled)
+# the default 1e-3 gives 0.010 mm over the box (benchmarks/RESULTS.md, Panda through IK),
+# so 3e-3 ~0.1 mm and 1e-2 ~1 mm (scaled)
 IK_POSTURE_MAX = 3e-3
 INTEGRATORS = ("Euler", "implicitfast")
 
@@ -213,7 +214,7 @@ class SimConfig:
     # 0.07); the cable starts straight between them, inclined. spatial model only
     clamp_height: float = 0.0
     integrator: str = "Euler"
-    # A stiff grip: see README "The grip". timeconst 2 ms = 2 steps, MuJoCo's floor.
+    # A stiff grip: see docs/simulation.md, "The grip". timeconst 2 ms = 2 steps, MuJoCo's floor.
     grip_solref: tuple[float, ...] = (0.002, 1.0)
     grip_solimp: tuple[float, ...] = (0.9999, 0.9999, 0.001, 0.5, 2.0)
     solver: SolverConfig = field(default_factory=SolverConfig)
@@ -539,8 +540,8 @@ class TrainConfig:
     # "pretrained" (the shipped dlo_jax/pretrained/bilstm_paper) or a checkpoint directory
     init_from: typing.Optional[str] = None
     # the arithmetic of the training step's network (weights, optimizer and validation
-    # stay float32): "bfloat16" trained the paper config 1.26x faster on an H100, with
-    # 15-34 % larger 50-150-step errors over two seeds (benchmarks/RESULTS.md)
+    # stay float32): "bfloat16" trains faster on a GPU, with larger 50-150-step errors
+    # (benchmarks/RESULTS.md, Dynamics model), so float32 is the default
     compute_dtype: str = "float32"
 
     def validate(self, p: str = "train") -> None:

@@ -87,7 +87,7 @@ TORQUE_MAX = np.array([87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0])
 # cable (a table), facing +x. Chosen by a grid search (docs/robot.md): over the box
 # x 0..0.35, y +-0.2, z 0.10..0.15, psi +-1, tool down, it keeps the smallest singular
 # value of the 6x7 Jacobian >= SIGMA_MIN_BOUND and every joint >= JOINT_MARGIN from its
-# limits (measured over 625 poses: 0.112 and 0.249 rad); from 0.45 m back the far
+# limits (the grid's figures: benchmarks/RESULTS.md, Panda through IK); from 0.45 m back the far
 # corners are out of reach (the stretched arm's singularity), from 0.30 m on the near
 # ones push the joints to their limits.
 DEFAULT_BASE = (-0.37, 0.0, 0.0)

@@ -53,8 +53,8 @@ def make_mppi(cfg: ControllerConfig, step: Callable, params, n_nodes: int, sampl
     """``step(params, ModelState, tcp_next [8]) -> ModelState``: the model.
     ``clamp_xy``, ``reach``: targets farther than ``reach`` from the clamp's vertex are
     pulled onto that circle (the box corners would overstretch the cable). ``unroll``:
-    of the scan over the horizon (unrolling all 8 steps of K 1024 made a step slower on
-    an H100, benchmarks/RESULTS.md)."""
+    of the scan over the horizon (1: unrolling makes the step slower, benchmarks/RESULTS.md,
+    the node-major layout)."""
     cfg.check_against(sample_dt, n_nodes)
     H = cfg.horizon
     n_sub = round(cfg.dt / sample_dt)

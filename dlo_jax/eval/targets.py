@@ -4,7 +4,7 @@
   psi), whatever the dataset's protocol or duration: C MuJoCo moves the TCP there
   (minimum-jerk, 2 s) and holds it until the remaining motion, extrapolated from the decay
   of the last seconds' motion, is below 0.1 mm (the paper cable relaxes with d / (EI/L) =
-  5 s, so this takes ~23 s of simulated time, about a second of C MuJoCo). The default
+  5 s, so this takes ~23 s of simulated time). The default
   (0.3, 0, 1 rad) brings the TCP 0.19 m towards the clamp, so the 0.5 m cable buckles into
   a U bulging to +y. A pose that breaks the grip, or whose equilibrium is the start shape,
   is refused naming ``eval.u_shape_pose``.

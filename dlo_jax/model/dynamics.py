@@ -83,6 +83,6 @@ class LoadedModel(NamedTuple):
 
 def inference_step(model: LoadedModel, compute_dtype: str = "float32") -> Callable:
     """``model.step`` for the controller: the same weights and outputs, in ``compute_dtype``
-    and the biLSTM's node-major inference layout (K 1024, H 8 bf16 on an H100: 4.57 ms vs
-    5.48 ms for the training layout, benchmarks/RESULTS.md)."""
+    and the biLSTM's node-major inference layout, faster than the training layout for the
+    controller's big batches (benchmarks/RESULTS.md, the node-major layout)."""
     return make_dynamics(model.cfg, model.n_nodes, model.dt, compute_dtype, node_major=True)[1]

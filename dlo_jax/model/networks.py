@@ -137,8 +137,8 @@ class FusedBiLSTMLayer(nn.Module):
     of every node is one matmul outside the loop, the two directions share each step's
     batched matmul ``[2, B, H] x [2, H, 4H]``, the 10-node loop is unrolled, and the
     backward pass is written by hand (``fused_recurrence``; ``manual_vjp=False`` lets
-    autodiff differentiate the loop instead, for comparison: on an H100 both trained the
-    paper config at 1.43e5 / 1.42e5 samples/s, benchmarks/RESULTS.md).
+    autodiff differentiate the loop instead, for comparison: benchmarks/RESULTS.md,
+    Dynamics model, has both rates).
     Parameters (float32): ``wx [2, F, 4H]``, ``wh [2, H, 4H]``, ``b [2, 4H]`` (direction 0
     runs from node 1 to n, direction 1 back). ``dtype`` is the compute dtype of matmuls
     and activations (bfloat16 halves the memory traffic of big controller batches); the
@@ -177,8 +177,8 @@ def _node_major_layer(x, wx, wh, b, dt):
     pass activations on without transposes; one projection matmul for both directions
     ([n, B, F] x [F, 2 * 4H]); and the unrolled node loop reads direction 1's projection
     at node n-1-t in place instead of a reversed copy of all of them. Training keeps the
-    batch-major layer and its hand-written VJP (this one through autodiff trained the
-    paper config 3 % faster on an H200, benchmarks/RESULTS.md: not worth a second path).
+    batch-major layer and its hand-written VJP (this one through autodiff trains the
+    paper config only marginally faster, benchmarks/RESULTS.md: not worth a second path).
     """
     n, B, _ = x.shape
     G = wx.shape[-1]

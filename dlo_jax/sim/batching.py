@@ -44,7 +44,7 @@ def run_batched(fn, waypoints, max_batch: int, progress=None) -> np.ndarray:
     B = len(wp)
     if jax.default_backend() == "cpu":
         # XLA's CPU backend (jaxlib 0.10.2) hangs at 0 % CPU on these long vmapped scans
-        # from batch 64 on (50 capsules, 5 s; 32 ran in 17 s): CPU calls stay at 32
+        # from batch 64 on (50 capsules, 5 s; benchmarks/RESULTS.md): CPU calls stay at 32
         max_batch = min(max_batch, CPU_MAX_BATCH)
     batch = sharding.round_up(min(max_batch, B))
     out = []
@@ -54,7 +54,8 @@ def run_batched(fn, waypoints, max_batch: int, progress=None) -> np.ndarray:
         if pad:
             chunk = np.concatenate([chunk, np.repeat(chunk[-1:], pad, 0)])
         # float32 dots on the GPU default to TF32, with which the 50-capsule MJX chain
-        # went non-finite (H100, jax 0.11.2); these models are small, full precision is cheap
+        # went non-finite on the GPU (benchmarks/RESULTS.md, Simulator); these models are
+        # small, full precision is cheap
         with jax.default_matmul_precision("highest"):
             q = np.asarray(fn(sharding.put_batch(jnp.asarray(chunk))))
         out.append(q[:len(chunk) - pad])

@@ -7,7 +7,7 @@ centred at ``(n-1) * L`` along the cable with ``L = length / n``.
 
 The chain is rooted at the clamp: the clamped capsule is part of the fixed parent, so
 the clamp is exact. The gripped capsule is tied to the mocap body ``tcp`` by a weld,
-the only constraint of the model (see ``docs`` in README: why the weld is stiff).
+the only constraint of the model (docs/simulation.md, "The grip": why the weld is stiff).
 
 * ``planar``: hinge joints about z with stiffness E*I/L and damping per joint.
 * ``spatial``: MuJoCo's ``<composite type="cable">`` with ball joints and the

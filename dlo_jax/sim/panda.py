@@ -13,8 +13,8 @@ Differences from the Menagerie model, and why:
 * none in the servos (tau = kp (ctrl - q) - kv qdot, limited to 87 / 12 N m, as the
   Menagerie's), but the scene must integrate them with ``implicitfast`` (SimConfig
   checks): Euler takes an actuator's kv explicitly, and kv / armature = 2000-4500 1/s
-  rings at the 1 ms step (still 10 mrad off a 50 mrad step after 1 s; implicitfast:
-  2e-6). Moving kv into the joint damping (implicit under Euler) instead would leave it
+  rings at the 1 ms step (benchmarks/RESULTS.md, Panda through IK, has a step response
+  under both). Moving kv into the joint damping (implicit under Euler) instead would leave it
   out of the torque limit, capping the joints at 87 / 450 = 0.19 rad/s;
 * ``gravcomp="1"`` on every moving body: the arm is gravity compensated (as Franka's
   controller does), so the scene's gravity (0 in planar mode) never loads the servos;

@@ -1,6 +1,6 @@
 # @package _global_
-# Train a CPU-sized model on the small dataset (C MuJoCo), about a minute on 2 cores
-# once the dataset is cached: python -m dlo_jax.main +experiment=train_cpu
+# Train a CPU-sized model on the small dataset (C MuJoCo):
+# python -m dlo_jax.main +experiment=train_cpu
 defaults:
   - override /dataset: small
 stage: train

@@ -1,8 +1,9 @@
 # @package _global_
 # Closed-loop U-shape control (paper: 93 %, 7.26 s): python -m dlo_jax.main +experiment=u_shape
-# Model: the paper biLSTM fine-tuned on the tracking dataset (closed-loop-like TCP motion;
-# the paper-data model reached 15 % here): trained here on a GPU (10 epochs from the
-# shipped paper model, cached), the shipped bilstm_tracking (the same config) on a CPU.
+# Model: the paper biLSTM fine-tuned on the tracking dataset (closed-loop-like TCP motion,
+# which the paper-data model predicts badly: benchmarks/RESULTS.md): trained here on a GPU
+# (10 epochs from the shipped paper model, cached), the shipped bilstm_tracking (the same
+# config) on a CPU.
 # Controller: the paper preset; controller=tuned is the best found (adaptive temperature).
 stage: control
 defaults:

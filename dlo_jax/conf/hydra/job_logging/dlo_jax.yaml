@@ -1,5 +1,5 @@
 # The run's messages: plain on the console (tables stay readable), timestamped in the run
-# directory's main.log (Hydra's file, which was empty while the package printed).
+# directory's main.log (Hydra's file).
 version: 1
 formatters:
   plain:
