@@ -122,7 +122,7 @@ def usage() -> str:
     lines += [f"  {k:<{width}}{v}" for k, v in exps.items()]
     lines += ["", "config groups: sim, sim/cable, dataset, model, train, controller, eval",
               "  e.g. dlo-jax +experiment=train dataset=small sim.backend=mujoco",
-              "configuration reference: README.md (Configuration); Hydra's own help: --hydra-help"]
+              "configuration reference: docs/configuration.md; Hydra's own help: --hydra-help"]
     return "\n".join(lines)
 
 

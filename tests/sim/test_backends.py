@@ -229,7 +229,7 @@ def test_auto_backend_never_picks_mjx(monkeypatch, platform, model, want):
 
 def test_dataset_hash_follows_the_jax_step_not_the_c_backend():
     """Data of the corrected jax step never reuses a cache of the old one; C MuJoCo data
-    and unset new keys keep their hashes (the README's small dataset)."""
+    and unset new keys keep their hashes (the small dataset of docs/data.md)."""
     from dlo_jax.data.generate import JAX_STEP_VERSION, content_configs, dataset_dir
 
     small = DatasetConfig(name="small", n_trajectories=64, shard_size=16)
