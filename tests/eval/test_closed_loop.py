@@ -9,6 +9,7 @@ from dlo_jax.config import ConfigError, ControllerConfig, EvalConfig, SimConfig
 from dlo_jax.control.mppi import make_mppi
 from dlo_jax.eval import closed_loop, targets
 from dlo_jax.sim import tracking
+from tests.eval import closed_loop_golden
 from tests.toys import DT, cfg, rigid_step
 
 
@@ -202,3 +203,15 @@ def test_controller_seed_seeds_the_trials_mppi_noise():
     assert parse({"controller": {"seed": 7}})["controller"].seed == 7
     with pytest.raises(ConfigError, match=r"^eval\.seed=1: removed: controller\.seed"):
         parse({"eval": {"seed": 1}})
+
+
+def test_closed_loop_traces_are_those_recorded_before_the_layout_moved():
+    """The traces of ``closed_loop_golden.py`` (both plants, MPPI over a small MLP)
+    recorded at commit 870d8a8, before the plants and trials moved to ``dlo_jax/eval``,
+    replayed through today's code: every array equal bit for bit, on commands that move."""
+    want = np.load(closed_loop_golden.GOLDEN)
+    got = closed_loop_golden.flat(closed_loop_golden.scenarios())
+    assert sorted(got) == sorted(want.files)
+    for k in want.files:
+        np.testing.assert_array_equal(got[k], want[k], err_msg=k)
+    assert np.abs(want["jax_mlp/action"][..., :2]).max() > 0.01  # the TCP is moved
