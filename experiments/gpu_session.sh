@@ -2,6 +2,8 @@
 # Device calls; results under $OUT (at most 8 files come back: keep them few).
 #   sim    the simulator: spatial jax step vs C (speed, 3D agreement with/without gravity),
 #          planar step after the weld fix (stress paths, batch 10,000), MJX vs C f32/f64
+#   perf   the MPPI step's roofline (K 1024/4096, bf16/float32, biLSTM and MLP) and the
+#          paper-config training throughput
 #   headline  the main command: +experiment=u_shape (trains = the retrained bilstm_tracking,
 #          exported), then controller=tuned; headline2: random_goals, paper_sim and tuned
 #   retrain  the tracking dataset with the corrected step; bilstm_tracking and mlp_tracking
@@ -50,6 +52,17 @@ if [ "$part" = sim ]; then
       | grep '^agreement' | cut -c1-1500 | tee -a $log
   [ $SECONDS -lt 300 ] && timeout 100 python3 experiments/diag_mjx.py --variant f64 --n 16 --duration 5.0 2>&1 \
       | grep '^{' | tee "$OUT/diag_mjx_f64.json" | cut -c1-2500 | tee -a $log
+  exit
+fi
+if [ "$part" = perf ]; then
+  # issue 19's rooflines: the MPPI step (biLSTM node-major, bf16 and float32; MLP) at K 1024
+  # and 4096, H 8, with its matmul FLOPs, achieved TFLOP/s, the same matmuls timed alone
+  # (x_bound) and the card's peak (x_peak); then the paper-config training throughput
+  timeout 150 python3 experiments/bench_mppi.py --out "$OUT" --reps 20 --dt 0.02 --H 8 \
+      --K 1024,4096 --kinds bilstm,mlp --impls node_major --dtypes bfloat16,float32 2>&1 \
+      | grep '^{' | cut -c1-600 | tee -a $log
+  timeout 150 python3 experiments/bench_model.py --out "$OUT" --latency none --kinds bilstm 2>&1 \
+      | grep '^{' | cut -c1-400 | tee -a $log
   exit
 fi
 if [ "$part" = headline ]; then
