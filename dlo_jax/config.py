@@ -776,7 +776,12 @@ def controller_preset(name: str) -> "ControllerConfig":
     return ControllerConfig.from_dict(_preset_dict(name))
 
 
-TASKS = ("u_shape", "random_goals")
+# u_shape, random_goals: the paper's simulation; against_prebend, wrong_start,
+# large_deformation: the failure modes its lab names (eval/targets.py, docs/lab_scenarios.md)
+TASKS = ("u_shape", "random_goals", "against_prebend", "wrong_start", "large_deformation")
+FAILURE_TASKS = ("against_prebend", "wrong_start", "large_deformation")
+# the paper's lab scenarios (section 5): a lab run tables its figures against theirs
+SCENARIOS = ("none", "lab_2d_cable", "lab_3d_platform", "lab_wire")
 MODEL_SOURCES = ("auto", "train", "pretrained")
 
 
@@ -795,6 +800,15 @@ class EvalConfig:
     # U target = the equilibrium the cable settles in when the TCP moves (as in the data)
     # to this pose (x, y, psi) and holds; see dlo_jax/eval/targets.py
     u_shape_pose: tuple[float, ...] = (0.3, 0.0, 1.0)
+    # wrong_start: the trial starts from the settled equilibrium under this TCP pose (x,
+    # y, psi) or its mirror (y, psi -> -y, -psi), whichever bulges away from the U target
+    start_pose: tuple[float, ...] = (0.15, 0.0, -0.5)
+    # large_deformation: the target is the equilibrium under this pose; it must move some
+    # node farther from the straight start than the U does
+    large_deformation_pose: tuple[float, ...] = (0.35, 0.15, 1.0)
+    # none, or the paper's lab scenario this run simulates: the control stage then writes
+    # lab_table.md (its figures against the paper's lab numbers) beside control.json
+    scenario: str = "none"
     goal_seed: int = 1  # random_goals: held-out trajectory ids drawn from this seed
     batch: int = 1000  # trials per compiled call
     model: str = "auto"  # auto: train on a GPU, the shipped model on a CPU
@@ -806,6 +820,14 @@ class EvalConfig:
     def validate(self, sim: SimConfig, p: str = "eval") -> None:
         if self.task not in TASKS:
             _fail(f"{p}.task", self.task, f"allowed: {', '.join(TASKS)}")
+        if self.task in FAILURE_TASKS and sim.model != "planar":
+            _fail(f"{p}.task", self.task, "the failure-mode tasks are planar (their starts "
+                  "and targets are hinge-chain equilibria): use sim.model=planar")
+        if self.task == "against_prebend" and not sim.cable.rest_curvature:
+            _fail(f"{p}.task", self.task, "needs a pre-bent cable (sim.cable.rest_curvature "
+                  "!= 0, e.g. sim/cable=lab_wire): a straight one has no pre-bend to oppose")
+        if self.scenario not in SCENARIOS:
+            _fail(f"{p}.scenario", self.scenario, f"allowed: {', '.join(SCENARIOS)}")
         if self.model not in MODEL_SOURCES:
             _fail(f"{p}.model", self.model, f"allowed: {', '.join(MODEL_SOURCES)}")
         for k in ("n_trials", "batch"):
@@ -820,13 +842,14 @@ class EvalConfig:
             _positive(f"{p}.{k}", getattr(self, k))
         if not (math.isfinite(self.early_stop_hold_s) and self.early_stop_hold_s >= 0):
             _fail(f"{p}.early_stop_hold_s", self.early_stop_hold_s, "must be a finite number >= 0")
-        if len(self.u_shape_pose) != 3 or not all(_is_num(v) and math.isfinite(v)
-                                                  for v in self.u_shape_pose):
-            _fail(f"{p}.u_shape_pose", list(self.u_shape_pose), "must be finite (x, y, psi)")
-        x, y, _ = self.u_shape_pose
-        if math.hypot(sim.clamp_vertex_x - x, y) > sim.reach_xy:
-            _fail(f"{p}.u_shape_pose", list(self.u_shape_pose),
-                  f"farther than the cable's reach ({sim.reach_xy:.3f} m) from the clamp")
+        for k in ("u_shape_pose", "start_pose", "large_deformation_pose"):
+            pose = getattr(self, k)
+            if len(pose) != 3 or not all(_is_num(v) and math.isfinite(v) for v in pose):
+                _fail(f"{p}.{k}", list(pose), "must be finite (x, y, psi)")
+            x, y, _ = pose
+            if math.hypot(sim.clamp_vertex_x - x, y) > sim.reach_xy:
+                _fail(f"{p}.{k}", list(pose),
+                      f"farther than the cable's reach ({sim.reach_xy:.3f} m) from the clamp")
         span = (sim.cable.n_capsules - 1) * sim.cable.length / sim.cable.n_capsules
         self.observation.validate(span, f"{p}.observation")
 

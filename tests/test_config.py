@@ -132,6 +132,14 @@ BAD_MORE = [
     ({"eval": {"u_shape_pose": [1.0, 0.0, 1.0]}}, "eval.u_shape_pose"),  # out of reach
     ({"stage": "control", "eval": {"u_shape_pose": [0.3, 0.0, 5.0]}}, "eval.u_shape_pose"),
     ({"stage": "control", "eval": {"u_shape_pose": [0.4, 0.0, 1.0]}}, "eval.u_shape_pose"),
+    # the failure-mode tasks and the lab scenario (eval/targets.py, eval/report.py)
+    ({"eval": {"scenario": "lab_4d"}}, "eval.scenario"),
+    ({"eval": {"start_pose": [0.1, 0.0, nan]}}, "eval.start_pose"),
+    ({"eval": {"large_deformation_pose": [1.0, 0.0, 1.0]}}, "eval.large_deformation_pose"),
+    ({"eval": {"task": "against_prebend"}}, "eval.task"),  # a straight cable
+    ({"sim": {"model": "spatial"}, "eval": {"task": "wrong_start"}}, "eval.task"),
+    ({"stage": "control", "eval": {"task": "wrong_start", "start_pose": [0.1, 0.0, 1.5]}},
+     "eval.start_pose"),
     # scalars: type, finiteness
     ({"sim": {"timestep": nan}}, "sim.timestep"),
     ({"sim": {"timestep": "fast"}}, "sim.timestep"),

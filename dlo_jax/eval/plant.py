@@ -36,9 +36,11 @@ class PlantState:
 
 
 class JaxPlant:
-    def __init__(self, sim: SimConfig, rep: RepresentationConfig, sample_dt: float):
-
-        self.sim, self.sample_dt = sim, sample_dt
+    def __init__(self, sim: SimConfig, rep: RepresentationConfig, sample_dt: float,
+                 start=None):
+        """``start``: None (the straight cable, the TCP at the origin) or (qpos [nq], TCP
+        pose [4]) of a settled equilibrium (``eval.targets``) the trials start from."""
+        self.sim, self.sample_dt, self.start = sim, sample_dt, start
         self.params = planar_params(sim)
         self._step = make_step(self.params)
         self.ch = chain(sim)
@@ -55,8 +57,12 @@ class JaxPlant:
 
         z = jnp.zeros((self.params.m,), jnp.float32)
         tcp = jnp.zeros((8,), jnp.float32).at[2].set(self.sim.tcp_height)
-        rel = self.centers(z)[self.idx, :2]
-        return PlantState(z, z, tcp, rel, jnp.zeros_like(rel), jnp.asarray(True))
+        theta = z
+        if self.start is not None:
+            theta = jnp.asarray(self.start[0], jnp.float32)
+            tcp = tcp.at[:4].set(jnp.asarray(self.start[1], jnp.float32))
+        rel = self.centers(theta)[self.idx, :2] - tcp[:2]
+        return PlantState(theta, z, tcp, rel, jnp.zeros_like(rel), jnp.asarray(True))
 
     def advance(self, ps: PlantState, tcp_new) -> PlantState:
         """One model interval towards the TCP state ``tcp_new [8]``."""
@@ -85,7 +91,9 @@ class JaxPlant:
 class MujocoPlant:
     """C MuJoCo plant for a batch of B trials; numpy in, numpy out."""
 
-    def __init__(self, sim: SimConfig, rep: RepresentationConfig, sample_dt: float):
+    def __init__(self, sim: SimConfig, rep: RepresentationConfig, sample_dt: float,
+                 start=None):
+        """``start``: as ``JaxPlant``'s."""
         import os
 
         import mujoco
@@ -100,6 +108,12 @@ class MujocoPlant:
         n_threads = sim.n_threads or os.cpu_count() or 1
         self._datas = [mujoco.MjData(self.model) for _ in range(n_threads)]
         d = mujoco.MjData(self.model)
+        self._q0, self._tcp0 = self.model.qpos0.copy(), np.array([0.0, 0.0, sim.tcp_height, 0.0])
+        if start is not None:  # at rest in the settled shape, the mocap on its pose
+            self._q0, self._tcp0 = np.asarray(start[0], np.float64), np.asarray(start[1], np.float64)
+            d.qpos[:] = self._q0
+            d.mocap_pos[0], d.mocap_quat[0] = self._tcp0[:3], tcp_path.mocap_quat(self._tcp0[3])
+            mujoco.mj_forward(self.model, d)
         self._spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
         self._state0 = np.empty(mujoco.mj_stateSize(self.model, self._spec))
         mujoco.mj_getState(self.model, d, self._state0, self._spec)
@@ -107,10 +121,9 @@ class MujocoPlant:
         self.nq = self.model.nq
 
     def init(self, B: int) -> PlantState:
-        q0 = self.model.qpos0.copy()
-        rel = capsule_centers(q0, self.ch)[self.idx, :2]
         tcp = np.zeros(8)
-        tcp[2] = self.sim.tcp_height
+        tcp[:4] = self._tcp0
+        rel = capsule_centers(self._q0, self.ch)[self.idx, :2] - tcp[:2]
         return PlantState(np.tile(self._state0, (B, 1)), None, np.tile(tcp, (B, 1)),
                           np.tile(rel, (B, 1, 1)), np.zeros((B,) + rel.shape),
                           np.ones(B, bool))

@@ -7,6 +7,72 @@ import numpy as np
 
 PAPER = {"u_shape": {"success_rate": 0.93, "mean_time_s": 7.26},
          "random_goals": {"success_rate": 0.205, "mean_time_s": 13.3}}
+# The paper's lab (section 5): the U shape, 20 trials each, failure = not within 2 cm in 90 s
+PAPER_LAB = {
+    "lab_2d_cable": {"success_rate": 0.85, "mean_time_s": 15.7, "min_time_s": 2.1,
+                     "max_time_s": 45.2, "n_trials": 20, "time_limit_s": 90.0},
+    "lab_3d_platform": {"success_rate": 0.50, "mean_time_s": 28.3, "min_time_s": 10.4,
+                        "max_time_s": 80.5, "n_trials": 20, "time_limit_s": 90.0},
+    "lab_wire": {"success_rate": 0.60, "mean_time_s": 25.4, "min_time_s": 8.2,
+                 "max_time_s": 65.3, "n_trials": 20, "time_limit_s": 90.0},
+}
+LAB_TABLE = "lab_table.md"
+
+
+def paper_figures(task: str, scenario: str = "none") -> dict | None:
+    """The paper's figures for this run: its lab scenario's for the U shape there, else
+    its simulation's for the task (None for the failure modes: it gives no rates)."""
+    if scenario != "none":
+        return PAPER_LAB[scenario] if task == "u_shape" else None
+    return PAPER.get(task)
+
+
+def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """The Wilson score interval of a success rate k / n (95 % for z = 1.96)."""
+    p = k / n
+    d = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / d
+    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
+    return max(0.0, float(centre - half)), min(1.0, float(centre + half))
+
+
+def lab_table(scenario: str, figures: dict, time_limit_s: float) -> str:
+    """Markdown: this run's figures (``control.json``'s) beside the paper's lab numbers of
+    ``scenario``, both success rates with their 95 % Wilson intervals."""
+    ref = PAPER_LAB[scenario]
+    task = figures["task"]
+    n, k = figures["n_trials"], figures["n_success"]
+    kp = round(ref["success_rate"] * ref["n_trials"])
+
+    def num(v, fmt="{:.1f}"):
+        return "-" if v is None else fmt.format(v)
+
+    def rate(r, lo_hi):
+        return f"{100 * r:.0f} % ({100 * lo_hi[0]:.0f}-{100 * lo_hi[1]:.0f} %)"
+
+    ctrl = figures.get("controller", {}).get("name", "?")
+    obs = figures.get("observation", {}).get("kind", "?")
+    head = (f"# {scenario}: task {task}, controller {ctrl}, observation {obs}\n\n"
+            + ("" if task == "u_shape" else
+               f"The paper gives no rate for the failure mode {task}; its column is its lab "
+               "U-shape result in this scenario.\n\n"))
+    rows = [("trials", str(n), str(ref["n_trials"])),
+            ("time limit [s]", num(time_limit_s, "{:g}"), num(ref["time_limit_s"], "{:g}")),
+            ("success rate (95 % Wilson interval)", rate(k / n, wilson_interval(k, n)),
+             rate(ref["success_rate"], wilson_interval(kp, ref["n_trials"]))),
+            ("held success rate", f"{100 * figures['held_success_rate']:.0f} %", "-"),
+            ("mean time to success [s]", num(figures["mean_time_s"]), num(ref["mean_time_s"])),
+            ("fastest success [s]", num(figures["min_time_s"]), num(ref["min_time_s"])),
+            ("slowest success [s]", num(figures["max_time_s"]), num(ref["max_time_s"]))]
+    lines = ["| | dlo_jax (simulated) | paper (lab) |", "|---|---|---|"]
+    lines += [f"| {a} | {b} | {c} |" for a, b, c in rows]
+    return head + "\n".join(lines) + "\n"
+
+
+def write_lab_table(scenario: str, figures: dict, time_limit_s: float, run_dir: Path) -> str:
+    """``lab_table`` as ``run_dir/lab_table.md``; -> its file name."""
+    (Path(run_dir) / LAB_TABLE).write_text(lab_table(scenario, figures, time_limit_s))
+    return LAB_TABLE
 
 
 def write(summary: dict, traces: dict, targets: np.ndarray, run_dir: Path, dt: float,
@@ -86,7 +152,7 @@ def print_table(task: str, figures: dict) -> None:
 
 def format_table(task: str, figures: dict) -> str:
     """The closed-loop figures beside the paper's, as the console shows them."""
-    paper = PAPER.get(task, {})
+    paper = (figures["paper"] if "paper" in figures else PAPER.get(task)) or {}
     rows = [("success rate", figures["success_rate"], paper.get("success_rate")),
             ("held success rate", figures["held_success_rate"], None),
             ("mean time to success [s]", figures["mean_time_s"], paper.get("mean_time_s"))]

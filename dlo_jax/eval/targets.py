@@ -14,6 +14,13 @@
   (``eval.goal_seed``) and ids from 10^6 on, so none of them is in a training set (held
   out by construction), every one was reached by the simulator, and models trained on
   other protocols are judged on the same goals.
+* the paper's failure modes (its section 5), each a settled ``equilibrium`` like the U,
+  with the grip held and the poses in the controller's box (``check_task_poses``):
+  ``against_prebend`` (the U or its mirror, whichever bends against
+  ``sim.cable.rest_curvature``), ``wrong_start`` (the U from a start settled under
+  ``eval.start_pose``, bulging to the other side), ``large_deformation`` (the equilibrium
+  under ``eval.large_deformation_pose``, moving a node farther than the U does);
+  ``task_setup`` picks by ``eval.task``. docs/lab_scenarios.md.
 Both return absolute node positions [B, n, 2] and the TCP poses [B, 4] that made them.
 """
 from __future__ import annotations
@@ -44,6 +51,8 @@ def _final_nodes(sim: SimConfig, ds: DatasetConfig, waypoints: np.ndarray):
 
 @dataclasses.dataclass(frozen=True)
 class UTarget:
+    """A settled equilibrium of the cable under a held TCP pose (a target or a start)."""
+
     nodes: np.ndarray  # [1, n, 2] absolute node positions
     pose: np.ndarray  # [1, 4] the TCP pose (x, y, z, psi) that holds them
     capsules: np.ndarray  # [n_capsules, 3] every capsule centre
@@ -59,21 +68,47 @@ class UTarget:
                 "remaining_motion_mm": self.remaining_motion_mm}
 
 
-def check_u_pose(ev: EvalConfig, ctrl: ControllerConfig) -> None:
-    """The U pose must be one the controller can command (its box)."""
-    x, y, psi = ev.u_shape_pose
+def _check_pose(key: str, pose, ctrl: ControllerConfig) -> None:
+    x, y, psi = pose
     for v, (lo, hi), name in ((x, ctrl.x_bounds, "x"), (y, ctrl.y_bounds, "y"),
                               (psi, ctrl.psi_bounds, "psi")):
         if not lo <= v <= hi:
-            raise ConfigError(f"eval.u_shape_pose={list(ev.u_shape_pose)}: {name}={v:g} is "
+            raise ConfigError(f"{key}={list(pose)}: {name}={v:g} is "
                               f"outside controller.{name}_bounds={[lo, hi]}: no action reaches it")
 
 
-def u_shape_equilibrium(sim: SimConfig, ev: EvalConfig, rep: RepresentationConfig,
-                        move_time: float = 2.0) -> UTarget:
-    """The cable's equilibrium under ``eval.u_shape_pose`` (see the module docstring)."""
-    x, y, psi = ev.u_shape_pose
-    key = f"eval.u_shape_pose={list(ev.u_shape_pose)}"
+def check_u_pose(ev: EvalConfig, ctrl: ControllerConfig) -> None:
+    """The U pose must be one the controller can command (its box)."""
+    _check_pose("eval.u_shape_pose", ev.u_shape_pose, ctrl)
+
+
+def mirror(pose) -> tuple:
+    """(x, y, psi) -> (x, -y, -psi): the mirror image about the straight cable's axis."""
+    x, y, psi = pose
+    return (x, 0.0 - y, 0.0 - psi)
+
+
+def check_task_poses(ev: EvalConfig, ctrl: ControllerConfig) -> None:
+    """Every pose the task may hold lies in the controller's box (before any work)."""
+    if ev.task == "random_goals":
+        return
+    check_u_pose(ev, ctrl)
+    if ev.task == "against_prebend":
+        _check_pose("eval.u_shape_pose", mirror(ev.u_shape_pose), ctrl)
+    if ev.task == "wrong_start":
+        _check_pose("eval.start_pose", ev.start_pose, ctrl)
+        _check_pose("eval.start_pose", mirror(ev.start_pose), ctrl)
+    if ev.task == "large_deformation":
+        _check_pose("eval.large_deformation_pose", ev.large_deformation_pose, ctrl)
+
+
+def equilibrium(sim: SimConfig, pose, key: str, rep: RepresentationConfig, success_tol: float,
+                move_time: float = 2.0) -> UTarget:
+    """The cable's settled equilibrium under the TCP pose (x, y, psi), reached from the
+    straight start along a minimum-jerk move (see the module docstring); ``key`` names
+    the config key that chose the pose in every refusal."""
+    x, y, psi = pose
+    key = f"{key}={list(pose)}"
     m = build_model(dataclasses.replace(sim, backend="mujoco"))
     d = mujoco.MjData(m)
     ch = chain(sim)
@@ -83,13 +118,13 @@ def u_shape_equilibrium(sim: SimConfig, ev: EvalConfig, rep: RepresentationConfi
     hist, moves = [start], []
     for second in range(int(MAX_SETTLE_TIME)):
         t = (second * per_s + np.arange(1, per_s + 1)) * m.opt.timestep
-        pose, _ = tcp_path.pose_and_velocity(t, wp, move_time)
-        for p in pose[0]:
+        p_t, _ = tcp_path.pose_and_velocity(t, wp, move_time)
+        for p in p_t[0]:
             d.mocap_pos[0] = p[:3]
             d.mocap_quat[0] = tcp_path.mocap_quat(p[3])
             mujoco.mj_step(m, d)
         c = capsule_centers(d.qpos.copy(), ch)
-        if not np.isfinite(c).all() or np.linalg.norm(c[0] - pose[0, -1, :3]) > GRIP_TOL:
+        if not np.isfinite(c).all() or np.linalg.norm(c[0] - p_t[0, -1, :3]) > GRIP_TOL:
             raise ConfigError(f"{key}: the grip breaks while the TCP moves there (the gripped "
                               f"capsule leaves the TCP by > {1e3 * GRIP_TOL:g} mm): not a "
                               "shape the cable can hold")
@@ -106,11 +141,129 @@ def u_shape_equilibrium(sim: SimConfig, ev: EvalConfig, rep: RepresentationConfi
                           f"(still moving {1e3 * moves[-1]:.3f} mm/s)")
     idx = np.asarray(rep.node_indices())
     nodes = c[idx, :2]
-    if np.linalg.norm(nodes - start[idx, :2], axis=-1).max() <= ev.success_tol:
+    if np.linalg.norm(nodes - start[idx, :2], axis=-1).max() <= success_tol:
         raise ConfigError(f"{key}: its equilibrium is the straight start shape (every node "
-                          f"within eval.success_tol={ev.success_tol:g} m): nothing to control")
+                          f"within eval.success_tol={success_tol:g} m): nothing to control")
     return UTarget(nodes[None].astype(np.float32), wp[:, -1], c, d.qpos.copy(), float(second + 1),
                    1e3 * moves[-1], 1e3 * remaining)
+
+
+def u_shape_equilibrium(sim: SimConfig, ev: EvalConfig, rep: RepresentationConfig,
+                        move_time: float = 2.0) -> UTarget:
+    """The cable's equilibrium under ``eval.u_shape_pose`` (see the module docstring)."""
+    return equilibrium(sim, ev.u_shape_pose, "eval.u_shape_pose", rep, ev.success_tol, move_time)
+
+
+# ----------------------------------------------------------- the paper's failure modes
+
+
+def curvature(qpos: np.ndarray, sim: SimConfig) -> np.ndarray:
+    """Planar model: the cable's curvature [1/m] at each joint [..., n-1], walking from the
+    clamp to the TCP, counter-clockwise positive (``sim.cable.rest_curvature``'s sign): the
+    hinge angle over the capsule length. Its sum times the capsule length is the gripped
+    capsule's angle, i.e. the TCP's psi while the grip holds."""
+    return np.asarray(qpos)[..., :sim.cable.n_capsules - 1] * sim.cable.n_capsules / sim.cable.length
+
+
+def bulge(capsules: np.ndarray, tcp_xy) -> float:
+    """Mean signed distance [m] of the capsule centres [n, 3] from the chord TCP -> clamp,
+    positive on its left (+y for the straight start's chord along +x)."""
+    c = np.asarray(capsules)[:, :2]
+    a = np.asarray(tcp_xy, np.float64)[:2]
+    chord = (c[-1] - a) / np.linalg.norm(c[-1] - a)
+    r = c - a
+    return float(np.mean(chord[0] * r[:, 1] - chord[1] * r[:, 0]))
+
+
+def deformation(u: UTarget, sim: SimConfig, rep: RepresentationConfig) -> float:
+    """Largest distance [m] of a node from its place in the straight start."""
+    start = capsule_centers(build_model(dataclasses.replace(sim, backend="mujoco")).qpos0.copy(),
+                            chain(sim))[np.asarray(rep.node_indices()), :2]
+    return float(np.linalg.norm(u.nodes[0] - start, axis=-1).max())
+
+
+@dataclasses.dataclass(frozen=True)
+class TaskSetup:
+    """What a closed-loop task's trials start from and aim at."""
+
+    target: UTarget
+    start: UTarget | None  # None: the straight cable, the TCP at the origin
+    info: dict  # the measures that chose them, for control.json
+
+
+def against_prebend(sim: SimConfig, ev: EvalConfig, rep: RepresentationConfig) -> TaskSetup:
+    """The U (``eval.u_shape_pose``) or its mirror, whichever bends the cable against its
+    pre-bend: total curvature (the sum of the hinge angles) of the sign opposite to
+    ``sim.cable.rest_curvature``. A uniform pre-bend leaves a cable clamped at both ends
+    with the same equilibria (its energy differs by EI k0 times the total turning, fixed
+    by the ends), so the two are mirror images; the pre-bend acts on the way there and
+    on the moments the grip must hold."""
+    k0 = sim.cable.rest_curvature
+    seg = sim.cable.length / sim.cable.n_capsules
+    tried = {}
+    for pose in (ev.u_shape_pose, mirror(ev.u_shape_pose)):
+        t = equilibrium(sim, pose, "eval.u_shape_pose", rep, ev.success_tol)
+        turn = float(curvature(t.qpos, sim).sum() * seg)
+        tried[str(list(pose))] = turn
+        if turn * k0 < 0 and abs(turn) > 1e-3:
+            return TaskSetup(t, None, {"rest_curvature": k0, "total_turning_rad": tried,
+                                       "target_pose": list(pose)})
+    raise ConfigError(f"eval.u_shape_pose={list(ev.u_shape_pose)}: neither it nor its mirror "
+                      f"bends the cable against sim.cable.rest_curvature={k0:g} (total "
+                      f"turning {tried} rad): choose a pose with psi != 0")
+
+
+def wrong_start(sim: SimConfig, ev: EvalConfig, rep: RepresentationConfig,
+                target: UTarget) -> TaskSetup:
+    """The U target, from a start deformed the wrong way: the equilibrium under
+    ``eval.start_pose`` or its mirror, whichever bulges (``bulge``) to the other side of
+    its chord than the target does. The trial's TCP starts there, at rest."""
+    b_t = bulge(target.capsules, target.pose[0])
+    tried = {}
+    for pose in (ev.start_pose, mirror(ev.start_pose)):
+        s = equilibrium(sim, pose, "eval.start_pose", rep, ev.success_tol)
+        b = bulge(s.capsules, s.pose[0])
+        tried[str(list(pose))] = b
+        if b * b_t < 0:
+            break
+    else:
+        raise ConfigError(f"eval.start_pose={list(ev.start_pose)}: neither it nor its mirror "
+                          f"settles bulging away from the U target (bulges {tried} m, the "
+                          f"target's {b_t:.4f} m)")
+    gap = float(np.linalg.norm(s.nodes - target.nodes, axis=-1).max())
+    if gap <= ev.success_tol:
+        raise ConfigError(f"eval.start_pose={list(ev.start_pose)}: the start is within "
+                          f"eval.success_tol={ev.success_tol:g} m of the target already")
+    return TaskSetup(target, s, {"start_pose": s.pose[0].tolist(), "start_bulge_m": b,
+                                 "target_bulge_m": b_t, "start_target_max_gap_m": gap})
+
+
+def large_deformation(sim: SimConfig, ev: EvalConfig, rep: RepresentationConfig,
+                      u: UTarget) -> TaskSetup:
+    """The equilibrium under ``eval.large_deformation_pose``; refused unless it moves some
+    node farther from the straight start (``deformation``) than the U target ``u`` does."""
+    t = equilibrium(sim, ev.large_deformation_pose, "eval.large_deformation_pose", rep,
+                    ev.success_tol)
+    d_t, d_u = deformation(t, sim, rep), deformation(u, sim, rep)
+    if d_t <= d_u:
+        raise ConfigError(f"eval.large_deformation_pose={list(ev.large_deformation_pose)}: "
+                          f"its largest node displacement {d_t:.3f} m is not beyond the U "
+                          f"target's {d_u:.3f} m: not a large deformation")
+    return TaskSetup(t, None, {"deformation_m": d_t, "u_deformation_m": d_u,
+                               "max_abs_curvature": float(np.abs(curvature(t.qpos, sim)).max()),
+                               "u_max_abs_curvature": float(np.abs(curvature(u.qpos, sim)).max())})
+
+
+def task_setup(sim: SimConfig, ev: EvalConfig, rep: RepresentationConfig) -> TaskSetup:
+    """The target (and start) of every task but ``random_goals``."""
+    if ev.task == "against_prebend":
+        return against_prebend(sim, ev, rep)
+    u = u_shape_equilibrium(sim, ev, rep)
+    if ev.task == "wrong_start":
+        return wrong_start(sim, ev, rep, u)
+    if ev.task == "large_deformation":
+        return large_deformation(sim, ev, rep, u)
+    return TaskSetup(u, None, {})
 
 
 def u_shape(sim: SimConfig, ds: DatasetConfig, ev: EvalConfig):

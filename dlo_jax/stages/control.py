@@ -80,11 +80,14 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
     observer = None
     if ev.observation.kind != "exact":  # (pipeline.parse has checked the camera rate)
         observer = observe.make_observer(ev.observation, sim, ds.representation, sample_dt)
-    u_target = None
-    if ev.task == "u_shape":
-        targets.check_u_pose(ev, ctrl)
+    setup, u_target, start = None, None, None
+    if ev.task != "random_goals":
+        targets.check_task_poses(ev, ctrl)
         t0 = time.perf_counter()
-        u_target = targets.u_shape_equilibrium(sim, ev, ds.representation)
+        setup = targets.task_setup(sim, ev, ds.representation)
+        u_target = setup.target
+        if setup.start is not None:  # (qpos, TCP pose) the plants start from
+            start = (setup.start.qpos, setup.start.pose[0])
         t_u = time.perf_counter() - t0
     model, source = load_control_model(cfg, run_dir)
     if model.n_nodes != n_nodes or abs(model.dt - sample_dt) > 1e-9:
@@ -114,11 +117,11 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
     if plant_kind == "jax":
 
         params = sharding.put_replicated(model.params)
-        run = closed_loop.make_jax_batch(JaxPlant(sim, ds.representation, model.dt), mppi,
+        run = closed_loop.make_jax_batch(JaxPlant(sim, ds.representation, model.dt, start), mppi,
                                          ctrl, model.dt, n_steps, observer=observer)
     else:
 
-        plant = MujocoPlant(sim, ds.representation, model.dt)
+        plant = MujocoPlant(sim, ds.representation, model.dt, start)
     hold_steps = int(round(ev.early_stop_hold_s / ctrl.dt))
     stop_tol = ev.success_tol if ev.early_stop_hold_s < ev.max_time else None
     parts = []
@@ -160,9 +163,12 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
              "trials_wall_s": wall, "n_devices": sharding.n_devices() if plant_kind == "jax" else 1, "targets_wall_s": t_targets,
              "control_steps_per_trial": n_steps, "n_trials_requested": ev.n_trials,
              "controller": to_dict(ctrl), "eval": to_dict(ev), "target_tcp_poses": poses[:1].tolist(),
-             "paper": report.PAPER.get(ev.task)}
+             "paper": report.paper_figures(ev.task, ev.scenario), "scenario": ev.scenario}
     if u_target is not None:
         extra["u_target"] = u_target.info()
+    if setup is not None and ev.task != "u_shape":
+        extra["task_setup"] = setup.info | (
+            {} if setup.start is None else {"start": setup.start.info()})
     extra["observation"] = {"kind": "exact"} if observer is None else observer.info | {
         "n_markers": ev.observation.n_markers, "fps": ev.observation.fps,
         "noise_std_m": ev.observation.noise_std, "latency_frames": ev.observation.latency_frames,
@@ -174,11 +180,16 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
         extra["observation"] |= {"n_dense": ev.observation.n_dense,
                                  "end_offset_m": ev.observation.end_offset}
     figures = report.write(summary, traces, tgt, run_dir, ctrl.dt, ev.success_tol, extra)
+    if ev.scenario != "none":
+        figures["lab_table"] = report.write_lab_table(ev.scenario, figures, ev.max_time,
+                                                      run_dir)
     if ev.render and ev.render_trials:
 
         k = min(ev.render_trials, n_trials)
-        q0 = np.broadcast_to(build_model(sim).qpos0, (k, 1, traces["qpos"].shape[-1]))
-        p0 = np.broadcast_to(np.array([0.0, 0.0, sim.tcp_height, 0.0]), (k, 1, 4))
+        q_start, p_start = start if start is not None else (
+            build_model(sim).qpos0, np.array([0.0, 0.0, sim.tcp_height, 0.0]))
+        q0 = np.broadcast_to(q_start, (k, 1, traces["qpos"].shape[-1]))
+        p0 = np.broadcast_to(p_start, (k, 1, 4))
         figures["videos"] = render_trials(
             sim, np.concatenate([q0, traces["qpos"][:k]], 1),
             np.concatenate([p0, traces["tcp"][:k]], 1), tgt[:k], ctrl.dt, run_dir, k)

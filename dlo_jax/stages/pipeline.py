@@ -94,8 +94,8 @@ def parse(raw: dict, gpu: bool | None = None) -> dict:
         if not (path / "config.json").is_file():
             raise ConfigError(f"checkpoint=None: no trained model for this config at {path}; "
                               "run +experiment=train first or pass checkpoint=PATH")
-    if stage == "control" and ev.task == "u_shape":
-        targets.check_u_pose(ev, controller)  # the controller's box holds the pose
+    if stage == "control":
+        targets.check_task_poses(ev, controller)  # the controller's box holds the poses
     if stage in ("train", "control") and train.init_from is not None:
         init_meta(train, model, ds.representation.n_nodes, sample_dt)  # raises naming the key
     return cfg

@@ -1,10 +1,15 @@
-task: u_shape
+task: u_shape         # u_shape | random_goals | against_prebend | wrong_start | large_deformation
 n_trials: 100
 n_trials_cpu: 2        # without a GPU (0 = n_trials): the paper biLSTM costs ~3 s per control step on 2 cores
 max_time: 30.0         # [s]
 success_tol: 0.02      # [m] every node within this of its target
 early_stop_hold_s: 2.0 # [s] C MuJoCo plant: stop a batch once every trial held the tolerance this long (>= max_time: never)
 u_shape_pose: [0.3, 0.0, 1.0]   # TCP (x, y, psi) held: its settled equilibrium is the U target
+# the paper's failure modes (eval.task, docs/lab_scenarios.md): against_prebend (the U
+# mirrored against a pre-bent cable's bend), wrong_start, large_deformation
+start_pose: [0.15, 0.0, -0.5]   # wrong_start: the start's TCP pose (or its mirror: the one bulging away from the U)
+large_deformation_pose: [0.35, 0.15, 1.0]  # large_deformation: the target's TCP pose
+scenario: none         # none | lab_2d_cable | lab_3d_platform | lab_wire: writes lab_table.md against the paper's lab
 goal_seed: 1
 batch: 1000            # trials per compiled call
 model: auto            # auto | train | pretrained

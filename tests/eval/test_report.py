@@ -1,0 +1,51 @@
+"""The table against the paper's lab numbers, on a hand-made summary."""
+from __future__ import annotations
+
+import pytest
+
+from dlo_jax.eval import report
+
+
+def _figures(**kw):
+    f = {"task": "u_shape", "n_trials": 100, "n_success": 85, "success_rate": 0.85,
+         "held_success_rate": 0.8, "mean_time_s": 12.34, "min_time_s": 1.2, "max_time_s": 77.0,
+         "controller": {"name": "paper_exp"}, "observation": {"kind": "markers"}}
+    return f | kw
+
+
+def test_wilson_interval_matches_the_hand_computed_bounds():
+    # 17/20: centre (0.85 + 1.96^2/40) / (1 + 1.96^2/20) = 0.79361, half-width 0.15403
+    lo, hi = report.wilson_interval(17, 20)
+    assert (lo, hi) == pytest.approx((0.63958, 0.94764), abs=1e-4)
+    # 0/20: [0, (1.96^2/20) / (1 + 1.96^2/20)] = [0, 0.16113]
+    assert report.wilson_interval(0, 20) == pytest.approx((0.0, 0.16113), abs=1e-4)
+    assert report.wilson_interval(20, 20)[1] == 1.0
+
+
+def test_lab_table_sets_the_run_beside_the_paper(tmp_path):
+    name = report.write_lab_table("lab_2d_cable", _figures(), 90.0, tmp_path)
+    text = (tmp_path / name).read_text()
+    assert name == "lab_table.md" and text.startswith("# lab_2d_cable: task u_shape, controller "
+                                                     "paper_exp, observation markers")
+    rows = {r.split("|")[1].strip(): [c.strip() for c in r.split("|")[2:4]]
+            for r in text.splitlines() if r.startswith("| ") and "dlo_jax" not in r}
+    assert rows["trials"] == ["100", "20"]
+    assert rows["time limit [s]"] == ["90", "90"]
+    # 85/100: Wilson 76.7-90.7 %; the paper's 17/20: 64.0-94.8 %
+    assert rows["success rate (95 % Wilson interval)"] == ["85 % (77-91 %)", "85 % (64-95 %)"]
+    assert rows["mean time to success [s]"] == ["12.3", "15.7"]
+    assert rows["fastest success [s]"] == ["1.2", "2.1"]
+    assert rows["slowest success [s]"] == ["77.0", "45.2"]
+    wire = report.lab_table("lab_wire", _figures(n_success=0, success_rate=0.0, mean_time_s=None,
+                                                 min_time_s=None, max_time_s=None), 90.0)
+    assert "| 0 % (0-4 %) | 60 % (39-78 %) |" in wire and "| - | 25.4 |" in wire
+
+
+def test_failure_modes_have_no_paper_rate():
+    assert report.paper_figures("u_shape", "lab_wire")["success_rate"] == 0.60
+    assert report.paper_figures("wrong_start", "lab_wire") is None
+    assert report.paper_figures("u_shape") == report.PAPER["u_shape"]
+    text = report.lab_table("lab_wire", _figures(task="against_prebend"), 90.0)
+    assert "gives no rate for the failure mode against_prebend" in text
+    # the console table shows the run's own paper figures: none for a failure mode
+    assert report.format_table("against_prebend", _figures(paper=None)).splitlines()[-1].endswith(" -")
