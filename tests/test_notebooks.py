@@ -38,7 +38,7 @@ def _finite(x) -> bool:
 def test_committed_notebooks_have_outputs_of_their_real_defaults():
     import nbformat
 
-    assert [p.name[:2] for p in NOTEBOOKS] == ["01", "02", "03", "04"]
+    assert [p.name[:2] for p in NOTEBOOKS] == ["01", "02", "03", "04", "05"]
     for p in NOTEBOOKS:
         assert p.stat().st_size <= MAX_BYTES, f"{p.name}: {p.stat().st_size} bytes"
         nb = nbformat.read(p, as_version=4)
@@ -84,5 +84,7 @@ def test_notebook_runs_tiny(path: Path, tiny_cache, monkeypatch):
                 "02": lambda c: "mlp_tracking" in c
                 and all(v["e_shape_cm@H"] > 0 for v in c.values()),
                 "03": lambda c: c["n_ranked"] == 2 and c["params"] == ["train.lr"],
-                "04": lambda c: c["n_trials"] == 2 and c["n_capsules"] == 50}[path.name[:2]]
+                "04": lambda c: c["n_trials"] == 2 and c["n_capsules"] == 50,
+                # the wire's four tasks on the tiny cable; against_prebend = the U mirrored
+                "05": lambda c: c["n_setups"] == 4 and c["mirror_gap_mm"] < 1e-3}[path.name[:2]]
     assert expected(check), check
