@@ -848,6 +848,9 @@ class EvalConfig:
             if len(pose) != 3 or not all(_is_num(v) and math.isfinite(v) for v in pose):
                 _fail(f"{p}.{k}", list(pose), "must be finite (x, y, psi)")
             x, y, _ = pose
+            used = {"start_pose": "wrong_start", "large_deformation_pose": "large_deformation"}
+            if k in used and self.task != used[k]:
+                continue  # only the task that holds the pose needs it reachable
             if math.hypot(sim.clamp_vertex_x - x, y) > sim.reach_xy:
                 _fail(f"{p}.{k}", list(pose),
                       f"farther than the cable's reach ({sim.reach_xy:.3f} m) from the clamp")

@@ -135,7 +135,7 @@ BAD_MORE = [
     # the failure-mode tasks and the lab scenario (eval/targets.py, eval/report.py)
     ({"eval": {"scenario": "lab_4d"}}, "eval.scenario"),
     ({"eval": {"start_pose": [0.1, 0.0, nan]}}, "eval.start_pose"),
-    ({"eval": {"large_deformation_pose": [1.0, 0.0, 1.0]}}, "eval.large_deformation_pose"),
+    ({"eval": {"task": "large_deformation", "large_deformation_pose": [1.0, 0.0, 1.0]}}, "eval.large_deformation_pose"),
     ({"eval": {"task": "against_prebend"}}, "eval.task"),  # a straight cable
     ({"sim": {"model": "spatial"}, "eval": {"task": "wrong_start"}}, "eval.task"),
     ({"stage": "control", "eval": {"task": "wrong_start", "start_pose": [0.1, 0.0, 1.5]}},
