@@ -597,6 +597,7 @@ class ControllerConfig:
     r: tuple[float, ...] = (5.0,)  # control weight per action dim (one value = all)
     terminal_weight: float = 1.0  # the last horizon step's shape cost counts this often
     warm_start: str = "zero"  # last entry after the shift: zero (paper) or hold
+    nominal_sample: bool = False  # sample 0 is the current plan without noise (the paper: no)
     # Workspace of the paper's data, in our frame (paper: x in [-0.2, 0.2] and
     # y in [0, 0.35] with its axes swapped); z stays at sim.tcp_height.
     x_bounds: tuple[float, ...] = (0.0, 0.35)
@@ -625,6 +626,8 @@ class ControllerConfig:
                   f"allowed: {', '.join(TEMPERATURES)}")
         if self.warm_start not in WARM_STARTS:
             _fail(f"{p}.warm_start", self.warm_start, f"allowed: {', '.join(WARM_STARTS)}")
+        if not isinstance(self.nominal_sample, bool):
+            _fail(f"{p}.nominal_sample", self.nominal_sample, "must be true or false")
         if self.model_dtype not in MODEL_DTYPES:
             _fail(f"{p}.model_dtype", self.model_dtype, f"allowed: {', '.join(MODEL_DTYPES)}")
         if len(self.noise_std) != 4 or not all(_is_num(s) and math.isfinite(s) and s >= 0

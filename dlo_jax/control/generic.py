@@ -54,6 +54,9 @@ class MPPIConfig:
     temperature_mode: str = "fixed"  # adaptive: lambda = adaptive_scale * (mean - min cost)
     adaptive_scale: float = 0.1
     warm_start: str = "zero"  # the entry appended after the shift: zero (= u_rest) or hold
+    # sample 0 is the current plan itself, without noise: a plan no sample beats is kept
+    # (with K noisy samples only, the update moves even when the plan is already optimal)
+    nominal_sample: bool = False
 
     def validate(self, p: str = "mppi") -> None:
         for k in ("n_samples", "horizon", "noise_window"):
@@ -78,13 +81,16 @@ class MPPIConfig:
         if self.warm_start not in WARM_STARTS:
             raise ConfigError(f"{p}.warm_start={self.warm_start!r}: allowed: "
                               f"{', '.join(WARM_STARTS)}")
+        if not isinstance(self.nominal_sample, bool):
+            raise ConfigError(f"{p}.nominal_sample={self.nominal_sample!r}: must be true or false")
 
     @classmethod
     def from_controller(cls, c: ControllerConfig) -> "MPPIConfig":
         return cls(n_samples=c.n_samples, horizon=c.horizon, noise_std=tuple(c.noise_std),
                    noise_beta=c.noise_beta, noise_window=c.noise_window,
                    temperature=c.temperature, temperature_mode=c.temperature_mode,
-                   adaptive_scale=c.adaptive_scale, warm_start=c.warm_start)
+                   adaptive_scale=c.adaptive_scale, warm_start=c.warm_start,
+                   nominal_sample=c.nominal_sample)
 
 
 @struct.dataclass
@@ -168,6 +174,8 @@ def make_generic_mppi(dynamics: Callable, running_cost: Callable,
         noise = jax.lax.cond(fresh, lambda: colored_noise(k_noise, cfg.noise_beta, (K, L, nu)),
                              lambda: state.noise)
         eps = jax.lax.dynamic_slice_in_dim(noise, t, H, axis=1) * sigma  # [K, H, nu]
+        if cfg.nominal_sample:
+            eps = eps.at[0].set(0.0)
         V = clip(state.U[None] + eps)
         s = costs(x0, args, V)
         finite = jnp.isfinite(s)

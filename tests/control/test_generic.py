@@ -103,6 +103,7 @@ def test_generic_mppi_drives_a_double_integrator_to_its_goal():
                                      ({"noise_window": 4}, "mppi.noise_window"),
                                      ({"temperature": 0.0}, "mppi.temperature"),
                                      ({"warm_start": "x"}, "mppi.warm_start"),
+                                     ({"nominal_sample": "yes"}, "mppi.nominal_sample"),
                                      ({"noise_std": (0.1, 0.2, 0.3)}, "mppi.noise_std")])
 def test_generic_mppi_refuses_bad_settings_naming_the_key(kw, key):
     from dlo_jax.config import ConfigError

@@ -40,6 +40,24 @@ def test_zero_warm_start_fills_the_zero_pose():
     assert float(st1.U[-1][0]) < 0.01 and float(st1.U[-1][2]) == pytest.approx(0.15)
 
 
+def test_nominal_sample_keeps_a_plan_no_sample_beats():
+    """At the optimum (the TCP on the plan, the target where the plan holds the nodes, no
+    action cost) every noisy sample costs more than the plan: with the plan among the
+    samples the command is the plan itself; without it the update moves off it."""
+    moved = {}
+    for nominal in (True, False):
+        mp = make_mppi(cfg(nominal_sample=nominal, temperature=1e-5), rigid_step, {}, N, DT, 0.15)
+        st = mp.init(jax.random.PRNGKey(4))
+        hold = st.U[0]
+        ob = ModelState(REL, jnp.zeros_like(REL), obs0().tcp.at[:4].set(hold))
+        u, st1, info = mp.command(st, ob, REL + hold[:2])
+        moved[nominal] = float(jnp.abs(u - hold).max())
+        if nominal:
+            assert float(info["cost_min"]) == pytest.approx(0.0, abs=1e-9)
+            np.testing.assert_allclose(st1.U[:-1], st.U[1:], atol=1e-6)
+    assert moved[True] < 1e-6 and moved[False] > 1e-3, moved
+
+
 def test_closed_loop_reaches_the_known_optimum_of_a_linear_quadratic_problem():
     """Cost = 1/2 q sum |REL + p - target|^2 is minimal at p* = (0.2, 0.1): MPPI finds it."""
     c = cfg(noise_beta=0.0)
@@ -87,6 +105,7 @@ def test_nonfinite_samples_get_zero_weight_and_all_nonfinite_keeps_the_plan():
     ({"noise_std": (0.1, -0.1, 0.0, 0.0)}, "controller.noise_std"),
     ({"noise_std": (0.1, 0.1)}, "controller.noise_std"),
     ({"noise_beta": -1.0}, "controller.noise_beta"), ({"warm_start": "x"}, "controller.warm_start"),
+    ({"nominal_sample": 1}, "controller.nominal_sample"),
     ({"temperature_mode": "hot"}, "controller.temperature_mode"),
     ({"r": (1.0, 2.0)}, "controller.r"), ({"noise_window": 2}, "controller.noise_window"),
     ({"psi_bounds": (-4.0, 1.0)}, "controller.psi_bounds"),

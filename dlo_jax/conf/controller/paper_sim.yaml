@@ -13,6 +13,7 @@ q: [150.0]             # shape weight (one value = every node)
 r: [5.0]               # control weight on the commanded displacement
 terminal_weight: 1.0
 warm_start: zero       # zero (paper) | hold
+nominal_sample: false  # true: sample 0 is the current plan without noise (keeps a plan no sample beats)
 x_bounds: [0.0, 0.35]  # [m] the data's workspace in our frame
 y_bounds: [-0.2, 0.2]
 psi_bounds: [-1.0, 1.0]
