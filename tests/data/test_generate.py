@@ -259,7 +259,7 @@ def test_two_concurrent_processes_generate_one_dataset(cache, tmp_path):
     code = """
 import sys; sys.path.insert(0, {repo!r})
 from tests.conftest import tiny_sim
-from tests.test_generate import Faulty, NAN_IDS, _multi_ds
+from tests.data.test_generate import Faulty, NAN_IDS, _multi_ds
 from dlo_jax.data.generate import generate
 sim, ds = tiny_sim(), _multi_ds({cache!r})
 generate(sim, ds, simulator=Faulty(sim, ds, nan_ids=NAN_IDS), progress=False, process=({i}, 2))
