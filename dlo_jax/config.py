@@ -389,6 +389,109 @@ class RepresentationConfig:
                   f"{n_capsules}); lower n_nodes, stride or offset")
 
 
+# the keys of ``dataset.randomize``: (SimConfig field it sets, drawn log-uniformly, the
+# models it acts in). The order is the draw order: every trajectory draws all of them,
+# so randomizing one more key leaves the others' draws as they were
+RANDOMIZE_KEYS = {
+    "radius": ("cable.radius", True, MODELS),
+    "bending_stiffness": ("cable.youngs_modulus", True, MODELS),
+    "shear_ratio": ("cable.shear_modulus", False, ("spatial",)),
+    "damping": ("cable.damping", True, MODELS),
+    "density": ("cable.density", True, MODELS),
+    "rest_curvature": ("cable.rest_curvature", False, ("planar",)),
+    "gravity": ("gravity", False, ("spatial",)),
+    "clamp_height": ("clamp_height", False, ("spatial",)),
+}
+
+
+@dataclass(frozen=True)
+class RandomizeConfig:
+    """Domain randomization (docs/data.md, "Domain randomization"): each trajectory draws
+    its cable from these [low, high] ranges; an empty range keeps the ``sim`` value for
+    every trajectory, so the default (all empty) is off. Scale parameters spanning
+    orders of magnitude are drawn log-uniformly, the others uniformly."""
+
+    radius: tuple[float, ...] = ()  # [m], log-uniform
+    # EI [N m^2], log-uniform: sets sim.cable.youngs_modulus = EI / (pi r^4 / 4) for the
+    # trajectory's radius, so stiffness and thickness are drawn independently
+    bending_stiffness: tuple[float, ...] = ()
+    # G / E, uniform; empty: sim.cable's G / E (G follows a drawn E). spatial model only
+    shear_ratio: tuple[float, ...] = ()
+    damping: tuple[float, ...] = ()  # [Nms/rad] per joint, log-uniform
+    density: tuple[float, ...] = ()  # [kg/m^3], log-uniform
+    rest_curvature: tuple[float, ...] = ()  # [1/m], uniform (the pre-bend); planar model only
+    gravity: tuple[float, ...] = ()  # [m/s^2], uniform; spatial model only
+    clamp_height: tuple[float, ...] = ()  # [m], uniform; spatial model only
+
+    @property
+    def enabled(self) -> bool:
+        return any(getattr(self, k) for k in RANDOMIZE_KEYS)
+
+    def drawn(self) -> list[str]:
+        """The keys with a range, in draw order."""
+        return [k for k in RANDOMIZE_KEYS if getattr(self, k)]
+
+    def validate(self, sim: "SimConfig", ds: "DatasetConfig", p: str = "dataset.randomize") -> None:
+        """Each range ordered and physical, the model's, and both its ends (with the
+        ``sim`` value for every other key) a valid config: the draws lie between them."""
+        if not self.enabled:
+            return
+        if sim.robot != "none":
+            _fail(f"{p}.{self.drawn()[0]}", list(getattr(self, self.drawn()[0])),
+                  f"domain randomization runs without an arm (sim.robot={sim.robot})")
+        if sim.backend == "mjx" or (sim.backend == "jax" and sim.model != "planar"):
+            _fail(f"{p}.{self.drawn()[0]}", list(getattr(self, self.drawn()[0])),
+                  f"sim.backend={sim.backend} with sim.model={sim.model} takes one cable per "
+                  "call: use sim.backend=mujoco (or jax with sim.model=planar)")
+        for k in self.drawn():
+            r = getattr(self, k)
+            key = f"{p}.{k}"
+            _, log, models = RANDOMIZE_KEYS[k]
+            _range(key, r)
+            if log and not r[0] > 0:
+                _fail(key, list(r), "must be > 0 (drawn log-uniformly)")
+            if k == "shear_ratio" and not r[0] > 0:
+                _fail(key, list(r), "must be > 0 (G = shear_ratio * E)")
+            if k == "gravity" and r[0] < 0:
+                _fail(key, list(r), "must be >= 0 [m/s^2] (gravity pulls along -z)")
+            if sim.model not in models and r != (0.0, 0.0):
+                _fail(key, list(r), f"acts only in sim.model={' or '.join(models)} "
+                      f"(sim.model={sim.model})")
+            ends = sorted(set(r) | ({0.0} if k == "clamp_height" and r[0] < 0 < r[1] else set()))
+            for v in ends:
+                at = randomized_sim(sim, {k: v})
+                try:
+                    at.validate()
+                    dataclasses.replace(ds, randomize=RandomizeConfig()).validate(at)
+                except ConfigError as e:
+                    _fail(key, list(r), f"at {v:g}: {e}")
+
+
+def randomized_sim(sim: "SimConfig", values: Mapping[str, float]) -> "SimConfig":
+    """``sim`` with the drawn ``values`` (``dataset.randomize`` keys -> values) applied:
+    the config a trajectory with these draws is simulated with. The radius is applied
+    before the bending stiffness (E = EI / (pi r^4 / 4)), G follows E by ``shear_ratio`` or
+    by ``sim``'s own G / E."""
+    c = sim.cable
+    radius = values.get("radius", c.radius)
+    E = c.youngs_modulus
+    if "bending_stiffness" in values:
+        E = values["bending_stiffness"] / (math.pi * radius**4 / 4.0)
+    ratio = values.get("shear_ratio", c.shear_modulus / c.youngs_modulus)
+    cable = {}
+    if "radius" in values:
+        cable["radius"] = radius
+    if "bending_stiffness" in values:
+        cable["youngs_modulus"] = E
+    if "bending_stiffness" in values or "shear_ratio" in values:
+        cable["shear_modulus"] = ratio * E
+    for k in ("damping", "density", "rest_curvature"):
+        if k in values:
+            cable[k] = values[k]
+    top = {k: values[k] for k in ("gravity", "clamp_height") if k in values}
+    return dataclasses.replace(sim, cable=dataclasses.replace(c, **cable), **top)
+
+
 @dataclass(frozen=True)
 class DatasetConfig:
     name: str = "paper"
@@ -413,6 +516,7 @@ class DatasetConfig:
     track_max_speed: float = 0.4  # [m/s]
     track_max_angular_speed: float = 1.5  # [rad/s]
     representation: RepresentationConfig = field(default_factory=RepresentationConfig)
+    randomize: RandomizeConfig = field(default_factory=RandomizeConfig)
     cache_dir: str = "~/.cache/dlo_jax"
 
     def validate(self, sim: SimConfig, p: str = "dataset") -> None:
@@ -468,6 +572,7 @@ class DatasetConfig:
                   f"a target {far:.3f} m from the clamp would overstretch the cable "
                   f"(reach {sim.reach:.3f} m x reach_margin {self.reach_margin})")
         self.representation.validate(sim.cable.n_capsules, f"{p}.representation")
+        self.randomize.validate(sim, self, f"{p}.randomize")
         if sim.robot != "none":
             pk = panda_kinematics
             for k, box in (("x_range", pk.BOX_X), ("y_range", pk.BOX_Y), ("z_range", pk.BOX_Z),

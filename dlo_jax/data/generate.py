@@ -17,10 +17,11 @@ from pathlib import Path
 import numpy as np
 
 from dlo_jax import faults, panda_kinematics
-from dlo_jax.config import DatasetConfig, SimConfig, config_hash, n_physics_steps, to_dict
+from dlo_jax.config import (ConfigError, DatasetConfig, SimConfig, config_hash, n_physics_steps,
+                            to_dict)
 from dlo_jax.data import store
 from dlo_jax.data.lock import exclusive
-from dlo_jax.sim import tcp_path
+from dlo_jax.sim import randomize, tcp_path
 from dlo_jax.sim.backends import Simulator, make_simulator, resolve_backend
 from dlo_jax.sim.model import capsule_centers, chain
 
@@ -41,6 +42,8 @@ def content_configs(sim: SimConfig, ds: DatasetConfig) -> dict:
     sim = dataclasses.replace(sim, backend=resolve_backend(sim), n_threads=0, mjx_batch=0)
     d = to_dict(ds)
     d.pop("cache_dir")
+    if not ds.randomize.enabled:  # off: the hashes of earlier datasets stay valid
+        d.pop("randomize")
     if ds.protocol != "tracking":  # unused there: the hashes of earlier datasets stay valid
         for k in ("track_time_constant", "track_max_speed", "track_max_angular_speed"):
             d.pop(k)
@@ -63,7 +66,17 @@ def dataset_dir(sim: SimConfig, ds: DatasetConfig) -> Path:
     return Path(ds.cache_dir).expanduser() / "datasets" / f"{ds.name}-{h}"
 
 
-def record(qpos: np.ndarray, waypoints: np.ndarray, sim: SimConfig, ds: DatasetConfig) -> dict:
+def _centers(qpos, sim: SimConfig, sims) -> np.ndarray:
+    """Capsule centres [B, S, n, 3] of the cable's qpos [B, S, nq]; ``sims`` (one config per
+    trajectory, or None): a randomized clamp height moves the chain's base."""
+    ch = chain(sim)
+    if sims is None or all(c.clamp_height == sim.clamp_height for c in sims):
+        return capsule_centers(qpos, ch)
+    return np.stack([capsule_centers(q, chain(c)) for q, c in zip(qpos, sims)])
+
+
+def record(qpos: np.ndarray, waypoints: np.ndarray, sim: SimConfig, ds: DatasetConfig,
+           sims=None) -> dict:
     """Joint positions [B, S, nq] -> recorded arrays (float32) of B trajectories.
 
     Without an arm the TCP pose and velocity are the protocol's path; with one
@@ -82,7 +95,7 @@ def record(qpos: np.ndarray, waypoints: np.ndarray, sim: SimConfig, ds: DatasetC
         vel = np.concatenate([np.zeros_like(pose[:, :1]), np.diff(pose, axis=1)], 1) / (
             ds.record_every * sim.timestep)
     return {
-        "capsule_pos": capsule_centers(qpos[..., :ch.nq], ch).astype(np.float32),
+        "capsule_pos": _centers(qpos[..., :ch.nq], sim, sims).astype(np.float32),
         "tcp_pose": pose.astype(np.float32),
         "tcp_vel": vel.astype(np.float32),
         "waypoints": waypoints.astype(np.float32),
@@ -121,6 +134,7 @@ def _new_manifest(sim, ds, h) -> dict:
         "created": store.now(),
         "sim_seconds": 0.0,
         "sim_steps": 0,
+        **({"param_names": randomize.param_names(ds)} if ds.randomize.enabled else {}),
     }
 
 
@@ -194,11 +208,34 @@ def _generate(root, sim, ds, simulator, progress, source=None) -> dict:
         store.clean_temporaries(root)
         if simulator is None:
             simulator = make_simulator(sim, ds)
+        _check_randomizable(ds, simulator)
         if source is None:
-            def source(ids, wp, tick):
-                return simulator.simulate(wp, progress=tick)
+            def source(ids, wp, tick, sims):
+                return simulator.simulate(wp, progress=tick, **_cables(sims))
         _fill(root, man, sim, ds, simulator.backend, source, progress, tqdm)
     return _figures(root, man, reused, time.perf_counter() - t_start)
+
+
+def _check_randomizable(ds: DatasetConfig, simulator) -> None:
+    if ds.randomize.enabled and not getattr(simulator, "randomizable", False):
+        k = ds.randomize.drawn()[0]
+        raise ConfigError(f"dataset.randomize.{k}={list(getattr(ds.randomize, k))}: the "
+                          f"{simulator.backend} backend ({type(simulator).__name__}) takes one "
+                          "cable per call: use sim.backend=mujoco (or jax with sim.model=planar)")
+
+
+def _draws(sim, ds, ids):
+    """(params [B, P], a SimConfig per trajectory) of a randomized dataset, else (None, None)."""
+    if not ds.randomize.enabled:
+        return None, None
+    params = randomize.draw_params(ds, ids)
+    return params, randomize.trajectory_sims(sim, ds, params)
+
+
+def _cables(sims) -> dict:
+    """The simulator's keyword for per-trajectory cables: none without randomization, so
+    simulators without it keep their ``simulate(waypoints, progress)``."""
+    return {} if sims is None else {"sims": sims}
 
 
 STAGING = "staging"
@@ -235,12 +272,14 @@ def _generate_multi(root, sim, ds, simulator, progress, index, count) -> dict:
             if g not in done and not _staged(root, g).exists()]
     if simulator is None:
         simulator = make_simulator(sim, ds)
+    _check_randomizable(ds, simulator)
     per_call = _shards_per_call(sim, ds, simulator.backend)
     (root / STAGING).mkdir(parents=True, exist_ok=True)
     for a in range(0, len(mine), per_call):
         group = mine[a:a + per_call]
         ids = _shard_ids(group, ds.shard_size)
-        qpos = simulator.simulate(tcp_path.sample_waypoints(ds, sim, ids))
+        qpos = simulator.simulate(tcp_path.sample_waypoints(ds, sim, ids),
+                                  **_cables(_draws(sim, ds, ids)[1]))
         for j, g in enumerate(group):  # atomically: a staged file is always whole
             shard = qpos[j * ds.shard_size:(j + 1) * ds.shard_size]
             store.write_npy_atomic(_staged(root, g), shard)
@@ -252,13 +291,14 @@ def _generate_multi(root, sim, ds, simulator, progress, index, count) -> dict:
         _wait_for(complete, f"{man_path}: the complete manifest of process 0")
         return _figures(root, store.read_manifest(root), False, time.perf_counter() - t_start)
 
-    def source(ids, wp, tick):
+    def source(ids, wp, tick, sims):
         """qpos of shard-aligned ``ids``: staged by their process, beyond that simulated."""
         out = []
         for g in np.unique(ids // ds.shard_size):
             sel = ids // ds.shard_size == g
             if g >= n_first:
-                out.append(simulator.simulate(wp[sel]))
+                mine = None if sims is None else [c for c, k in zip(sims, sel) if k]
+                out.append(simulator.simulate(wp[sel], **_cables(mine)))
                 continue
             path = _staged(root, int(g))
             _wait_for(path.exists, f"{path} (shard {g}, staged by process {g % count})")
@@ -313,6 +353,7 @@ def _fill(root, man, sim, ds, backend, source, progress, tqdm) -> None:
             s += 1
         ids = _shard_ids(group, ds.shard_size)
         wp = tcp_path.sample_waypoints(ds, sim, ids)
+        params, sims = _draws(sim, ds, ids)
         base = bar.n
 
         def tick(frac, _base=base, _k=len(ids)):
@@ -320,11 +361,13 @@ def _fill(root, man, sim, ds, backend, source, progress, tqdm) -> None:
             bar.refresh()
 
         t0 = time.perf_counter()
-        qpos = source(ids, wp, tick)
+        qpos = source(ids, wp, tick, sims)
         man["sim_seconds"] += time.perf_counter() - t0
         man["sim_steps"] += int(len(ids) * steps)
-        rec = record(qpos, wp, sim, ds)
+        rec = record(qpos, wp, sim, ds, sims)
         rec["traj_id"] = ids.astype(np.int64)
+        if params is not None:
+            rec["params"] = params  # float64: the draws exactly, to rebuild each cable
         bad = sanity(rec, sim, ds)
         rejected = np.zeros(len(ids), bool)
         for reason, mask in bad.items():

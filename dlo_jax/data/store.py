@@ -30,6 +30,9 @@ from dlo_jax.data.representation import model_state
 FORMAT_VERSION = 1
 MANIFEST = "manifest.json"
 FIELDS = ("traj_id", "waypoints", "capsule_pos", "tcp_pose", "tcp_vel")
+# written only by the datasets that have them: params [n, P] float64, the cable parameters
+# each trajectory drew (dataset.randomize; their names: the manifest's "param_names")
+OPTIONAL_FIELDS = ("params",)
 
 
 class DatasetError(RuntimeError):
@@ -172,7 +175,7 @@ def write_shard(root: Path, index: int, arrays: dict[str, np.ndarray]) -> dict:
         shutil.rmtree(tmp)
     tmp.mkdir()
     files = {}
-    for k in FIELDS:
+    for k in FIELDS + tuple(f for f in OPTIONAL_FIELDS if f in arrays):
         p = tmp / f"{k}.npy"
         with open(p, "wb") as f:
             np.save(f, np.ascontiguousarray(arrays[k]))
@@ -202,7 +205,9 @@ class Dataset:
 
     traj_id [N], waypoints [N, W+1, 4], capsule_pos [N, T, n_capsules, 3],
     tcp_pose [N, T, 4], tcp_vel [N, T, 4] (float32, SI units); ``model_state()`` gives
-    the paper's representation.
+    the paper's representation. A domain-randomized dataset also has ``params [N, P]``
+    (float64), the cable parameters each trajectory drew, named by ``param_names``;
+    otherwise ``params`` is None.
     """
 
     path: Path
@@ -212,6 +217,12 @@ class Dataset:
     capsule_pos: np.ndarray
     tcp_pose: np.ndarray
     tcp_vel: np.ndarray
+    params: np.ndarray | None = None
+
+    @property
+    def param_names(self) -> list[str]:
+        """The columns of ``params`` (``dataset.randomize`` keys); [] if not randomized."""
+        return list(self.manifest.get("param_names", []))
 
     @property
     def sample_dt(self) -> float:
@@ -249,9 +260,12 @@ def load_dataset(path, verify: bool = True, mmap: bool = True) -> Dataset:
                            f"{man.get('config_hash')} (edited?)")
     check_shard_list(root, man)
     size = man["config"]["dataset"]["shard_size"]
-    parts: dict[str, list] = {k: [] for k in FIELDS}
+    fields = FIELDS + (("params",) if "param_names" in man else ())
+    parts: dict[str, list] = {k: [] for k in fields}
     for entry in man["shards"]:
-        for k in FIELDS:
+        for k in fields:
+            if k not in entry["sha256"]:
+                raise DatasetError(f"{root / MANIFEST}: shard {entry['name']} lacks field {k}")
             p = root / "shards" / entry["name"] / f"{k}.npy"
             if not p.exists():
                 raise DatasetError(f"{p}: missing shard file")
@@ -276,7 +290,7 @@ def load_dataset(path, verify: bool = True, mmap: bool = True) -> Dataset:
     arrays = {k: (v[0] if len(v) == 1 else np.concatenate(v)) for k, v in parts.items()}
     if len(np.unique(arrays["traj_id"])) != len(arrays["traj_id"]):
         raise DatasetError(f"{root}: a trajectory id occurs twice")
-    for k in ("waypoints", "capsule_pos", "tcp_pose", "tcp_vel"):
+    for k in ("waypoints", "capsule_pos", "tcp_pose", "tcp_vel") + fields[len(FIELDS):]:
         if not np.isfinite(arrays[k]).all():
             raise DatasetError(f"{root}: field {k} holds non-finite values")
     c = man["config"]

@@ -84,12 +84,26 @@ class MujocoSimulator:
         assert np.array_equal(self._state0[1:1 + self.nq], self.model.qpos0)
         self._ctrl_spec = mujoco.mjtState.mjSTATE_MOCAP_POS | mujoco.mjtState.mjSTATE_MOCAP_QUAT
 
-    def simulate(self, waypoints, progress=None):
+    # takes one cable per trajectory (``sims``): domain randomization
+    randomizable = True
+
+    def _models(self, sims):
+        """One compiled model per trajectory's config (same structure as ``self.sim``)."""
+        models = [build_model(c) for c in sims]
+        for m in models:
+            if (m.nq, m.nv, m.nbody) != (self.model.nq, self.model.nv, self.model.nbody):
+                raise ValueError("sims: every trajectory's cable must have sim's structure")
+        return models
+
+    def simulate(self, waypoints, progress=None, sims=None):
+        """``sims``: a ``SimConfig`` per trajectory [B] (a randomized cable each; its timestep,
+        solver and capsule count are ``self.sim``'s), one compiled model each."""
         prepare, path = tcp_path.make_path(self.ds, self.sim)
         wp = np.asarray(prepare(waypoints), dtype=np.float64)
         B, R = len(wp), self.ds.record_every
         S = n_samples(self.ds, self.sim)
         dt = self.sim.timestep
+        model = self.model if sims is None else self._models(sims)
         state = np.tile(self._state0, (B, 1))
         out = np.empty((B, S, self.nq))
         out[:, 0] = self.model.qpos0
@@ -98,7 +112,7 @@ class MujocoSimulator:
             pose, _ = path(t, wp)  # [B, R, 4]
             ctrl = np.concatenate([pose[..., :3], tcp_path.mocap_quat(pose[..., 3])], -1)
             states, _ = self._rollout.rollout(
-                self.model, self._datas, state, ctrl, control_spec=self._ctrl_spec,
+                model, self._datas, state, ctrl, control_spec=self._ctrl_spec,
                 nstep=R, persistent_pool=True)
             state = states[:, -1]
             out[:, s + 1] = state[:, 1:1 + self.nq]

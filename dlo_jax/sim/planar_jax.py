@@ -25,6 +25,7 @@ out. Tests check every recorded sample against C MuJoCo.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import jax.numpy as jnp
@@ -102,8 +103,20 @@ def planar_params(sim: SimConfig) -> PlanarParams:
         dt=float(m.opt.timestep), **weld_constants(m, body))
 
 
+# the constants a randomized cable changes (the rest are the chain's shape, the timestep
+# and the grip's solref and solimp): per-trajectory inputs of ``make_step``'s step
+CABLE_FIELDS = ("mass", "izz", "stiffness", "springref", "damping", "invweight")
+
+
+def cable_inputs(params) -> np.ndarray:
+    """[B, 7] the ``CABLE_FIELDS`` (invweight: two columns) of B ``PlanarParams``."""
+    return np.asarray([[q.mass, q.izz, q.stiffness, q.springref, q.damping, *q.invweight]
+                       for q in params], np.float64)
+
+
 def make_step(p: PlanarParams):
-    """step(theta [m], omega [m], tcp [3] = (x, y, psi)) -> (theta, omega), one Euler step."""
+    """step(theta [m], omega [m], tcp [3] = (x, y, psi), cable [7] | None) -> (theta, omega),
+    one Euler step; ``cable`` (``cable_inputs``' row) replaces ``p``'s ``CABLE_FIELDS``."""
     m, half = p.m, 0.5 * p.seg
 
     def suffix(x):
@@ -112,14 +125,17 @@ def make_step(p: PlanarParams):
     def cross(a, b):
         return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
 
-    def body_inertia(c):  # capsule centres [m, 2] -> spatial inertias [m, 3, 3]
+    def body_inertia(c, p):  # capsule centres [m, 2] -> spatial inertias [m, 3, 3]
         mc = p.mass * c
         row0 = jnp.stack([p.izz + jnp.sum(mc * c, -1), -mc[:, 1], mc[:, 0]], -1)
         zero, mass = jnp.zeros_like(c[:, 0]), jnp.full_like(c[:, 0], p.mass)
         return jnp.stack([row0, jnp.stack([-mc[:, 1], mass, zero], -1),
                           jnp.stack([mc[:, 0], zero, mass], -1)], -2)
 
-    def step(theta, omega, tcp):
+    def step(theta, omega, tcp, cable=None, p=p):
+        if cable is not None:
+            p = dataclasses.replace(p, **dict(zip(CABLE_FIELDS[:-1], cable[:5])),
+                                    invweight=(cable[5], cable[6]))
         dtype = theta.dtype
         phi = jnp.cumsum(theta)
         u = jnp.stack([jnp.cos(phi), jnp.sin(phi)], -1)  # [m, 2] capsule axes
@@ -129,7 +145,7 @@ def make_step(p: PlanarParams):
         # the chain's planar spatial quantities (omega, v_x, v_y at the origin), for the
         # O(m) articulated-body solves below instead of the dense mass matrix
         S = jnp.stack([jnp.ones((m,), dtype), v[:, 1], -v[:, 0]], -1)  # [m, 3] joint axes
-        Ib = body_inertia(p_c)  # [m, 3, 3]
+        Ib = body_inertia(p_c, p)  # [m, 3, 3]
         # bias forces (Coriolis and centrifugal)
         Om = jnp.cumsum(omega)
         c = (Om * Om)[:, None] * u
@@ -201,16 +217,35 @@ class JaxPlanarSimulator:
     """``sim.backend=jax``: the planar step above, jit + vmap over trajectories + scan."""
 
     backend = "jax"
+    # takes one cable per trajectory (``sims``): vmapped inputs of the step
+    randomizable = True
 
     def __init__(self, sim: SimConfig, ds):
         self.sim, self.ds = sim, ds
-        params = planar_params(sim)
+        self._params = params = planar_params(sim)
         self.nq = params.m
         step = make_step(params)
         self._prepare, path = tcp_path.make_path(ds, sim)
-        self._fn = make_rollout(lambda th, om, pose: step(th, om, pose[jnp.asarray([0, 1, 3])]),
-                                np.zeros(params.m), np.zeros(params.m), path, sim.timestep,
-                                ds.record_every, n_samples(ds, sim))
+        rollout = dict(q0=np.zeros(params.m), w0=np.zeros(params.m), path=path,
+                       dt=sim.timestep, record_every=ds.record_every,
+                       n_samples=n_samples(ds, sim))
+        xy_psi = jnp.asarray([0, 1, 3])
+        self._fn = make_rollout(lambda th, om, pose: step(th, om, pose[xy_psi]), **rollout)
+        # compiled on the first randomized call only
+        self._fn_cable = make_rollout(
+            lambda th, om, pose, cable: step(th, om, pose[xy_psi], cable), **rollout)
 
-    def simulate(self, waypoints, progress=None):
-        return run_batched(self._fn, self._prepare(waypoints), self.sim.mjx_batch, progress)
+    def simulate(self, waypoints, progress=None, sims=None):
+        """``sims``: a ``SimConfig`` per trajectory [B] (a randomized cable each): its
+        constants (``CABLE_FIELDS``, read off its compiled model) enter the step as inputs."""
+        if sims is None:
+            return run_batched(self._fn, self._prepare(waypoints), self.sim.mjx_batch, progress)
+        params = [planar_params(c) for c in sims]
+        fixed = dataclasses.replace(self._params, **{k: 0.0 for k in CABLE_FIELDS[:-1]},
+                                    invweight=(0.0, 0.0))
+        for q in params:
+            if dataclasses.replace(q, **{k: 0.0 for k in CABLE_FIELDS[:-1]},
+                                   invweight=(0.0, 0.0)) != fixed:
+                raise ValueError("sims: only the cable's CABLE_FIELDS may differ from sim's")
+        return run_batched(self._fn_cable, self._prepare(waypoints), self.sim.mjx_batch,
+                           progress, extra=cable_inputs(params))
