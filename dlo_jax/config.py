@@ -473,6 +473,7 @@ def randomized_sim(sim: "SimConfig", values: Mapping[str, float]) -> "SimConfig"
     before the bending stiffness (E = EI / (pi r^4 / 4)), G follows E by ``shear_ratio`` or
     by ``sim``'s own G / E."""
     c = sim.cable
+    values = {k: float(v) for k, v in values.items()}  # numpy scalars' repr is not MJCF's
     radius = values.get("radius", c.radius)
     E = c.youngs_modulus
     if "bending_stiffness" in values:

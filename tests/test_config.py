@@ -38,6 +38,29 @@ BAD = [
     ({"dataset": {"record_every": 3}}, "dataset.record_every"),  # 5000 % 3 != 0
     ({"dataset": {"duration": 0.0}}, "dataset.duration"),
     ({"dataset": {"x_range": [-0.3, 0.35]}}, "dataset.x_range"),  # overstretch
+    # domain randomization: one bad range per key, each named
+    ({"dataset": {"randomize": {"radius": [0.004, 0.002]}}}, "dataset.randomize.radius"),
+    ({"dataset": {"randomize": {"radius": [0.001, 0.01]}}}, "dataset.randomize.radius"),  # overlap
+    ({"dataset": {"randomize": {"bending_stiffness": [0.0, 1e-3]}}},
+     "dataset.randomize.bending_stiffness"),  # log-uniform from 0
+    ({"sim": {"model": "spatial"}, "dataset": {"randomize": {"shear_ratio": [0.0, 0.5]}}},
+     "dataset.randomize.shear_ratio"),
+    ({"dataset": {"randomize": {"shear_ratio": [0.2, 0.5]}}}, "dataset.randomize.shear_ratio"),
+    ({"dataset": {"randomize": {"damping": [-1.0, 1.0]}}}, "dataset.randomize.damping"),
+    ({"dataset": {"randomize": {"density": [1000.0]}}}, "dataset.randomize.density"),
+    ({"dataset": {"randomize": {"rest_curvature": [-30.0, 5.0]}}},
+     "dataset.randomize.rest_curvature"),  # 0.3 rad per joint
+    ({"sim": {"model": "spatial"}, "dataset": {"randomize": {"rest_curvature": [0.0, 5.0]}}},
+     "dataset.randomize.rest_curvature"),
+    ({"dataset": {"randomize": {"gravity": [0.0, 9.81]}}}, "dataset.randomize.gravity"),  # planar
+    ({"sim": {"model": "spatial"}, "dataset": {"randomize": {"gravity": [-9.81, 0.0]}}},
+     "dataset.randomize.gravity"),
+    ({"sim": {"model": "spatial"}, "dataset": {"randomize": {"clamp_height": [0.0, 0.45]}}},
+     "dataset.randomize.clamp_height"),  # out of reach
+    ({"dataset": {"randomize": {"clamp_height": [0.0, 0.07]}}}, "dataset.randomize.clamp_height"),
+    ({"sim": {"backend": "mjx"}, "dataset": {"randomize": {"damping": [0.1, 1.0]}}},
+     "dataset.randomize.damping"),  # one cable per call
+    ({"dataset": {"randomize": {"dampng": [0.1, 1.0]}}}, "dataset.randomize.dampng"),
     ({"dataset": {"y_range": [-0.45, 0.45]}}, "dataset.y_range"),  # overstretch
     ({"dataset": {"x_range": [0.3, 0.1]}}, "dataset.x_range"),  # low > high
     ({"dataset": {"z_range": [0.1, 0.2]}}, "dataset.z_range"),  # planar cannot leave z

@@ -155,6 +155,7 @@ def generate(sim: SimConfig, ds: DatasetConfig, simulator: Simulator | None = No
 
         process = (jax.process_index(), jax.process_count())
     index, count = process
+    _check_randomizable(sim, ds, simulator)
     root = dataset_dir(sim, ds)
     if count > 1:
         return _generate_multi(root, sim, ds, simulator, progress, index, count)
@@ -208,7 +209,6 @@ def _generate(root, sim, ds, simulator, progress, source=None) -> dict:
         store.clean_temporaries(root)
         if simulator is None:
             simulator = make_simulator(sim, ds)
-        _check_randomizable(ds, simulator)
         if source is None:
             def source(ids, wp, tick, sims):
                 return simulator.simulate(wp, progress=tick, **_cables(sims))
@@ -216,12 +216,22 @@ def _generate(root, sim, ds, simulator, progress, source=None) -> dict:
     return _figures(root, man, reused, time.perf_counter() - t_start)
 
 
-def _check_randomizable(ds: DatasetConfig, simulator) -> None:
-    if ds.randomize.enabled and not getattr(simulator, "randomizable", False):
+def _check_randomizable(sim: SimConfig, ds: DatasetConfig, simulator) -> None:
+    """Before any work: a randomized dataset needs a simulator that takes a cable per
+    trajectory (``sim.backend=auto`` picks the spatial jax step on a GPU, which does not)."""
+    if not ds.randomize.enabled:
+        return
+    if simulator is not None:
+        ok, name = getattr(simulator, "randomizable", False), type(simulator).__name__
+    else:
+        backend = resolve_backend(sim)
+        ok = backend == "mujoco" or (backend == "jax" and sim.model == "planar")
+        name = f"sim.backend={backend}, sim.model={sim.model}"
+    if not ok:
         k = ds.randomize.drawn()[0]
-        raise ConfigError(f"dataset.randomize.{k}={list(getattr(ds.randomize, k))}: the "
-                          f"{simulator.backend} backend ({type(simulator).__name__}) takes one "
-                          "cable per call: use sim.backend=mujoco (or jax with sim.model=planar)")
+        raise ConfigError(f"dataset.randomize.{k}={list(getattr(ds.randomize, k))}: {name} "
+                          "takes one cable per call: use sim.backend=mujoco (or jax with "
+                          "sim.model=planar)")
 
 
 def _draws(sim, ds, ids):
@@ -272,7 +282,6 @@ def _generate_multi(root, sim, ds, simulator, progress, index, count) -> dict:
             if g not in done and not _staged(root, g).exists()]
     if simulator is None:
         simulator = make_simulator(sim, ds)
-    _check_randomizable(ds, simulator)
     per_call = _shards_per_call(sim, ds, simulator.backend)
     (root / STAGING).mkdir(parents=True, exist_ok=True)
     for a in range(0, len(mine), per_call):

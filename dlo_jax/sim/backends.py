@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import logging
 import os
+from concurrent.futures import ThreadPoolExecutor
 from typing import Callable, Protocol
 
 import jax
@@ -83,6 +84,9 @@ class MujocoSimulator:
         # FULLPHYSICS = time, qpos, qvel, ...: qpos follows the time
         assert np.array_equal(self._state0[1:1 + self.nq], self.model.qpos0)
         self._ctrl_spec = mujoco.mjtState.mjSTATE_MOCAP_POS | mujoco.mjtState.mjSTATE_MOCAP_QUAT
+        # randomized plugin models: a data per trajectory (``_step_each``), stepped in a pool
+        self._own, self._own_of = [], []
+        self._pool = ThreadPoolExecutor(n_threads)
 
     # takes one cable per trajectory (``sims``): domain randomization
     randomizable = True
@@ -95,6 +99,24 @@ class MujocoSimulator:
                 raise ValueError("sims: every trajectory's cable must have sim's structure")
         return models
 
+    def _step_all(self, model, state, ctrl, nstep):
+        """One rollout call over the batch, in the threads' shared data."""
+        return self._rollout.rollout(model, self._datas, state, ctrl, control_spec=self._ctrl_spec,
+                                     nstep=nstep, persistent_pool=True)[0]
+
+    def _step_each(self, models, state, ctrl, nstep):
+        """A rollout per trajectory in its own data: a plugin (the spatial cable's
+        elasticity) reads its model's stiffness into the data it is made with, so data
+        shared between models would simulate the first model's cable."""
+        if len(self._own) != len(models) or any(a is not b for a, b in zip(self._own_of, models)):
+            self._own, self._own_of = [self._mj.MjData(m) for m in models], list(models)
+
+        def one(b):
+            return self._rollout.rollout(models[b], self._own[b], state[b:b + 1], ctrl[b:b + 1],
+                                         control_spec=self._ctrl_spec, nstep=nstep)[0][0]
+
+        return np.stack(list(self._pool.map(one, range(len(models)))))
+
     def simulate(self, waypoints, progress=None, sims=None):
         """``sims``: a ``SimConfig`` per trajectory [B] (a randomized cable each; its timestep,
         solver and capsule count are ``self.sim``'s), one compiled model each."""
@@ -104,6 +126,7 @@ class MujocoSimulator:
         S = n_samples(self.ds, self.sim)
         dt = self.sim.timestep
         model = self.model if sims is None else self._models(sims)
+        step = self._step_each if sims is not None and self.model.nplugin else self._step_all
         state = np.tile(self._state0, (B, 1))
         out = np.empty((B, S, self.nq))
         out[:, 0] = self.model.qpos0
@@ -111,9 +134,7 @@ class MujocoSimulator:
             t = (s * R + np.arange(1, R + 1)) * dt  # pose each step moves towards
             pose, _ = path(t, wp)  # [B, R, 4]
             ctrl = np.concatenate([pose[..., :3], tcp_path.mocap_quat(pose[..., 3])], -1)
-            states, _ = self._rollout.rollout(
-                model, self._datas, state, ctrl, control_spec=self._ctrl_spec,
-                nstep=R, persistent_pool=True)
+            states = step(model, state, ctrl, R)
             state = states[:, -1]
             out[:, s + 1] = state[:, 1:1 + self.nq]
             if progress is not None:

@@ -1,4 +1,5 @@
 """Dataset generation: storage, reuse, resume, rejection, and bad directories."""
+import dataclasses
 import json
 
 import numpy as np
@@ -291,3 +292,82 @@ def test_generation_that_rejects_everything_stops_naming_the_reasons(cache):
 
     man = json.loads((dataset_dir(sim, ds) / store.MANIFEST).read_text())
     assert man["shards"] == [] and not man["complete"] and man["n_trajectories_done"] == 0
+
+
+RANDOM = dict(radius=(0.001, 0.005), bending_stiffness=(1e-6, 1e-4), damping=(1e-3, 1.0),
+              rest_curvature=(-6.0, 6.0))
+
+
+class Dying(MujocoSimulator):
+    """C simulator of randomized cables that dies after some calls."""
+
+    def __init__(self, sim, ds, die_after):
+        super().__init__(sim, ds)
+        self.die_after, self.calls = die_after, 0
+
+    def simulate(self, waypoints, progress=None, sims=None):
+        if self.calls >= self.die_after:
+            raise KeyboardInterrupt("killed")
+        self.calls += 1
+        return super().simulate(waypoints, progress, sims=sims)
+
+
+def test_randomized_dataset_resumes_and_shards_to_the_same_draws(cache, tmp_path, monkeypatch):
+    """Killed and resumed, or built by two processes: the draws and trajectories of one
+    uninterrupted run."""
+    import dlo_jax.data.generate as gen
+    from dlo_jax.config import RandomizeConfig
+    from dlo_jax.sim.randomize import draw_params
+
+    sim = tiny_sim()
+    ds = tiny_ds(cache, n_trajectories=10, shard_size=3, randomize=RandomizeConfig(**RANDOM))
+    with pytest.raises(KeyboardInterrupt):
+        generate(sim, ds, simulator=Dying(sim, ds, die_after=2), progress=False)
+    resumed = load_dataset(generate(sim, ds, progress=False)["dataset_dir"])
+    one = tiny_ds(tmp_path / "one", n_trajectories=10, shard_size=3, randomize=ds.randomize)
+    clean = load_dataset(generate(sim, one, progress=False)["dataset_dir"])
+    two = tiny_ds(tmp_path / "two", n_trajectories=10, shard_size=3, randomize=ds.randomize)
+    monkeypatch.setattr(gen, "STAGING_TIMEOUT_S", 0.5)
+    with pytest.raises(DatasetError, match="complete manifest of process 0"):
+        generate(sim, two, progress=False, process=(1, 2))  # stages its shards, then waits
+    shared = load_dataset(generate(sim, two, progress=False, process=(0, 2))["dataset_dir"])
+    for d in (resumed, shared):
+        assert d.param_names == ["radius", "bending_stiffness", "damping", "rest_curvature"]
+        np.testing.assert_array_equal(d.traj_id, clean.traj_id)
+        np.testing.assert_array_equal(d.params, clean.params)
+        np.testing.assert_array_equal(d.capsule_pos, clean.capsule_pos)
+    np.testing.assert_array_equal(clean.params, draw_params(ds, np.arange(10)))
+    assert clean.params.dtype == np.float64 and len(np.unique(clean.params[:, 0])) == 10
+
+
+def test_randomization_off_keeps_every_hash_and_adds_no_field(cache):
+    """Empty ranges (the default) are no randomization: the small dataset of docs/data.md
+    keeps its hash, nothing is stored; any range names another dataset."""
+    from dlo_jax.config import DatasetConfig, RandomizeConfig, SimConfig
+
+    small = DatasetConfig(name="small", n_trajectories=64, shard_size=16,
+                          randomize=RandomizeConfig())
+    assert dataset_dir(SimConfig(backend="mujoco"), small).name == "small-8bb0fbd202abf9ba"
+    names = set()
+    for k, r in RANDOM.items():
+        on = dataclasses.replace(small, randomize=RandomizeConfig(**{k: r}))
+        names.add(dataset_dir(SimConfig(backend="mujoco"), on).name)
+    assert len(names) == len(RANDOM) and "small-8bb0fbd202abf9ba" not in names
+    data = load_dataset(generate(tiny_sim(), tiny_ds(cache), progress=False)["dataset_dir"])
+    assert data.params is None and data.param_names == []
+    assert "param_names" not in data.manifest
+    assert not (data.path / "shards" / "00000" / "params.npy").exists()
+
+
+def test_randomized_dataset_on_a_one_cable_backend_is_refused_before_any_work(cache, monkeypatch):
+    """sim.backend=auto picks the spatial jax step on a GPU, which takes one cable per call."""
+    import jax
+
+    from dlo_jax.config import ConfigError, RandomizeConfig
+
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    sim = tiny_sim(model="spatial")
+    ds = tiny_ds(cache, randomize=RandomizeConfig(damping=(0.1, 1.0)))
+    with pytest.raises(ConfigError, match=r"^dataset\.randomize\.damping=.*sim\.backend=jax"):
+        generate(sim, ds, progress=False)
+    assert not cache.exists()
