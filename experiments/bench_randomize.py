@@ -5,9 +5,10 @@ MuJoCo and the planar ``jax`` step, each with the cable of ``sim`` and with the 
 ``dataset=randomized``, into a temporary cache. Reports trajectories/s and physics
 steps/s (the simulation only, as the manifest counts it; the jax step's compilation is
 excluded by a warm-up call on the same batch size), the per-trajectory cost of building
-the randomized cables (MuJoCo compiles), and the rejections by reason.
+the randomized cables (MuJoCo compiles, over all cores), and the rejections by reason.
 
     python experiments/bench_randomize.py [--n 16] [--backends mujoco,jax] [--batch 16]
+        [--repeat 3]
 """
 from __future__ import annotations
 
@@ -18,6 +19,7 @@ import os
 import sys
 import tempfile
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import yaml
@@ -46,13 +48,15 @@ def main() -> None:
     ap.add_argument("--backends", default="mujoco,jax")
     ap.add_argument("--batch", type=int, default=16, help="sim.mjx_batch (jax)")
     ap.add_argument("--threads", type=int, default=0, help="sim.n_threads (C; 0 = all cores)")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="alternate off / on this often (a shared host's load drifts)")
     args = ap.parse_args()
     print(json.dumps({"host": f"{cpu_model()}, {os.cpu_count()} threads", "device": device_name(),
                       "load": os.getloadavg()}))
     ranges = preset_ranges()
     for backend in args.backends.split(","):
         sim = SimConfig(backend=backend, mjx_batch=args.batch, n_threads=args.threads)
-        for rand in (RandomizeConfig(), ranges):
+        for rand in (RandomizeConfig(), ranges) * args.repeat:
             with tempfile.TemporaryDirectory() as tmp:
                 ds = DatasetConfig(name="bench", n_trajectories=args.n, shard_size=args.n,
                                    randomize=rand, cache_dir=tmp)
@@ -72,7 +76,8 @@ def main() -> None:
                     if backend == "mujoco":
                         simulator._models(sims)
                     else:
-                        [planar_params(c) for c in sims]
+                        with ThreadPoolExecutor(os.cpu_count()) as pool:  # as simulate does
+                            list(pool.map(planar_params, sims))
                     build_s = (time.perf_counter() - t0) / args.n
                 fig = generate(sim, ds, simulator=simulator, progress=False)
                 print(json.dumps({

@@ -93,7 +93,7 @@ class MujocoSimulator:
 
     def _models(self, sims):
         """One compiled model per trajectory's config (same structure as ``self.sim``)."""
-        models = [build_model(c) for c in sims]
+        models = list(self._pool.map(build_model, sims))  # MuJoCo compiles outside the GIL
         for m in models:
             if (m.nq, m.nv, m.nbody) != (self.model.nq, self.model.nv, self.model.nbody):
                 raise ValueError("sims: every trajectory's cable must have sim's structure")

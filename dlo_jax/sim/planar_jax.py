@@ -26,6 +26,8 @@ out. Tests check every recorded sample against C MuJoCo.
 from __future__ import annotations
 
 import dataclasses
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import jax.numpy as jnp
@@ -240,7 +242,10 @@ class JaxPlanarSimulator:
         constants (``CABLE_FIELDS``, read off its compiled model) enter the step as inputs."""
         if sims is None:
             return run_batched(self._fn, self._prepare(waypoints), self.sim.mjx_batch, progress)
-        params = [planar_params(c) for c in sims]
+        # two MuJoCo compiles per cable, the host's share of a randomized call: over all
+        # cores (the compiler runs outside the GIL)
+        with ThreadPoolExecutor(os.cpu_count()) as pool:
+            params = list(pool.map(planar_params, sims))
         fixed = dataclasses.replace(self._params, **{k: 0.0 for k in CABLE_FIELDS[:-1]},
                                     invweight=(0.0, 0.0))
         for q in params:
