@@ -4,6 +4,8 @@
 #          planar step after the weld fix (stress paths, batch 10,000), MJX vs C f32/f64
 #   headline  the main command: +experiment=u_shape (trains = the retrained bilstm_tracking,
 #          exported), then controller=tuned; headline2: random_goals, paper_sim and tuned
+#   randomized  domain randomization: jax generation throughput off / on, the full
+#          dataset=randomized, a 500-trajectory spatial platform variant on C MuJoCo
 #   retrain  the tracking dataset with the corrected step; bilstm_tracking and mlp_tracking
 #          retrained as shipped (10 epochs from bilstm_paper; MLP 20 epochs), exported
 #   diag   MJX vs C at full size over 5 s (16 trajectories) + the model benchmark (all kinds)
@@ -76,6 +78,24 @@ if [ "$part" = headline2 ]; then
   ( time timeout 150 python3 -m dlo_jax.main +experiment=random_goals controller=tuned dataset.cache_dir=/tmp/cache \
       eval.render=false hydra.run.dir=/tmp/rt ) 2>&1 | grep -v -i warp | tail -8 | tee -a $log
   cp /tmp/rt/control.json "$OUT/control_random_goals_tuned.json"
+  exit
+fi
+if [ "$part" = randomized ]; then
+  # domain randomization (docs/data.md): generation throughput with and without it (the
+  # planar jax step, 4096 trajectories per call, 3 alternations), then the full
+  # dataset=randomized (10,000 planar trajectories; the host compiles a cable each) and
+  # its 500-trajectory platform variant on C MuJoCo (spatial: the jax step takes one cable)
+  timeout 240 python3 experiments/bench_randomize.py --backends jax --n 4096 --batch 4096 \
+      --repeat 3 2>&1 | grep '^{' | tee -a $log
+  ( time timeout 150 python3 -m dlo_jax.main +experiment=generate dataset=randomized \
+      sim.backend=jax dataset.cache_dir=/tmp/cache hydra.run.dir=/tmp/gen_dr ) 2>&1 \
+      | grep -v -i warp | tail -3 | tee -a $log
+  ( time timeout 150 python3 -m dlo_jax.main +experiment=generate dataset=randomized \
+      dataset.n_trajectories=500 sim.model=spatial sim.backend=mujoco \
+      dataset.randomize.rest_curvature=[] dataset.randomize.gravity=[9.81,9.81] \
+      dataset.randomize.clamp_height=[0.0,0.07] dataset.randomize.shear_ratio=[0.25,0.6] \
+      dataset.cache_dir=/tmp/cache hydra.run.dir=/tmp/gen_dr3d ) 2>&1 \
+      | grep -v -i warp | tail -3 | tee -a $log
   exit
 fi
 if [ "$part" = retrain ]; then
