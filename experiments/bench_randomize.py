@@ -72,7 +72,8 @@ def main() -> None:
                     simulator.simulate(wp, **kw)
                 if rand.enabled:  # the cables' host-side cost (compiles), measured alone
                     t0 = time.perf_counter()
-                    sims = randomize.trajectory_sims(sim, ds, randomize.draw_params(ds, range(args.n)))
+                    params = randomize.draw_params(ds, range(args.n))
+                    sims = randomize.trajectory_sims(sim, ds, params)
                     if backend == "mujoco":
                         simulator._models(sims)
                     else:
