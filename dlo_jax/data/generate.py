@@ -36,6 +36,13 @@ _ROBOT_SIM_KEYS = ("robot_base", "robot_base_yaw", "robot_ik_damping", "robot_ik
 _LATER_CABLE_KEYS = {"rest_curvature": 0.0}
 
 
+def tracks_z(sim: SimConfig, ds: DatasetConfig) -> bool:
+    """Whether the tracking protocol moves the TCP in z (spatial model, waypoints off the
+    TCP's height); before, z stayed put, so such datasets are hashed apart."""
+    return (sim.model == "spatial" and ds.protocol == "tracking"
+            and tuple(ds.z_range) != (sim.tcp_height, sim.tcp_height))
+
+
 def content_configs(sim: SimConfig, ds: DatasetConfig) -> dict:
     """The config values that determine a dataset's bytes (not where it is cached)."""
     sim = dataclasses.replace(sim, backend=resolve_backend(sim), n_threads=0, mjx_batch=0)
@@ -53,6 +60,8 @@ def content_configs(sim: SimConfig, ds: DatasetConfig) -> dict:
             if tree[k] == default:
                 tree.pop(k)
     out = {"sim": s, "dataset": d}
+    if tracks_z(sim, ds):  # the TCP followed z only from then on: not the earlier data
+        out["tcp_z"] = "tracked"
     if sim.backend == "jax":
         out["jax_step"] = JAX_STEP_VERSION[sim.model]
     return out

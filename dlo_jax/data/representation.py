@@ -1,11 +1,13 @@
-"""The paper's 2D model state (section 3.2) as a function of the raw recordings.
+"""The paper's model state (section 3.2) as a function of the raw recordings.
 
 * nodes: every ``stride``-th capsule (``RepresentationConfig.node_indices``); the gripped
   capsule is given by the TCP and the clamped one never moves, so neither is a node;
-* X_DLO [..., T, n, 2]: node xy relative to the TCP's xy;
-* dX_DLO [..., T, n, 2]: difference of consecutive relative positions divided by the
+* X_DLO [..., T, n, D]: node positions relative to the TCP's, D = ``node_dim(sim.model)``:
+  xy (D = 2) for the planar model, the paper's; xyz (D = 3) for the spatial one, whose
+  cable leaves the TCP's plane (gravity sag, a raised clamp, TCP moves in z);
+* dX_DLO [..., T, n, D]: difference of consecutive relative positions divided by the
   sample interval [m/s] (zero at t = 0, where every trajectory starts at rest);
-* S_TCP [..., T, 8]: (x, y, z, psi, dx, dy, dz, dpsi).
+* S_TCP [..., T, 8]: (x, y, z, psi, dx, dy, dz, dpsi), the TCP's z and dz included.
 """
 from __future__ import annotations
 
@@ -13,15 +15,22 @@ import numpy as np
 
 from dlo_jax.config import RepresentationConfig
 
+NODE_DIMS = {"planar": 2, "spatial": 3}
 
-def node_positions(capsule_pos, tcp_pose, rep: RepresentationConfig):
-    """[..., T, N, 3], [..., T, 4] -> TCP-relative node xy [..., T, n, 2]."""
+
+def node_dim(sim_model: str) -> int:
+    """Coordinates per node of the model state for ``sim.model``: 2 (xy) or 3 (xyz)."""
+    return NODE_DIMS[sim_model]
+
+
+def node_positions(capsule_pos, tcp_pose, rep: RepresentationConfig, dim: int = 2):
+    """[..., T, N, 3], [..., T, 4] -> TCP-relative node positions [..., T, n, dim]."""
     idx = np.asarray(rep.node_indices())
-    return capsule_pos[..., idx, :2] - tcp_pose[..., None, :2]
+    return capsule_pos[..., idx, :dim] - tcp_pose[..., None, :dim]
 
 
 def node_velocities(rel_pos, sample_dt: float):
-    """[..., T, n, 2] -> [..., T, n, 2]; the first sample's velocity is zero."""
+    """[..., T, n, D] -> [..., T, n, D]; the first sample's velocity is zero."""
     v = np.diff(rel_pos, axis=-3) / sample_dt
     return np.concatenate([np.zeros_like(rel_pos[..., :1, :, :]), v], axis=-3)
 
@@ -31,9 +40,10 @@ def tcp_state(tcp_pose, tcp_vel):
     return np.concatenate([tcp_pose, tcp_vel], axis=-1)
 
 
-def model_state(capsule_pos, tcp_pose, tcp_vel, rep: RepresentationConfig, sample_dt: float):
-    """All three as a dict of float32 arrays: ``pos``, ``vel``, ``tcp``."""
-    pos = node_positions(capsule_pos, tcp_pose, rep)
+def model_state(capsule_pos, tcp_pose, tcp_vel, rep: RepresentationConfig, sample_dt: float,
+                dim: int = 2):
+    """All three as a dict of float32 arrays: ``pos``, ``vel`` [..., T, n, dim], ``tcp``."""
+    pos = node_positions(capsule_pos, tcp_pose, rep, dim)
     return {
         "pos": pos.astype(np.float32),
         "vel": node_velocities(pos, sample_dt).astype(np.float32),

@@ -25,7 +25,7 @@ import numpy as np
 
 from dlo_jax import faults
 from dlo_jax.config import RepresentationConfig, config_hash
-from dlo_jax.data.representation import model_state
+from dlo_jax.data.representation import model_state, node_dim
 
 FORMAT_VERSION = 1
 MANIFEST = "manifest.json"
@@ -202,7 +202,7 @@ class Dataset:
 
     traj_id [N], waypoints [N, W+1, 4], capsule_pos [N, T, n_capsules, 3],
     tcp_pose [N, T, 4], tcp_vel [N, T, 4] (float32, SI units); ``model_state()`` gives
-    the paper's representation.
+    the paper's representation (nodes in xyz for a spatial dataset).
     """
 
     path: Path
@@ -221,7 +221,9 @@ class Dataset:
     def model_state(self) -> dict:
 
         rep = RepresentationConfig(**self.manifest["config"]["dataset"]["representation"])
-        return model_state(self.capsule_pos, self.tcp_pose, self.tcp_vel, rep, self.sample_dt)
+        dim = node_dim(self.manifest["config"]["sim"]["model"])  # xyz for the spatial model
+        return model_state(self.capsule_pos, self.tcp_pose, self.tcp_vel, rep, self.sample_dt,
+                           dim)
 
     def __len__(self) -> int:
         return len(self.traj_id)

@@ -1,12 +1,14 @@
-"""Pure model dynamics: ``step`` and ``rollout`` over the paper's 2D state.
+"""Pure model dynamics: ``step`` and ``rollout`` over the paper's state.
 
-    state = ModelState(pos [n, 2], vel [n, 2], tcp [8])     (add leading batch dims freely)
+    state = ModelState(pos [n, D], vel [n, D], tcp [8])     (add leading batch dims freely)
     step(params, state, tcp_next [8]) -> next state
     rollout(params, state0, tcp_traj [H, 8]) -> states stacked over H (leading axis H)
 
 Next positions = current positions + dt * predicted velocities (velocities in m/s, dt the
 dataset's sample interval); the next TCP state is the commanded one. ``params`` is a
 pytree ``{"net": network params, "norm": Normalizer}``, so vmapping over models works too.
+D = 2 (planar datasets, the paper's) or 3 (spatial ones, ``data.representation``); a
+model's D is its normalisation's (``Normalizer.dim``), so checkpoints need no new field.
 """
 from __future__ import annotations
 
@@ -22,23 +24,23 @@ from dlo_jax.model.networks import make_network
 
 @struct.dataclass
 class ModelState:
-    pos: jnp.ndarray  # [..., n, 2]
-    vel: jnp.ndarray  # [..., n, 2]
+    pos: jnp.ndarray  # [..., n, D]
+    vel: jnp.ndarray  # [..., n, D]
     tcp: jnp.ndarray  # [..., 8]
 
 
 def make_dynamics(cfg: ModelConfig, n_nodes: int, dt: float, compute_dtype: str = "float32",
-                  node_major: bool = False):
+                  node_major: bool = False, dim: int = 2):
     """Returns (velocity, step, rollout), pure functions of (params, ...).
 
     ``compute_dtype`` (float32 | bfloat16) is the network's arithmetic; the weights and
     the state stay float32, so any checkpoint runs in either (the controller's
     ``controller.model_dtype``). ``node_major``: the biLSTM's inference layout
-    (``networks._node_major_layer``), same weights and outputs."""
-    net = make_network(cfg, n_nodes, compute_dtype, node_major)
+    (``networks._node_major_layer``), same weights and outputs. ``dim``: D."""
+    net = make_network(cfg, n_nodes, compute_dtype, node_major, dim)
 
     def velocity(params, pos, vel, tcp_next):
-        """Predicted node velocities at t+1, [..., n, 2]."""
+        """Predicted node velocities at t+1, [..., n, D]."""
         norm = params["norm"]
         x = norm.inputs(pos, vel, tcp_next)
         lead = x.shape[:-2]
@@ -62,8 +64,9 @@ def make_dynamics(cfg: ModelConfig, n_nodes: int, dt: float, compute_dtype: str 
 
 
 def init_params(cfg: ModelConfig, n_nodes: int, norm, key):
-    net = make_network(cfg, n_nodes)
-    x = jnp.zeros((1, n_nodes, 12))
+    """Fresh weights for the normalisation's D (``norm.dim``) coordinates per node."""
+    net = make_network(cfg, n_nodes, dim=norm.dim)
+    x = jnp.zeros((1, n_nodes, 2 * norm.dim + 8))
     return {"net": net.init(key, x)["params"], "norm": norm}
 
 
@@ -80,9 +83,15 @@ class LoadedModel(NamedTuple):
     velocity: Callable
     meta: dict
 
+    @property
+    def dim(self) -> int:
+        """D: 2 (xy) or 3 (xyz), the coordinates per node it predicts."""
+        return self.params["norm"].dim
+
 
 def inference_step(model: LoadedModel, compute_dtype: str = "float32") -> Callable:
     """``model.step`` for the controller: the same weights and outputs, in ``compute_dtype``
     and the biLSTM's node-major inference layout (K 1024, H 8 bf16 on an H100: 4.57 ms vs
     5.48 ms for the training layout, benchmarks/RESULTS.md)."""
-    return make_dynamics(model.cfg, model.n_nodes, model.dt, compute_dtype, node_major=True)[1]
+    return make_dynamics(model.cfg, model.n_nodes, model.dt, compute_dtype, node_major=True,
+                         dim=model.dim)[1]

@@ -2,10 +2,13 @@
 
 Both map one state to the nodes' next-step velocities:
 
-    inputs  pos [..., n, 2]  TCP-relative node positions at t            [m]
-            vel [..., n, 2]  node velocities at t                        [m/s]
+    inputs  pos [..., n, D]  TCP-relative node positions at t            [m]
+            vel [..., n, D]  node velocities at t                        [m/s]
             tcp [..., 8]     S_TCP at t+1 (the commanded next TCP state)
-    output       [..., n, 2] node velocities at t+1                      [m/s]
+    output       [..., n, D] node velocities at t+1                      [m/s]
+
+D = 2 (xy, the paper's planar model) or 3 (xyz, the spatial model's): 2 D + 8 features
+per node in, D out; the parameter names are the same for both.
 
 Features are normalised with the training split's statistics (``Normalizer``), which
 travel with the checkpoint. The biLSTM runs along the cable (node 1 .. n and back), not
@@ -25,17 +28,22 @@ from dlo_jax.config import ModelConfig
 class Normalizer:
     """Per-feature mean and std of inputs (pos, vel, tcp) and of the target velocity."""
 
-    pos_mean: jnp.ndarray  # [2]
+    pos_mean: jnp.ndarray  # [D]
     pos_std: jnp.ndarray
-    vel_mean: jnp.ndarray  # [2]
+    vel_mean: jnp.ndarray  # [D]
     vel_std: jnp.ndarray
     tcp_mean: jnp.ndarray  # [8]
     tcp_std: jnp.ndarray
-    out_mean: jnp.ndarray  # [2]
+    out_mean: jnp.ndarray  # [D]
     out_std: jnp.ndarray
 
+    @property
+    def dim(self) -> int:
+        """D, the coordinates per node the statistics (and so the model) are for."""
+        return int(self.pos_mean.shape[-1])
+
     def inputs(self, pos, vel, tcp):
-        """-> [..., n, 12] normalised per-node features."""
+        """-> [..., n, 2 D + 8] normalised per-node features."""
         t = (tcp - self.tcp_mean) / self.tcp_std
         t = jnp.broadcast_to(t[..., None, :], pos.shape[:-1] + (t.shape[-1],))
         return jnp.concatenate([(pos - self.pos_mean) / self.pos_std,
@@ -200,21 +208,23 @@ def _node_major_layer(x, wx, wh, b, dt):
 
 class BiLSTM(nn.Module):
     """``node_major``: run the layers in the inference layout (``_node_major_layer``),
-    same parameters and the same outputs up to round-off; for the controller."""
+    same parameters and the same outputs up to round-off; for the controller. ``dim``:
+    coordinates per node of the output."""
     hidden: int
     layers: int
     dtype: str = "float32"
     manual_vjp: bool = True
     node_major: bool = False
+    dim: int = 2
 
     @nn.compact
-    def __call__(self, x):  # [B, n, F] -> [B, n, 2] (float32)
+    def __call__(self, x):  # [B, n, F] -> [B, n, dim] (float32)
         if self.node_major:
             x = jnp.swapaxes(x, 0, 1)
         for i in range(self.layers):
             x = FusedBiLSTMLayer(self.hidden, self.dtype, self.manual_vjp, self.node_major,
                                  name=f"bilstm{i}")(x)
-        y = nn.Dense(2, dtype=self.dtype, name="head")(x).astype(jnp.float32)
+        y = nn.Dense(self.dim, dtype=self.dtype, name="head")(x).astype(jnp.float32)
         return jnp.swapaxes(y, 0, 1) if self.node_major else y
 
 
@@ -223,28 +233,29 @@ class MLP(nn.Module):
     layers: int
     n_nodes: int
     dtype: str = "float32"
+    dim: int = 2
 
     @nn.compact
-    def __call__(self, x):  # [B, n, F] -> [B, n, 2]
+    def __call__(self, x):  # [B, n, F] -> [B, n, dim]
         shape = x.shape
         h = x.reshape(shape[:-2] + (-1,))
         for i in range(self.layers):
             h = nn.gelu(nn.Dense(self.hidden, dtype=self.dtype, name=f"dense{i}")(h))
-        out = nn.Dense(self.n_nodes * 2, dtype=self.dtype, name="head")(h)
-        return out.astype(jnp.float32).reshape(shape[:-1] + (2,))
+        out = nn.Dense(self.n_nodes * self.dim, dtype=self.dtype, name="head")(h)
+        return out.astype(jnp.float32).reshape(shape[:-1] + (self.dim,))
 
 
 COMPUTE_DTYPES = ("float32", "bfloat16")
 
 
 def make_network(cfg: ModelConfig, n_nodes: int, dtype: str = "float32",
-                 node_major: bool = False) -> nn.Module:
+                 node_major: bool = False, dim: int = 2) -> nn.Module:
     """``dtype``: compute dtype (weights stay float32, so checkpoints are the same);
-    ``node_major``: the biLSTM's inference layout (no effect on the MLP)."""
+    ``node_major``: the biLSTM's inference layout (no effect on the MLP); ``dim``: D."""
     if dtype not in COMPUTE_DTYPES:
         raise ValueError(f"compute dtype {dtype!r}: allowed: {', '.join(COMPUTE_DTYPES)}")
     if cfg.kind == "bilstm":
-        return BiLSTM(cfg.hidden, cfg.layers, dtype, node_major=node_major)
+        return BiLSTM(cfg.hidden, cfg.layers, dtype, node_major=node_major, dim=dim)
     if cfg.kind == "mlp":
-        return MLP(cfg.hidden, cfg.layers, n_nodes, dtype)
+        return MLP(cfg.hidden, cfg.layers, n_nodes, dtype, dim=dim)
     raise ValueError(f"model.kind={cfg.kind!r}: allowed: bilstm, mlp")

@@ -113,7 +113,8 @@ def load_pretrained(name: str = DEFAULT_NAME, directory=None):
     meta = card["model_meta"]
     cfg = ModelConfig(**meta["model"])
     net = jax.tree_util.tree_map(jnp.asarray, _unflatten(flat))
-    velocity, step, rollout = make_dynamics(cfg, meta["n_nodes"], meta["dt"])
-    params = {"net": net, "norm": _norm_from_json(card["norm"])}
+    norm = _norm_from_json(card["norm"])
+    velocity, step, rollout = make_dynamics(cfg, meta["n_nodes"], meta["dt"], dim=norm.dim)
+    params = {"net": net, "norm": norm}
     return LoadedModel(params, cfg, meta["n_nodes"], meta["dt"], step, rollout, velocity,
                        {**meta, "card": card, "source": str(w)})

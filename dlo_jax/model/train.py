@@ -146,10 +146,16 @@ class Trainer:
         if self.n_batches < 1:
             raise ConfigError(f"train.batch_size={train_cfg.batch_size}: larger than the "
                               f"{self.n_samples} training samples")
-        self.velocity, self.step, self.rollout = make_dynamics(model_cfg, self.n_nodes, dt)
+        dim = state["pos"].shape[-1]  # xy or xyz per node (data.representation)
+        if self.norm.dim != dim:
+            raise ConfigError(f"train.init_from={train_cfg.init_from!r}: a model of "
+                              f"{self.norm.dim} coordinates per node; the dataset has {dim}")
+        self.velocity, self.step, self.rollout = make_dynamics(model_cfg, self.n_nodes, dt,
+                                                               dim=dim)
         self.tx = make_optimizer(train_cfg)
         v_train = (self.velocity if train_cfg.compute_dtype == "float32" else
-                   make_dynamics(model_cfg, self.n_nodes, dt, train_cfg.compute_dtype)[0])
+                   make_dynamics(model_cfg, self.n_nodes, dt, train_cfg.compute_dtype,
+                                 dim=dim)[0])
         grad = jax.value_and_grad(make_loss(v_train, k, dt))
         tx, per_traj = self.tx, T - k
 
@@ -364,7 +370,7 @@ def load_model(path):
     n_nodes, dt = meta["n_nodes"], meta["dt"]
     net_like = init_params(cfg, n_nodes, norm, jax.random.PRNGKey(0))["net"]
     net = Checkpoints(root).restore_best_net(net_like)
-    velocity, step, rollout = make_dynamics(cfg, n_nodes, dt)
+    velocity, step, rollout = make_dynamics(cfg, n_nodes, dt, dim=norm.dim)
     return LoadedModel({"net": net, "norm": norm}, cfg, n_nodes, dt, step, rollout, velocity, meta)
 
 

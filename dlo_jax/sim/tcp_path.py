@@ -9,7 +9,8 @@ A pose is (x, y, z, psi). A trajectory starts at the rest pose (0, 0, h, 0).
   until the end) and the TCP follows it through the controller's tracking law
   (``dlo_jax/sim/tracking.py``, constants ``dataset.track_*``) evaluated per sample
   interval and moved linearly inside it, exactly as the closed-loop plant moves it: data
-  whose TCP motion (speed-limited, abrupt turns) is what MPPI commands.
+  whose TCP motion (speed-limited, abrupt turns) is what MPPI commands. With
+  ``sim.model=spatial`` the TCP follows the waypoints' z as well (``move_z``).
 
 ``make_path(ds, sim)`` -> (prepare, path): ``prepare(waypoints [B, W+1, 4])`` -> the path's
 inputs (the waypoints, or for ``tracking`` the TCP poses at the sample times [B, S, 4]),
@@ -67,7 +68,7 @@ def tracking_knots(waypoints, ds: DatasetConfig, sim: SimConfig) -> np.ndarray:
     for s in range(S - 1):  # the target commanded during interval s
         w = min(int(s * delta / ds.move_time + 1e-9) + 1, wp.shape[1] - 1)
         state = tcp_next(state, wp[:, w], delta, ds.track_time_constant, ds.track_max_speed,
-                         ds.track_max_angular_speed)
+                         ds.track_max_angular_speed, move_z=sim.model == "spatial")
         out[:, s + 1] = state[:, :4]
     return out
 
