@@ -597,10 +597,13 @@ class ControllerConfig:
     terminal_weight: float = 1.0  # the last horizon step's shape cost counts this often
     warm_start: str = "zero"  # last entry after the shift: zero (paper) or hold
     # Workspace of the paper's data, in our frame (paper: x in [-0.2, 0.2] and
-    # y in [0, 0.35] with its axes swapped); z stays at sim.tcp_height.
+    # y in [0, 0.35] with its axes swapped).
     x_bounds: tuple[float, ...] = (0.0, 0.35)
     y_bounds: tuple[float, ...] = (-0.2, 0.2)
     psi_bounds: tuple[float, ...] = (-1.0, 1.0)
+    # [m] absolute TCP z the actions may take (sim.model=spatial only); empty: z stays at
+    # sim.tcp_height, as in the paper's planar simulation
+    z_bounds: tuple[float, ...] = ()
     # Low-level TCP tracking law (plant and prediction alike): per model interval the
     # TCP moves with velocity (u - x) / time_constant, limited to these speeds.
     time_constant: float = 0.1  # [s]
@@ -644,6 +647,14 @@ class ControllerConfig:
         _range(f"{p}.x_bounds", self.x_bounds)
         _range(f"{p}.y_bounds", self.y_bounds)
         _range(f"{p}.psi_bounds", self.psi_bounds, -math.pi, math.pi)
+        if self.z_bounds:
+            _range(f"{p}.z_bounds", self.z_bounds)
+
+    def check_against_sim(self, sim: "SimConfig", p: str = "controller") -> None:
+        """Cross-field rule against the scene: z actions need the spatial model."""
+        if self.z_bounds and sim.model != "spatial":
+            _fail(f"{p}.z_bounds", list(self.z_bounds),
+                  "the planar model keeps the TCP at sim.tcp_height: use [] or sim.model=spatial")
 
     def check_against(self, sample_dt: float, n_nodes: int, p: str = "controller") -> None:
         """Cross-field rules against the model: dt a multiple of its step, one q per node."""
@@ -793,7 +804,8 @@ class EvalConfig:
     # this long or diverged (held success is judged up to there); >= max_time: never
     early_stop_hold_s: float = 2.0
     # U target = the equilibrium the cable settles in when the TCP moves (as in the data)
-    # to this pose (x, y, psi) and holds; see dlo_jax/eval/targets.py
+    # to this pose (x, y, psi) and holds; see dlo_jax/eval/targets.py. sim.model=spatial:
+    # also (x, y, z, psi), the settled 3D shape under gravity (targets.spatial_equilibrium)
     u_shape_pose: tuple[float, ...] = (0.3, 0.0, 1.0)
     goal_seed: int = 1  # random_goals: held-out trajectory ids drawn from this seed
     batch: int = 1000  # trials per compiled call
@@ -820,11 +832,19 @@ class EvalConfig:
             _positive(f"{p}.{k}", getattr(self, k))
         if not (math.isfinite(self.early_stop_hold_s) and self.early_stop_hold_s >= 0):
             _fail(f"{p}.early_stop_hold_s", self.early_stop_hold_s, "must be a finite number >= 0")
-        if len(self.u_shape_pose) != 3 or not all(_is_num(v) and math.isfinite(v)
-                                                  for v in self.u_shape_pose):
-            _fail(f"{p}.u_shape_pose", list(self.u_shape_pose), "must be finite (x, y, psi)")
-        x, y, _ = self.u_shape_pose
-        if math.hypot(sim.clamp_vertex_x - x, y) > sim.reach_xy:
+        n_pose = (3, 4) if sim.model == "spatial" else (3,)
+        if len(self.u_shape_pose) not in n_pose or not all(_is_num(v) and math.isfinite(v)
+                                                           for v in self.u_shape_pose):
+            _fail(f"{p}.u_shape_pose", list(self.u_shape_pose), "must be finite (x, y, psi)"
+                  + (" or (x, y, z, psi)" if sim.model == "spatial" else
+                     " (a z needs sim.model=spatial)"))
+        x, y = self.u_shape_pose[:2]
+        if len(self.u_shape_pose) == 4:  # in 3D, from the clamp's vertex
+            cx, cz = sim.clamp_vertex
+            if math.dist(self.u_shape_pose[:3], (cx, 0.0, cz)) > sim.reach:
+                _fail(f"{p}.u_shape_pose", list(self.u_shape_pose),
+                      f"farther than the cable's reach ({sim.reach:.3f} m) from the clamp")
+        elif math.hypot(sim.clamp_vertex_x - x, y) > sim.reach_xy:
             _fail(f"{p}.u_shape_pose", list(self.u_shape_pose),
                   f"farther than the cable's reach ({sim.reach_xy:.3f} m) from the clamp")
         span = (sim.cable.n_capsules - 1) * sim.cable.length / sim.cable.n_capsules

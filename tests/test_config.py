@@ -126,6 +126,11 @@ BAD_MORE = [
     ({"controller": {"q": [1.0, 2.0, 3.0]}}, "controller.q"),  # 10 nodes
     ({"controller": {"x_bounds": [0.0, inf]}}, "controller.x_bounds"),
     ({"controller": {"psi_bounds": [-4.0, 1.0]}}, "controller.psi_bounds"),
+    ({"controller": {"z_bounds": [0.2, 0.1]}}, "controller.z_bounds"),
+    ({"controller": {"z_bounds": [0.1, 0.2]}}, "controller.z_bounds"),  # planar: no z
+    ({"eval": {"u_shape_pose": [0.3, 0.0, 0.15, 1.0]}}, "eval.u_shape_pose"),  # planar: no z
+    ({"sim": {"model": "spatial"}, "eval": {"u_shape_pose": [0.3, 0.0, 0.9, 1.0]}},
+     "eval.u_shape_pose"),  # out of reach in 3D
     ({"eval": {"u_shape_pose": [0.3, 0.0, nan]}}, "eval.u_shape_pose"),
     ({"eval": {"u_shape_pose": [0.3, 0.0]}}, "eval.u_shape_pose"),
     ({"eval": {"u_shape_pose": ["x", 0.0, 1.0]}}, "eval.u_shape_pose"),

@@ -19,6 +19,7 @@ Both return absolute node positions [B, n, 2] and the TCP poses [B, 4] that made
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import mujoco
 import numpy as np
@@ -59,8 +60,11 @@ class UTarget:
                 "remaining_motion_mm": self.remaining_motion_mm}
 
 
-def check_u_pose(ev: EvalConfig, ctrl: ControllerConfig) -> None:
-    """The U pose must be one the controller can command (its box)."""
+def check_u_pose(ev: EvalConfig, ctrl: ControllerConfig, sim: SimConfig | None = None) -> None:
+    """The U pose must be one the controller can command (its box; given ``sim``, a
+    spatial model's pose with z: ``check_spatial_pose``)."""
+    if len(ev.u_shape_pose) == 4 or (sim is not None and sim.model == "spatial"):
+        return check_spatial_pose(ev.u_shape_pose, ctrl, sim)
     x, y, psi = ev.u_shape_pose
     for v, (lo, hi), name in ((x, ctrl.x_bounds, "x"), (y, ctrl.y_bounds, "y"),
                               (psi, ctrl.psi_bounds, "psi")):
@@ -142,3 +146,90 @@ def check_target(target: np.ndarray, n_nodes: int, sim: SimConfig, what: str = "
     if far > sim.reach_xy:
         raise ConfigError(f"{what}: a node {far:.3f} m from the clamp; the cable reaches "
                           f"{sim.reach_xy:.3f} m")
+
+
+# ------------------------------------------------------------------ 3D (spatial model)
+
+
+def spatial_pose(sim: SimConfig, pose) -> np.ndarray:
+    """``eval.u_shape_pose`` as the TCP pose (x, y, z, psi): three values (x, y, psi) hold
+    z at ``sim.tcp_height``, four give z."""
+    p = tuple(pose)
+    return np.array(p if len(p) == 4 else (p[0], p[1], sim.tcp_height, p[2]), np.float64)
+
+
+def check_spatial_pose(pose, ctrl: ControllerConfig, sim: SimConfig,
+                       key: str = "eval.u_shape_pose") -> None:
+    """A 3D target pose must be one the controller can command: its box, z included
+    (``controller.z_bounds``; none: z held at ``sim.tcp_height``), and the reach ball."""
+    x, y, z, psi = spatial_pose(sim, pose)
+    zb = ctrl.z_bounds or (sim.tcp_height, sim.tcp_height)
+    for v, (lo, hi), name in ((x, ctrl.x_bounds, "x"), (y, ctrl.y_bounds, "y"),
+                              (z, zb, "z"), (psi, ctrl.psi_bounds, "psi")):
+        if not lo - 1e-12 <= v <= hi + 1e-12:
+            why = "" if ctrl.z_bounds or name != "z" else " (empty: held at sim.tcp_height)"
+            raise ConfigError(f"{key}={list(pose)}: {name}={v:g} is outside controller."
+                              f"{name}_bounds={list(zb) if name == 'z' else [lo, hi]}{why}: "
+                              "no action reaches it")
+    cx, cz = sim.clamp_vertex
+    far = math.dist((x, y, z), (cx, 0.0, cz))
+    if far > sim.reach:
+        raise ConfigError(f"{key}={list(pose)}: {far:.3f} m from the clamp; the cable reaches "
+                          f"{sim.reach:.3f} m")
+
+
+def spatial_equilibrium(sim: SimConfig, pose, rep: RepresentationConfig,
+                        ctrl: ControllerConfig | None = None, start=None,
+                        success_tol: float = 0.0, key: str = "eval.u_shape_pose",
+                        move_time: float = 2.0) -> UTarget:
+    """The spatial cable's settled equilibrium, under ``sim.gravity`` and on the platform
+    (``sim.clamp_height``), with the TCP moved (minimum-jerk, ``move_time``) from the rest
+    pose (0, 0, h, 0) to ``pose`` (x, y, z, psi; or (x, y, psi): z = h) and held; C MuJoCo.
+
+    The same guarantees as ``u_shape_equilibrium``, in 3D: settled (the remaining motion,
+    extrapolated from the decay of the last seconds, below ``SETTLE_TOL``), the grip held
+    throughout (the gripped capsule's centre within ``GRIP_TOL`` of the TCP in 3D), the
+    pose inside ``ctrl``'s box, z included (if given), and, given ``start`` (the nodes
+    [n, 3] of the start's own equilibrium), a shape farther than ``success_tol`` from it.
+    Nodes are xyz: ``nodes [1, n, 3]``; ``qpos`` seeds trials started at rest."""
+    if sim.model != "spatial":
+        raise ValueError("spatial_equilibrium needs sim.model=spatial")
+    target = spatial_pose(sim, pose)
+    if ctrl is not None:
+        check_spatial_pose(pose, ctrl, sim, key)
+    label = f"{key}={list(pose)}"
+    m = build_model(dataclasses.replace(sim, backend="mujoco"))
+    d = mujoco.MjData(m)
+    ch = chain(sim)
+    wp = np.array([[[0.0, 0.0, sim.tcp_height, 0.0], target]])
+    per_s = int(round(1.0 / m.opt.timestep))
+    last, moves = capsule_centers(m.qpos0.copy(), ch), []
+    for second in range(int(MAX_SETTLE_TIME)):
+        t = (second * per_s + np.arange(1, per_s + 1)) * m.opt.timestep
+        poses, _ = tcp_path.pose_and_velocity(t, wp, move_time)
+        for p in poses[0]:
+            d.mocap_pos[0] = p[:3]
+            d.mocap_quat[0] = tcp_path.mocap_quat(p[3])
+            mujoco.mj_step(m, d)
+        c = capsule_centers(d.qpos.copy(), ch)
+        if not np.isfinite(c).all() or np.linalg.norm(c[0] - poses[0, -1, :3]) > GRIP_TOL:
+            raise ConfigError(f"{label}: the grip breaks while the TCP moves there (the "
+                              f"gripped capsule leaves the TCP by > {1e3 * GRIP_TOL:g} mm): "
+                              "not a shape the cable can hold")
+        moves.append(float(np.linalg.norm(c - last, axis=-1).max()))
+        last = c
+        if second + 1 < move_time + 3:
+            continue
+        ratio = min(moves[-1] / max(moves[-2], 1e-300), 0.999)
+        remaining = moves[-1] * ratio / (1 - ratio)
+        if moves[-1] <= SETTLE_TOL and remaining <= SETTLE_TOL:
+            break
+    else:
+        raise ConfigError(f"{label}: the cable did not settle within {MAX_SETTLE_TIME:g} s "
+                          f"(still moving {1e3 * moves[-1]:.3f} mm/s)")
+    nodes = c[np.asarray(rep.node_indices())]
+    if start is not None and np.linalg.norm(nodes - start, axis=-1).max() <= success_tol:
+        raise ConfigError(f"{label}: its equilibrium is the start's (every node within "
+                          f"eval.success_tol={success_tol:g} m of it): nothing to control")
+    return UTarget(nodes[None].astype(np.float32), target[None], c, d.qpos.copy(),
+                   float(second + 1), 1e3 * moves[-1], 1e3 * remaining)

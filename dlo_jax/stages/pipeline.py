@@ -56,6 +56,7 @@ def parse(raw: dict, gpu: bool | None = None) -> dict:
     ev = EvalConfig.from_dict(raw.get("eval"), sim)
     sample_dt = ds.record_every * sim.timestep
     controller.check_against(sample_dt, ds.representation.n_nodes)
+    controller.check_against_sim(sim)
     ev.observation.check_against(sample_dt)
     ckpt = raw.get("checkpoint")
     if ckpt is not None and not isinstance(ckpt, str):
@@ -95,7 +96,7 @@ def parse(raw: dict, gpu: bool | None = None) -> dict:
             raise ConfigError(f"checkpoint=None: no trained model for this config at {path}; "
                               "run +experiment=train first or pass checkpoint=PATH")
     if stage == "control" and ev.task == "u_shape":
-        targets.check_u_pose(ev, controller)  # the controller's box holds the pose
+        targets.check_u_pose(ev, controller, sim)  # the controller's box holds the pose
     if stage in ("train", "control") and train.init_from is not None:
         init_meta(train, model, ds.representation.n_nodes, sample_dt)  # raises naming the key
     return cfg

@@ -16,6 +16,7 @@ warm_start: zero       # zero (paper) | hold
 x_bounds: [0.0, 0.35]  # [m] the data's workspace in our frame
 y_bounds: [-0.2, 0.2]
 psi_bounds: [-1.0, 1.0]
+z_bounds: []           # [m] TCP z of the actions (sim.model=spatial); [] = held at sim.tcp_height
 time_constant: 0.1     # [s] TCP tracking law
 max_speed: 0.4         # [m/s]
 max_angular_speed: 1.5 # [rad/s]
