@@ -9,9 +9,12 @@ target).
     state = mppi.init(key)
     action, state, info = mppi.command(state, obs, target[, params, i])   # jit once
 
-* ``obs``: ``ModelState(pos [n, 2] TCP-relative, vel [n, 2], tcp [8])`` of one trial;
-  ``target [n, 2]``: absolute node positions (frame of the simulator); add a leading trial
-  axis with ``jax.vmap`` (params shared).
+* ``obs``: ``ModelState(pos [n, D] TCP-relative, vel [n, D], tcp [8])`` of one trial;
+  ``target [n, D]``: absolute node positions (frame of the simulator); add a leading trial
+  axis with ``jax.vmap`` (params shared). D = ``dim``: 2 (planar: z held at the TCP
+  height) or 3 (the spatial model: z is an action inside ``controller.z_bounds``, the
+  tracking law moves it, the reach disk becomes the ball around the clamp's vertex and
+  the shape cost is on xyz).
 * state: nominal sequence ``U [H, 4]`` (target poses), a noise buffer ``[K, L, 4]`` of
   unit-variance 1/f^beta noise drawn over L = ``noise_window`` control steps and consumed H
   steps per call (so its spectrum is 1/f over the window, not over 5 steps), the PRNG key.
@@ -49,26 +52,39 @@ class MPPI(NamedTuple):
 
 def make_mppi(cfg: ControllerConfig, step: Callable, params, n_nodes: int, sample_dt: float,
               tcp_height: float, clamp_xy=(0.485, 0.0), reach: float = 0.485 * 0.99,
-              unroll: int = 1) -> MPPI:
+              unroll: int = 1, dim: int = 2, clamp_z: float | None = None) -> MPPI:
     """``step(params, ModelState, tcp_next [8]) -> ModelState``: the model.
     ``clamp_xy``, ``reach``: targets farther than ``reach`` from the clamp's vertex are
-    pulled onto that circle (the box corners would overstretch the cable). ``unroll``:
-    of the scan over the horizon (unrolling all 8 steps of K 1024 made a step slower on
-    an H100, benchmarks/RESULTS.md)."""
+    pulled onto that circle (the box corners would overstretch the cable); with ``dim``
+    3 onto the sphere around (``clamp_xy``, ``clamp_z``), ``reach`` then the 3D one.
+    ``unroll``: of the scan over the horizon (unrolling all 8 steps of K 1024 made a
+    step slower on an H100, benchmarks/RESULTS.md)."""
     cfg.check_against(sample_dt, n_nodes)
+    if dim not in (2, 3):
+        raise ValueError(f"make_mppi: dim={dim}: 2 (xy) or 3 (xyz)")
+    spatial = dim == 3
+    if spatial and clamp_z is None:
+        raise ValueError("make_mppi: dim=3 needs clamp_z, the clamp vertex's height")
     H = cfg.horizon
     n_sub = round(cfg.dt / sample_dt)
-    lo = jnp.asarray([cfg.x_bounds[0], cfg.y_bounds[0], tcp_height, cfg.psi_bounds[0]], jnp.float32)
-    hi = jnp.asarray([cfg.x_bounds[1], cfg.y_bounds[1], tcp_height, cfg.psi_bounds[1]], jnp.float32)
+    zlo, zhi = (cfg.z_bounds or (tcp_height, tcp_height)) if spatial else (tcp_height, tcp_height)
+    lo = jnp.asarray([cfg.x_bounds[0], cfg.y_bounds[0], zlo, cfg.psi_bounds[0]], jnp.float32)
+    hi = jnp.asarray([cfg.x_bounds[1], cfg.y_bounds[1], zhi, cfg.psi_bounds[1]], jnp.float32)
     q = jnp.broadcast_to(jnp.asarray(cfg.q, jnp.float32), (n_nodes,))
     r = jnp.broadcast_to(jnp.asarray(cfg.r, jnp.float32), (4,))
     hw = jnp.ones((H,), jnp.float32).at[-1].set(cfg.terminal_weight)
-    track = tracking.law(cfg, sample_dt, jnp)
+    track = tracking.law(cfg, sample_dt, jnp, move_z=spatial)
 
     c = jnp.asarray(clamp_xy, jnp.float32)
+    c3 = jnp.asarray(tuple(clamp_xy) + (clamp_z or 0.0,), jnp.float32)
 
     def clip(u):  # [..., 4]: box, then the reach disk (convex: the TCP's path stays inside)
         u = jnp.clip(u, lo, hi)
+        if spatial:  # the reach ball
+            d = u[..., :3] - c3
+            n = jnp.sqrt(jnp.sum(d * d, -1, keepdims=True))
+            xyz = c3 + d * jnp.minimum(1.0, reach / jnp.maximum(n, 1e-12))
+            return jnp.concatenate([xyz, u[..., 3:]], -1)
         d = u[..., :2] - c
         n = jnp.sqrt(jnp.sum(d * d, -1, keepdims=True))
         xy = c + d * jnp.minimum(1.0, reach / jnp.maximum(n, 1e-12))
@@ -84,7 +100,7 @@ def make_mppi(cfg: ControllerConfig, step: Callable, params, n_nodes: int, sampl
         return s
 
     def shape_cost(s, u, h, args):  # C_S after step h; the last one weighted terminal_weight
-        e = s.pos + s.tcp[None, :2] - args[1]
+        e = s.pos + s.tcp[None, :dim] - args[1]
         return hw[h] * (0.5 * jnp.sum(q * jnp.sum(e * e, -1)))
 
     def displacement_cost(v, obs, args):  # C_R on V_h - V_{h-1}, V_{-1} = the current pose

@@ -9,6 +9,10 @@ model intervals, the TCP following the action through the tracking law.
 * ``sim.backend=mujoco``: the controller is vmapped and jitted; the plant steps all trials
   in parallel threads; a Python loop runs the control steps.
 
+The plant's ``dim`` (2: planar, 3: spatial) says whether the TCP's z moves (the tracking
+law's ``move_z``) and in which coordinates node errors are measured (success on the 3D
+node error for the spatial model).
+
 Traces [B, T(+1), ...]: node errors at every check (t = 0, dt, ..., T dt), actions, the
 TCP pose and joint positions after each control step, the plant's health and the
 controller's non-finite events; ``summarize`` turns them into the
@@ -30,7 +34,7 @@ from dlo_jax.sim import tracking
 
 def make_jax_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int,
                    observe: Callable | None = None, observer: Observer | None = None):
-    """-> jitted f(params, keys [B, 2], targets [B, n, 2]) -> traces (one program).
+    """-> jitted f(params, keys [B, 2], targets [B, n, D]) -> traces (one program).
 
     ``observe``: plant state -> the controller's observation (default: the model's
     ``ModelState``; ``eval.oracle`` passes the full plant state). ``observer``
@@ -45,7 +49,7 @@ def make_jax_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int,
         def observe(ps):
             return ModelState(ps.rel, ps.vel, ps.tcp)
     n_sub = round(ctrl_cfg.dt / sample_dt)
-    track = tracking.law(ctrl_cfg, sample_dt, jnp)
+    track = tracking.law(ctrl_cfg, sample_dt, jnp, move_z=_dim(plant) == 3)
 
     def episode(params, key, target):
         def control(carry, i):
@@ -78,7 +82,8 @@ def _make_jax_batch_observed(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_st
     the plant after every model interval (the frames inside it, ``observe.Observer``);
     the errors that decide success are the true cable's, as without an observer."""
     n_sub = round(ctrl_cfg.dt / sample_dt)
-    track = tracking.law(ctrl_cfg, sample_dt, jnp)
+    D = _dim(plant)
+    track = tracking.law(ctrl_cfg, sample_dt, jnp, move_z=D == 3)
 
     def episode(params, key, target, okey):
         def control(carry, i):
@@ -86,7 +91,7 @@ def _make_jax_batch_observed(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_st
             true = plant.absolute_nodes(ps)
             err = jnp.linalg.norm(true - target, axis=-1)
             obs = observer.estimate(os_, ps.tcp)
-            obs_err = jnp.linalg.norm(obs.pos + obs.tcp[None, :2] - true, axis=-1)
+            obs_err = jnp.linalg.norm(obs.pos + obs.tcp[None, :D] - true, axis=-1)
             u, cs, info = mppi.command(cs, obs, target, params, i)
 
             def interval(c, m):
@@ -116,7 +121,7 @@ def _make_jax_batch_observed(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_st
 def run_mujoco_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int, params,
                      keys, targets, progress: Callable | None = None,
                      stop_tol: float | None = None, hold_steps: int = 0,
-                     observer: Observer | None = None, obs_keys=None) -> dict:
+                     observer: Observer | None = None, obs_keys=None, qpos0=None) -> dict:
     """The same traces with the C MuJoCo plant (threads) and a vmapped controller.
 
     ``stop_tol``: once every trial has diverged or been within stop_tol (max node error) at
@@ -126,13 +131,15 @@ def run_mujoco_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int
     the time).
 
     ``observer``, ``obs_keys [B, 2]``: the controller runs on the observer's estimate
-    (see ``make_jax_batch``); the traces add ``obs_err``."""
+    (see ``make_jax_batch``); the traces add ``obs_err``. ``qpos0``: the rest state the
+    trials start from (``MujocoPlant.init``)."""
     n_sub = round(ctrl_cfg.dt / sample_dt)
-    track = tracking.law(ctrl_cfg, sample_dt, np)
+    D = _dim(plant)
+    track = tracking.law(ctrl_cfg, sample_dt, np, move_z=D == 3)
     B = len(targets)
     command = jax.jit(jax.vmap(mppi.command, in_axes=(0, 0, 0, None, None)))
     cs = jax.vmap(mppi.init)(keys)
-    ps = plant.init(B)
+    ps = plant.init(B) if qpos0 is None else plant.init(B, qpos0)
     tgt = jnp.asarray(targets)
     names = ("err", "action", "ok", "tcp", "qpos", "all_nonfinite", "n_nonfinite")
     if observer is not None:
@@ -168,7 +175,7 @@ def run_mujoco_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int
                              jnp.asarray(ps.tcp, jnp.float32))
         else:
             obs = estimate(os_, jnp.asarray(ps.tcp, jnp.float32))
-            est = np.asarray(obs.pos) + np.asarray(obs.tcp)[:, None, :2]
+            est = np.asarray(obs.pos) + np.asarray(obs.tcp)[:, None, :D]
             out["obs_err"].append(np.linalg.norm(est - plant.absolute_nodes(ps), axis=-1))
         u, cs, info = command(cs, obs, tgt, params, jnp.int32(i))
         u = np.asarray(u, np.float64)
@@ -197,6 +204,11 @@ def run_mujoco_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int
     tr["final_nodes"] = plant.absolute_nodes(ps)
     tr["simulated_steps"] = np.full(B, simulated)
     return tr
+
+
+def _dim(plant) -> int:
+    """Coordinates per node of the plant's observations: 2 (xy) or 3 (xyz)."""
+    return getattr(plant, "dim", 2)
 
 
 def summarize(tr: dict, dt: float, tol: float) -> dict:

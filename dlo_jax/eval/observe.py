@@ -186,13 +186,13 @@ def alpha_beta(x, v, z, T: float, alpha: float, beta: float):
 @struct.dataclass
 class ObserverState:
     key: jnp.ndarray
-    caps: jnp.ndarray  # [N, 2] true capsule xy at the last plant sample
+    caps: jnp.ndarray  # [N, D] true capsule positions at the last plant sample
     tcp: jnp.ndarray  # [8] TCP state at the last plant sample
-    held: jnp.ndarray  # [M, 2] last seen marker positions (a dropped marker keeps its own)
-    fifo: jnp.ndarray  # [L, n, 2] frames captured but not yet delivered (oldest first)
-    pos: jnp.ndarray  # [n, 2] filtered TCP-relative node positions
-    vel: jnp.ndarray  # [n, 2] their velocities [m/s]
-    clamp: jnp.ndarray  # [2] the clamped capsule's centre (fixed)
+    held: jnp.ndarray  # [M, D] last seen marker positions (a dropped marker keeps its own)
+    fifo: jnp.ndarray  # [L, n, D] frames captured but not yet delivered (oldest first)
+    pos: jnp.ndarray  # [n, D] filtered TCP-relative node positions
+    vel: jnp.ndarray  # [n, D] their velocities [m/s]
+    clamp: jnp.ndarray  # [D] the clamped capsule's centre (fixed)
     age: jnp.ndarray  # [s] now (the last plant sample) minus the capture of the estimate's frame
 
 
@@ -200,7 +200,8 @@ class Observer(NamedTuple):
     """``init(key, caps0 [N, >=2], tcp0 [8])``; ``interval(state, caps [N, >=2], tcp [8],
     j)``: the plant has moved over model interval j, i.e. (j dt, (j + 1) dt], and is now at
     caps, tcp; ``estimate(state, tcp_now [8]) -> ModelState`` (the TCP is the robot's own,
-    exact). One trial; vmap over trials. Only xy is observed: the model is planar."""
+    exact). One trial; vmap over trials. xy is observed for the planar model, xyz for the
+    spatial one (``make_observer``'s ``dim``)."""
 
     init: Callable
     interval: Callable
@@ -217,9 +218,13 @@ def frame_schedule(fps: float, sample_dt: float, key: str = "eval.observation.fp
 
 
 def make_observer(cfg: ObservationConfig, sim: SimConfig, rep: RepresentationConfig,
-                  sample_dt: float) -> Observer:
+                  sample_dt: float, dim: int = 2) -> Observer:
+    """``dim``: coordinates observed and estimated, 2 (xy, the planar model) or 3 (xyz,
+    the spatial model's representation: markers seen in 3D)."""
     if cfg.kind == "exact":
         raise ValueError("make_observer: kind 'exact' needs no observer (the plant's state)")
+    if dim not in (2, 3):
+        raise ValueError(f"make_observer: dim={dim}: 2 (xy) or 3 (xyz)")
     n_caps = sim.cable.n_capsules
     seg = sim.cable.length / n_caps
     span = (n_caps - 1) * seg
@@ -228,8 +233,10 @@ def make_observer(cfg: ObservationConfig, sim: SimConfig, rep: RepresentationCon
     W = arc_matrix(np.concatenate([[0.0], s_m, [span]]), s_nodes, cfg.interpolation)
     # tangents dr/ds in xy: the gripped capsule lies along psi; the clamped one along the
     # straight start cable (+x; a raised clamp shortens its xy projection to cx)
-    cx = sim.cable_direction[0]
-    t_end = jnp.asarray([cx, 0.0], jnp.float32)
+    cx, sz = sim.cable_direction
+    # 3D: the same directions with their z, sz (the start cable inclined up to the clamp;
+    # the grip turns it about z by psi)
+    t_end = jnp.asarray([cx, 0.0, sz][:dim], jnp.float32)
     p, q = frame_schedule(cfg.fps, sample_dt)
     n_per = -(-p // q)  # most frames in one model interval
     T = 1.0 / cfg.fps
@@ -242,15 +249,17 @@ def make_observer(cfg: ObservationConfig, sim: SimConfig, rep: RepresentationCon
                                   cfg.noise_std, cfg.end_offset, cfg.dropout)
 
     def nodes_rel(held, tcp, clamp):
-        """TCP-relative node xy [n, 2] from (held) markers and the TCP at capture."""
+        """TCP-relative nodes [n, D] from (held) markers and the TCP at capture."""
         psi = tcp[3]
         t0 = cx * jnp.stack([jnp.cos(psi), jnp.sin(psi)])
-        return estimate_nodes(W, held, tcp[:2], t0, clamp, t_end) - tcp[None, :2]
+        if dim == 3:
+            t0 = jnp.concatenate([t0, jnp.full((1,), sz, t0.dtype)])
+        return estimate_nodes(W, held, tcp[:dim], t0, clamp, t_end) - tcp[None, :dim]
 
     def init(key, caps0, tcp0) -> ObserverState:
         """The start shape at rest, seen whole once (no dropout): before t = 0 the
         estimator holds it; the latency queue holds copies of it."""
-        caps0 = jnp.asarray(caps0, jnp.float32)[:, :2]
+        caps0 = jnp.asarray(caps0, jnp.float32)[:, :dim]
         tcp0 = jnp.asarray(tcp0, jnp.float32)
         key, k = jax.random.split(key)
         m, _ = measure(k, caps0)
@@ -267,7 +276,7 @@ def make_observer(cfg: ObservationConfig, sim: SimConfig, rep: RepresentationCon
         return st.replace(key=key, held=held, fifo=queue[1:], pos=pos, vel=vel)
 
     def interval(st: ObserverState, caps, tcp, j) -> ObserverState:
-        caps = jnp.asarray(caps, jnp.float32)[:, :2]
+        caps = jnp.asarray(caps, jnp.float32)[:, :dim]
         tcp = jnp.asarray(tcp, jnp.float32)
         j = jnp.asarray(j, jnp.int32)
         first, last = (j * p) // q + 1, ((j + 1) * p) // q  # frames in (j dt, (j+1) dt]
@@ -292,5 +301,5 @@ def make_observer(cfg: ObservationConfig, sim: SimConfig, rep: RepresentationCon
             "frame_period_s": T, "frames_per_model_step": p / q,
             "latency_s": L * T, "interpolation": cfg.interpolation,
             "filter_alpha": cfg.filter_alpha, "filter_beta": cfg.filter_beta,
-            "predict": cfg.predict}
+            "predict": cfg.predict} | ({"dim": 3} if dim == 3 else {})
     return Observer(init, interval, estimate, info)

@@ -6,11 +6,16 @@ the interval's physics steps, so the TCP the model is told about is the one simu
 
 * ``JaxPlant`` (``sim.backend=jax``, planar): pure functions of one trial, vmapped and
   scanned from outside; the whole batch of trials runs as one compiled program.
+* ``SpatialJaxPlant`` (``sim.backend=jax``, spatial): the same for the spatial step
+  (``sim.spatial_jax``: ball joints, cable plugin, gravity, the raised clamp), z moving.
 * ``MujocoPlant`` (``sim.backend=mujoco``): C MuJoCo, all trials of a batch in parallel
-  threads (``mujoco.rollout``) for one control interval per call.
+  threads (``mujoco.rollout``) for one control interval per call; planar or spatial.
 
-Observations are the paper's representation: node xy relative to the TCP, node velocities
-as the difference of the last two samples over ``sample_dt``, and S_TCP.
+Observations are the model's representation (``data.representation``): node positions
+relative to the TCP (xy, or xyz for the spatial model: ``dim``), node velocities as the
+difference of the last two samples over ``sample_dt``, and S_TCP. The spatial plants can
+start from a given rest state (``qpos0``: e.g. a settled equilibrium) instead of the
+straight cable.
 """
 from __future__ import annotations
 
@@ -18,7 +23,8 @@ import numpy as np
 from flax import struct
 
 from dlo_jax.config import RepresentationConfig, SimConfig
-from dlo_jax.sim import tcp_path
+from dlo_jax.data.representation import node_dim
+from dlo_jax.sim import spatial_jax, tcp_path
 from dlo_jax.sim.model import build_model, capsule_centers, chain
 from dlo_jax.sim.planar_jax import make_step, planar_params
 
@@ -30,12 +36,14 @@ class PlantState:
     theta: object  # [m] joint angles (jax plant) or MuJoCo full state (C plant)
     omega: object
     tcp: object  # [8] S_TCP
-    rel: object  # [n, 2] node positions relative to the TCP
-    vel: object  # [n, 2]
+    rel: object  # [n, D] node positions relative to the TCP
+    vel: object  # [n, D]
     ok: object  # bool: finite and gripped so far
 
 
 class JaxPlant:
+    dim = 2
+
     def __init__(self, sim: SimConfig, rep: RepresentationConfig, sample_dt: float):
 
         self.sim, self.sample_dt = sim, sample_dt
@@ -105,13 +113,19 @@ class MujocoPlant:
         mujoco.mj_getState(self.model, d, self._state0, self._spec)
         self._ctrl_spec = mujoco.mjtState.mjSTATE_MOCAP_POS | mujoco.mjtState.mjSTATE_MOCAP_QUAT
         self.nq = self.model.nq
+        self.dim = node_dim(sim.model)
 
-    def init(self, B: int) -> PlantState:
-        q0 = self.model.qpos0.copy()
-        rel = capsule_centers(q0, self.ch)[self.idx, :2]
+    def init(self, B: int, qpos0=None) -> PlantState:
+        """``qpos0 [nq]``: start at rest there (the TCP at its start pose) instead of
+        the model's straight start."""
+        state0 = self._state0.copy()
+        if qpos0 is not None:
+            state0[1:1 + self.nq] = qpos0  # FULLPHYSICS: time, qpos, qvel (zero), ...
+        q0 = state0[1:1 + self.nq]
         tcp = np.zeros(8)
         tcp[2] = self.sim.tcp_height
-        return PlantState(np.tile(self._state0, (B, 1)), None, np.tile(tcp, (B, 1)),
+        rel = capsule_centers(q0, self.ch)[self.idx, :self.dim] - tcp[:self.dim]
+        return PlantState(np.tile(state0, (B, 1)), None, np.tile(tcp, (B, 1)),
                           np.tile(rel, (B, 1, 1)), np.zeros((B,) + rel.shape),
                           np.ones(B, bool))
 
@@ -143,14 +157,15 @@ class MujocoPlant:
         rel, vel, ok = ps.rel.copy(), ps.vel.copy(), ps.ok.copy()
         tcp = ps.tcp.copy()
         if theta_all is not None:
+            D = self.dim
             c_last = capsule_centers(theta_all[:, -1], self.ch)  # [b, N, 3]
-            r_last = c_last[:, self.idx, :2] - tcp_seq[live, -1, None, :2]
+            r_last = c_last[:, self.idx, :D] - tcp_seq[live, -1, None, :D]
             if S > 1:
                 c_prev = capsule_centers(theta_all[:, -2], self.ch)
-                r_prev = c_prev[:, self.idx, :2] - tcp_seq[live, -2, None, :2]
+                r_prev = c_prev[:, self.idx, :D] - tcp_seq[live, -2, None, :D]
             else:
                 r_prev = ps.rel[live]
-            grip = np.linalg.norm(c_last[:, 0, :2] - tcp_seq[live, -1, :2], axis=-1)
+            grip = np.linalg.norm(c_last[:, 0, :D] - tcp_seq[live, -1, :D], axis=-1)
             good = np.isfinite(states[:, -1]).all(-1) & (grip < GRIP_LOST)
             g = live[good]
             rel[g] = r_last[good]
@@ -167,4 +182,67 @@ class MujocoPlant:
         return new, caps
 
     def absolute_nodes(self, ps: PlantState):
-        return ps.rel + ps.tcp[:, None, :2]
+        return ps.rel + ps.tcp[:, None, :self.dim]
+
+
+class SpatialJaxPlant:
+    """``sim.model=spatial sim.backend=jax``: one trial of the spatial step
+    (``spatial_jax.make_step``, equal to C MuJoCo's), pure JAX; vmap over trials and
+    scan over intervals from outside (``closed_loop.make_jax_batch``), so a batch of
+    trials is one GPU program. ``theta``: the ball quaternions as MuJoCo's qpos [4 m],
+    ``omega`` their angular velocities [m, 3]; nodes and the grip check in xyz."""
+
+    dim = 3
+
+    def __init__(self, sim: SimConfig, rep: RepresentationConfig, sample_dt: float,
+                 qpos0=None):
+        """``qpos0 [4 m]``: the rest state trials start from (default: straight)."""
+        self.sim, self.sample_dt = sim, sample_dt
+        self.params = spatial_jax.spatial_params(sim)
+        self._step = spatial_jax.make_step(self.params)
+        self.ch = chain(sim)
+        self.idx = np.asarray(rep.node_indices())
+        self.R = round(sample_dt / sim.timestep)
+        m = self.params.m
+        self.nq = 4 * m
+        q0 = np.zeros((m, 4))
+        q0[:, 0] = 1.0  # identity ball joints: the straight start
+        self.qpos0 = np.asarray(q0.reshape(-1) if qpos0 is None else qpos0, np.float32)
+
+    def centers(self, theta):
+        import jax.numpy as jnp
+
+        return capsule_centers(theta, self.ch, jnp)
+
+    def init(self) -> PlantState:
+        import jax.numpy as jnp
+
+        q = jnp.asarray(self.qpos0)
+        tcp = jnp.zeros((8,), jnp.float32).at[2].set(self.sim.tcp_height)
+        rel = self.centers(q)[self.idx] - tcp[:3]
+        return PlantState(q, jnp.zeros((self.params.m, 3), jnp.float32), tcp, rel,
+                          jnp.zeros_like(rel), jnp.asarray(True))
+
+    def advance(self, ps: PlantState, tcp_new) -> PlantState:
+        """One model interval towards the TCP state ``tcp_new [8]`` (x, y, z, psi linear)."""
+        import jax
+        import jax.numpy as jnp
+
+        a, b = ps.tcp[:4], tcp_new[:4]
+        m = self.params.m
+
+        def sub(state, k):
+            pose = a + (b - a) * (k + 1) / self.R
+            return self._step(*state, pose), None
+
+        (q, w), _ = jax.lax.scan(sub, (ps.theta.reshape(m, 4), ps.omega), jnp.arange(self.R))
+        theta = q.reshape(-1)
+        c = self.centers(theta)
+        rel = c[self.idx] - tcp_new[:3]
+        grip = jnp.linalg.norm(c[0] - tcp_new[:3])
+        ok = ps.ok & jnp.isfinite(theta).all() & jnp.isfinite(w).all() & (grip < GRIP_LOST)
+        new = PlantState(theta, w, tcp_new, rel, (rel - ps.rel) / self.sample_dt, ok)
+        return jax.tree_util.tree_map(lambda n, o: jnp.where(ok, n, o), new, ps).replace(ok=ok)
+
+    def absolute_nodes(self, ps: PlantState):
+        return ps.rel + ps.tcp[None, :3]

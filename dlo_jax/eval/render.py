@@ -23,7 +23,8 @@ _warned = False
 
 def render_trials(sim, qpos, tcp, targets, dt: float, run_dir: Path, n: int,
                   size=(480, 480)) -> list[str]:
-    """qpos [B, T+1, nq], tcp [B, T+1, 4], targets [B, n_nodes, 2] -> GIF names written."""
+    """qpos [B, T+1, nq], tcp [B, T+1, 4], targets [B, n_nodes, 2 or 3] -> GIF names
+    written (2D targets drawn at the TCP's height; the matplotlib fallback is a top view)."""
     global _warned
     import mujoco
 
@@ -64,7 +65,8 @@ def render_trials(sim, qpos, tcp, targets, dt: float, run_dir: Path, n: int,
                 if scn.ngeom >= scn.maxgeom:
                     break
                 mujoco.mjv_initGeom(scn.geoms[scn.ngeom], mujoco.mjtGeom.mjGEOM_SPHERE,
-                                    np.array([0.006, 0, 0]), np.array([p[0], p[1], sim.tcp_height]),
+                                    np.array([0.006, 0, 0]),
+                                    np.array([p[0], p[1], p[2] if len(p) > 2 else sim.tcp_height]),
                                     np.eye(3).ravel(), np.array([1, 0, 0, 0.6], np.float32))
                 scn.ngeom += 1
             frames.append(Image.fromarray(renderer.render()))
@@ -86,6 +88,7 @@ def _matplotlib_gifs(sim, qpos, tcp, targets, dt: float, run_dir: Path, n: int,
 
     ch = chain(sim)
     names = []
+    targets = np.asarray(targets)[..., :2]  # a top view
     for b in range(min(n, len(qpos))):
         frames = np.unique(np.linspace(0, qpos.shape[1] - 1, min(max_frames, qpos.shape[1])).astype(int))
         c = capsule_centers(np.asarray(qpos[b, frames], np.float64), ch)[..., :2]  # [F, N, 2]

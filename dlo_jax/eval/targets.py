@@ -26,6 +26,7 @@ import numpy as np
 
 from dlo_jax.config import (ConfigError, ControllerConfig, DatasetConfig, EvalConfig,
                             RepresentationConfig, SimConfig)
+from dlo_jax.data.representation import node_dim
 from dlo_jax.sim import tcp_path
 from dlo_jax.sim.backends import make_simulator
 from dlo_jax.sim.model import build_model, capsule_centers, chain
@@ -40,7 +41,7 @@ def _final_nodes(sim: SimConfig, ds: DatasetConfig, waypoints: np.ndarray):
     qpos = make_simulator(sim, dataclasses.replace(ds, n_trajectories=len(waypoints))).simulate(waypoints)
     c = capsule_centers(np.asarray(qpos[:, -1], np.float64), chain(sim))
     idx = np.asarray(ds.representation.node_indices())
-    return c[:, idx, :2].astype(np.float32)
+    return c[:, idx, :node_dim(sim.model)].astype(np.float32)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -134,18 +135,22 @@ def random_goals(sim: SimConfig, ds: DatasetConfig, ev: EvalConfig, n: int):
 
 
 def check_target(target: np.ndarray, n_nodes: int, sim: SimConfig, what: str = "target") -> None:
-    """A clear error for a target the cable cannot take: shape, finiteness, reach."""
+    """A clear error for a target the cable cannot take: shape, finiteness, reach (xy, or
+    xyz for the spatial model, ``data.representation.node_dim``)."""
     t = np.asarray(target)
-    if t.ndim != 3 or t.shape[1:] != (n_nodes, 2):
-        raise ConfigError(f"{what}: shape {list(t.shape)}, expected [trials, {n_nodes}, 2] "
-                          f"(the model's {n_nodes} nodes, xy)")
+    D = node_dim(sim.model)
+    if t.ndim != 3 or t.shape[1:] != (n_nodes, D):
+        raise ConfigError(f"{what}: shape {list(t.shape)}, expected [trials, {n_nodes}, {D}] "
+                          f"(the model's {n_nodes} nodes, {'xyz' if D == 3 else 'xy'})")
     if not np.isfinite(t).all():
         raise ConfigError(f"{what}: holds non-finite node positions")
-    clamp = np.array([sim.clamp_vertex_x, 0.0])
+    cx, cz = sim.clamp_vertex
+    clamp, reach = (np.array([cx, 0.0, cz]), sim.reach) if D == 3 else (
+        np.array([sim.clamp_vertex_x, 0.0]), sim.reach_xy)
     far = np.linalg.norm(t - clamp, axis=-1).max()
-    if far > sim.reach_xy:
+    if far > reach:
         raise ConfigError(f"{what}: a node {far:.3f} m from the clamp; the cable reaches "
-                          f"{sim.reach_xy:.3f} m")
+                          f"{reach:.3f} m")
 
 
 # ------------------------------------------------------------------ 3D (spatial model)

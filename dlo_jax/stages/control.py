@@ -4,7 +4,10 @@ Model: ``checkpoint=PATH`` if given; else ``eval.model``: ``train`` (generate + 
 configured dataset and model, both cached by config hash), ``pretrained`` (the model
 shipped in the package), or ``auto`` = train when JAX sees a GPU, the shipped model
 otherwise (it says which). Plant: the ``jax`` backend runs plant and controller as one
-compiled scan per batch; otherwise C MuJoCo steps the trials in threads.
+compiled scan per batch (planar or spatial step); otherwise C MuJoCo steps the trials in
+threads. ``sim.model=spatial``: the model's nodes, targets and errors are xyz, MPPI
+commands z too (``controller.z_bounds``), and the U target is the settled 3D
+equilibrium under gravity (``targets.spatial_equilibrium``).
 """
 from __future__ import annotations
 
@@ -21,14 +24,15 @@ from dlo_jax import sharding
 from dlo_jax.config import ConfigError, to_dict
 from dlo_jax.control.mppi import make_mppi
 from dlo_jax.data.generate import content_configs
+from dlo_jax.data.representation import node_dim
 from dlo_jax.eval import closed_loop, observe, report, targets
-from dlo_jax.eval.plant import JaxPlant, MujocoPlant
+from dlo_jax.eval.plant import JaxPlant, MujocoPlant, SpatialJaxPlant
 from dlo_jax.eval.render import render_trials
 from dlo_jax.model.dynamics import inference_step
 from dlo_jax.model.pretrained import DEFAULT_NAME, load_pretrained, shipped_for
 from dlo_jax.model.train import load_model
 from dlo_jax.sim.backends import resolve_backend
-from dlo_jax.sim.model import build_model
+from dlo_jax.sim.model import build_model, capsule_centers, chain
 from dlo_jax.stages.model import train_stage
 
 log = logging.getLogger(__name__)
@@ -75,21 +79,30 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
     # every cheap check before the model, the targets or any trial
     n_trials = cfg["n_trials"]  # eval.n_trials, or eval.n_trials_cpu without a GPU (parse)
     backend = resolve_backend(sim)
-    # the jax plant is the planar step's; the spatial model's trials step in C MuJoCo
-    plant_kind = "jax" if backend == "jax" and sim.model == "planar" else "mujoco"
+    dim = node_dim(sim.model)  # xy, or xyz for the spatial model
+    plant_kind = "jax" if backend == "jax" else "mujoco"
     observer = None
     if ev.observation.kind != "exact":  # (pipeline.parse has checked the camera rate)
-        observer = observe.make_observer(ev.observation, sim, ds.representation, sample_dt)
+        observer = observe.make_observer(ev.observation, sim, ds.representation, sample_dt, dim)
     u_target = None
     if ev.task == "u_shape":
-        targets.check_u_pose(ev, ctrl)
+        targets.check_u_pose(ev, ctrl, sim)
         t0 = time.perf_counter()
-        u_target = targets.u_shape_equilibrium(sim, ev, ds.representation)
+        if dim == 3:  # the settled 3D shape; the start (straight, taut) is its own rest
+            start = capsule_centers(build_model(sim).qpos0.copy(), chain(sim))
+            u_target = targets.spatial_equilibrium(
+                sim, ev.u_shape_pose, ds.representation, ctrl,
+                start[np.asarray(ds.representation.node_indices())], ev.success_tol)
+        else:
+            u_target = targets.u_shape_equilibrium(sim, ev, ds.representation)
         t_u = time.perf_counter() - t0
     model, source = load_control_model(cfg, run_dir)
     if model.n_nodes != n_nodes or abs(model.dt - sample_dt) > 1e-9:
         raise ConfigError(f"model ({source}): {model.n_nodes} nodes at {model.dt:g} s does not "
                           f"match dataset.representation.n_nodes={n_nodes} at {sample_dt:g} s")
+    if model.dim != dim:
+        raise ConfigError(f"model ({source}): {model.dim} coordinates per node; sim.model="
+                          f"{sim.model} needs {dim} (a model trained on a {sim.model} dataset)")
     log.info(f"control: model = {source}")
     if n_trials < ev.n_trials:
         log.info(f"control: no GPU, so {n_trials} of eval.n_trials={ev.n_trials} trials "
@@ -104,7 +117,9 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
     t_targets = time.perf_counter() - t0 + (t_u if u_target is not None else 0.0)
 
     mppi = make_mppi(ctrl, controller_step(model, ctrl), model.params, n_nodes, model.dt, sim.tcp_height,
-                     (sim.clamp_vertex_x, 0.0), ds.reach_margin * sim.reach_xy)
+                     (sim.clamp_vertex_x, 0.0),
+                     ds.reach_margin * (sim.reach if dim == 3 else sim.reach_xy),
+                     dim=dim, clamp_z=sim.clamp_vertex[1] if dim == 3 else None)
     n_steps = int(round(ev.max_time / ctrl.dt))
     keys = trial_keys(ctrl, n_trials)
     # the camera's own stream: the controller's keys stay those of an exact run
@@ -114,8 +129,8 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
     if plant_kind == "jax":
 
         params = sharding.put_replicated(model.params)
-        run = closed_loop.make_jax_batch(JaxPlant(sim, ds.representation, model.dt), mppi,
-                                         ctrl, model.dt, n_steps, observer=observer)
+        plant = (SpatialJaxPlant if dim == 3 else JaxPlant)(sim, ds.representation, model.dt)
+        run = closed_loop.make_jax_batch(plant, mppi, ctrl, model.dt, n_steps, observer=observer)
     else:
 
         plant = MujocoPlant(sim, ds.representation, model.dt)

@@ -117,14 +117,14 @@ def test_a_tiny_model_trains_on_the_spatial_dataset(spatial_tracking, tmp_path):
 
     sim, ds, data = spatial_tracking
     st = data.model_state()
-    mcfg = ModelConfig(hidden=8, layers=1)
+    mcfg = ModelConfig(kind="mlp", hidden=8, layers=1)  # the biLSTM's D: tests/model
     tcfg = TrainConfig(epochs=2, batch_size=16, lr=3e-3, eval_rollouts=2, eval_horizon=5)
     fig = train(mcfg, tcfg, st, data.sample_dt, tmp_path / "ckpt", tmp_path / "run",
                 {"model": dataclasses.asdict(mcfg), "n_nodes": 2, "dt": data.sample_dt},
                 progress=False)
     assert np.isfinite(fig["val_loss"])
     m = load_model(fig["checkpoint_dir"])
-    assert m.dim == 3 and m.params["net"]["head"]["kernel"].shape == (16, 3)
+    assert m.dim == 3 and m.params["net"]["head"]["kernel"].shape == (8, 2 * 3)
     # the normaliser saw the TCP's z move (a real input, not the planar constant)
     assert float(m.params["norm"].tcp_std[2]) > 1e-3
     out = m.rollout(m.params, _state(st, 0), np.moveaxis(st["tcp"][:, 1:6], 1, 0))
