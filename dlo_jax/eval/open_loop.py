@@ -32,7 +32,7 @@ def rollout_starts(n_traj: int, T: int, n: int, horizon: int, seed: int):
 
 
 def errors(pos_true, pos_pred, vel_true, vel_pred):
-    """[R, H, n, 2] each -> (e_shape_cm [H], e_vel_pct [H])."""
+    """[R, H, n, D] each (D = 2 or 3) -> (e_shape_cm [H], e_vel_pct [H])."""
     e_shape = 100.0 * np.linalg.norm(pos_true - pos_pred, axis=-1).mean(axis=(0, 2))
     num = np.linalg.norm((vel_true - vel_pred).reshape(*vel_true.shape[:2], -1), axis=-1).sum(0)
     den = np.linalg.norm(vel_true.reshape(*vel_true.shape[:2], -1), axis=-1).sum(0)
@@ -86,7 +86,7 @@ def plot(traces: dict, path: Path, n_show: int = 3, dpi: int = 110) -> None:
             tcp = traces["tcp"][r, k - 1, :2]
             for arr, style, label in ((traces["pos_true"], "-", "true"),
                                       (traces["pos_pred"], "--", "model")):
-                xy = np.concatenate([tcp[None], arr[r, k - 1] + tcp], 0)
+                xy = np.concatenate([tcp[None], arr[r, k - 1, :, :2] + tcp], 0)  # 3D: top view
                 ax.plot(xy[:, 0], xy[:, 1], style, color=f"C{r}", alpha=0.9 if style == "--" else 0.5,
                         label=label if r == 0 else None)
         ax.set_title(f"step {k} ({k * 20} ms)")

@@ -19,6 +19,8 @@ straight cable.
 """
 from __future__ import annotations
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
@@ -210,13 +212,9 @@ class SpatialJaxPlant:
         self.qpos0 = np.asarray(q0.reshape(-1) if qpos0 is None else qpos0, np.float32)
 
     def centers(self, theta):
-        import jax.numpy as jnp
-
         return capsule_centers(theta, self.ch, jnp)
 
     def init(self) -> PlantState:
-        import jax.numpy as jnp
-
         q = jnp.asarray(self.qpos0)
         tcp = jnp.zeros((8,), jnp.float32).at[2].set(self.sim.tcp_height)
         rel = self.centers(q)[self.idx] - tcp[:3]
@@ -225,9 +223,6 @@ class SpatialJaxPlant:
 
     def advance(self, ps: PlantState, tcp_new) -> PlantState:
         """One model interval towards the TCP state ``tcp_new [8]`` (x, y, z, psi linear)."""
-        import jax
-        import jax.numpy as jnp
-
         a, b = ps.tcp[:4], tcp_new[:4]
         m = self.params.m
 

@@ -4,10 +4,13 @@ import dataclasses
 import numpy as np
 import pytest
 
-from dlo_jax.config import RepresentationConfig, SimConfig
+from dlo_jax.config import (DatasetConfig, ModelConfig, RepresentationConfig, SimConfig,
+                            TrainConfig)
 from dlo_jax.data.generate import dataset_dir, generate
 from dlo_jax.data.representation import model_state, node_dim
 from dlo_jax.data.store import load_dataset
+from dlo_jax.model.dynamics import ModelState
+from dlo_jax.model.train import load_model, train
 from dlo_jax.sim import tcp_path
 from tests.conftest import tiny_ds, tiny_sim
 
@@ -45,15 +48,14 @@ HASHES_BEFORE = {
 
 
 def _hash_cases(cache):
-    from dlo_jax.config import DatasetConfig
-
     sp = dict(model="spatial", backend="mujoco", gravity=9.81)
     tr = dict(protocol="tracking", n_waypoints=4, move_time=0.1)
     return {
         "planar_target": (tiny_sim(backend="mujoco"), tiny_ds(cache)),
         "planar_tracking": (tiny_sim(backend="mujoco"), tiny_ds(cache, **tr)),
         "spatial_tracking_flat": (tiny_sim(**sp), tiny_ds(cache, **tr)),
-        "spatial_target_z": (tiny_sim(**sp, clamp_height=0.01), tiny_ds(cache, z_range=(0.14, 0.16))),
+        "spatial_target_z": (tiny_sim(**sp, clamp_height=0.01),
+                             tiny_ds(cache, z_range=(0.14, 0.16))),
         "spatial_tracking_z": (tiny_sim(**sp, clamp_height=0.01),
                                tiny_ds(cache, z_range=(0.14, 0.16), **tr)),
         "paper_jax": (SimConfig(backend="jax"), DatasetConfig(cache_dir=str(cache))),
@@ -101,8 +103,8 @@ def test_spatial_tracking_dataset_moves_the_tcp_in_z(spatial_tracking):
     st = data.model_state()
     assert st["pos"].shape[-1] == st["vel"].shape[-1] == 3
     idx = ds.representation.node_indices()
-    np.testing.assert_allclose(st["pos"], data.capsule_pos[:, :, idx] - data.tcp_pose[:, :, None, :3],
-                               atol=1e-6)
+    np.testing.assert_allclose(
+        st["pos"], data.capsule_pos[:, :, idx] - data.tcp_pose[:, :, None, :3], atol=1e-6)
 
 
 def test_planar_dataset_state_stays_xy(cache):
@@ -112,9 +114,6 @@ def test_planar_dataset_state_stays_xy(cache):
 
 
 def test_a_tiny_model_trains_on_the_spatial_dataset(spatial_tracking, tmp_path):
-    from dlo_jax.config import ModelConfig, TrainConfig
-    from dlo_jax.model.train import load_model, train
-
     sim, ds, data = spatial_tracking
     st = data.model_state()
     mcfg = ModelConfig(kind="mlp", hidden=8, layers=1)  # the biLSTM's D: tests/model
@@ -132,6 +131,4 @@ def test_a_tiny_model_trains_on_the_spatial_dataset(spatial_tracking, tmp_path):
 
 
 def _state(st, t):
-    from dlo_jax.model.dynamics import ModelState
-
     return ModelState(st["pos"][:, t], st["vel"][:, t], st["tcp"][:, t])

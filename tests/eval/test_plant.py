@@ -6,6 +6,7 @@ import numpy as np
 from dlo_jax.config import CableConfig, RepresentationConfig, SimConfig
 from dlo_jax.eval.plant import MujocoPlant, SpatialJaxPlant
 from dlo_jax.sim import tracking
+from dlo_jax.sim.model import capsule_centers, chain
 
 SIM = SimConfig(model="spatial", gravity=9.81, clamp_height=0.01,
                 cable=CableConfig(n_capsules=6, length=0.06, damping=0.01))
@@ -62,6 +63,5 @@ def test_the_spatial_plants_start_at_a_given_rest_state():
     assert np.abs(ps_c.rel - c.init(1).rel).max() > 1e-3
     assert c.dim == 3 and ps_c.rel.shape == (1, 2, 3)
     idx = REP.node_indices()
-    from dlo_jax.sim.model import capsule_centers, chain
     np.testing.assert_allclose(ps_c.rel[0], capsule_centers(moved, chain(SIM))[idx]
                                - [0.0, 0.0, 0.15], atol=1e-12)

@@ -49,7 +49,8 @@ def test_the_3d_target_is_at_rest_gripped_and_clamped(target):
 
 
 def test_3d_poses_the_controller_cannot_command_are_refused():
-    with pytest.raises(ConfigError, match=r"eval.u_shape_pose.*z=0.18 is outside controller.z_bounds"):
+    with pytest.raises(ConfigError,
+                       match=r"eval.u_shape_pose.*z=0.18 is outside controller.z_bounds"):
         targets.spatial_equilibrium(SIM, (0.02, 0.0, 0.18, 0.0), REP, CTRL)
     with pytest.raises(ConfigError, match=r"z=0.16 is outside .*held at sim.tcp_height"):
         targets.check_spatial_pose((0.02, 0.0, 0.16, 0.0), ControllerConfig(), SIM)

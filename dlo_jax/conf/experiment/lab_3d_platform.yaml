@@ -1,0 +1,41 @@
+# @package _global_
+# The paper's 3D lab scenario (paper: 50 %, 28.3 s): the 6 mm lab cable clamped on a 7 cm platform, sagging under gravity, seen through 9 markers at 40 fps, 90 s per trial
+# python -m dlo_jax.main +experiment=lab_3d_platform [controller=tuned ...]
+# Spatial model (3D nodes, the TCP's z an action in controller.z_bounds), docs/control_3d.md.
+# Its own model: a spatial tracking dataset (TCP targets in a box with z) generated and a
+# biLSTM trained here from scratch (the shipped models are planar); >= 100 trials on a GPU.
+stage: control
+defaults:
+  - override /sim/cable: lab_cable
+  - override /controller: paper_exp
+  - override /eval: u_shape
+  - override /dataset: tracking
+sim:
+  model: spatial
+  gravity: 9.81
+  clamp_height: 0.07
+  # the 2 ms weld diverged (C MuJoCo, so the jax step too) when the TCP pushed the
+  # straight, raised lab cable along its axis (a pure +x move, as MPPI's first action can
+  # be); 4 ms held on every such push tried (docs/control_3d.md)
+  grip_solref: [0.004, 1.0]
+dataset:
+  name: lab_3d_platform
+  # [m] TCP targets: 2 cm below the start height up to the platform's; x from 7 cm, so that
+  # the box's far corners stay within the reach of the raised clamp
+  x_range: [0.07, 0.35]
+  z_range: [0.13, 0.22]
+controller:
+  noise_std: [0.2, 0.2, 0.2, 0.02]   # paper_exp's, with z explored as x and y
+  z_bounds: [0.13, 0.22]
+eval:
+  n_trials: 100
+  max_time: 90.0            # [s] the paper's lab time limit
+  model: train              # no shipped model is spatial
+  u_shape_pose: [0.3, 0.0, 0.17, 1.0]   # (x, y, z, psi): its settled sag is the 3D target
+  observation:
+    kind: markers
+    n_markers: 9
+    fps: 40.0
+train:
+  init_from: null
+  epochs: 30
