@@ -13,7 +13,6 @@ the randomized cables (MuJoCo compiles, over all cores), and the rejections by r
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import os
 import sys

@@ -1,6 +1,6 @@
 """The observation model and state estimator (eval/observe.py), against values derived
-by hand: curves with known derivatives, noise and dropout statistics, exact latencies."""
-
+by hand: curves with known derivatives, noise and dropout statistics, exact latencies;
+markers seen in 3D for the spatial model."""
 import dataclasses
 import math
 
@@ -9,11 +9,18 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from dlo_jax.config import (ConfigError, ControllerConfig, EvalConfig,
-                            ObservationConfig, RepresentationConfig, SimConfig)
-from dlo_jax.eval import closed_loop, observe
+from dlo_jax.config import (ConfigError, ControllerConfig, EvalConfig, ObservationConfig,
+                            RepresentationConfig, SimConfig)
 from dlo_jax.control.mppi import make_mppi
+from dlo_jax.eval import closed_loop, observe
+from dlo_jax.eval.observe import make_observer
+from dlo_jax.eval.plant import MujocoPlant
 from dlo_jax.model.dynamics import ModelState
+from dlo_jax.sim.model import build_model, capsule_centers, chain
+from tests.eval.test_plant import DT as DT3
+from tests.eval.test_plant import REP as REP3
+from tests.eval.test_plant import SIM as SIM3
+from tests.eval.test_plant import _tcp_sequence
 
 SIM = SimConfig()  # the paper cable: 50 capsules of 1 cm, span 0.49 m
 SEG = 0.01
@@ -319,3 +326,36 @@ def test_closed_loop_trial_on_markers_is_judged_on_the_true_cable(plant_kind):
                                np.linalg.norm(tr["final_nodes"] - tgt, axis=-1), atol=1e-6)
     s = closed_loop.summarize(tr, c.dt, 0.02)
     assert s["n_success"] == 2 and tr["ok"].all()  # 3 mm targets on a 6 cm cable
+
+
+CAM = ObservationConfig(kind="markers", n_markers=3, noise_std=0.0, latency_frames=0)
+
+
+def _estimate(dim, caps, tcp):
+    obs = make_observer(CAM, SIM3, REP3, DT3, dim)
+    return obs.estimate(obs.init(jax.random.PRNGKey(0), jnp.asarray(caps), jnp.asarray(tcp)),
+                        jnp.asarray(tcp))
+
+
+def test_3d_markers_give_the_nodes_of_the_inclined_start_exactly():
+    """The straight start rising to the raised clamp: a line, which the clamped cubic
+    through the markers, with the end tangents of the inclined cable, reproduces."""
+    caps = capsule_centers(build_model(SIM3).qpos0.copy(), chain(SIM3))
+    tcp = np.array([0.0, 0.0, SIM3.tcp_height, 0.0, 0, 0, 0, 0], np.float32)
+    est = _estimate(3, caps, tcp)
+    want = caps[REP3.node_indices()] - tcp[:3]
+    assert est.pos.shape == (2, 3) and abs(want[:, 2]).min() > 1e-3
+    np.testing.assert_allclose(np.asarray(est.pos), want, atol=1e-6)
+
+
+def test_the_xy_of_the_3d_estimate_is_the_planar_estimate():
+    """Interpolation along the arc is linear per coordinate, so projecting a 3D estimate
+    gives the 2D observer's estimate of the same cable (a 3D shape after a move)."""
+    c = MujocoPlant(SIM3, REP3, DT3)
+    seq = _tcp_sequence()
+    ps = c.advance(c.init(1), seq[None])
+    caps = c.capsules(ps)[0]
+    e3, e2 = _estimate(3, caps, seq[-1]), _estimate(2, caps, seq[-1])
+    np.testing.assert_allclose(np.asarray(e3.pos[:, :2]), np.asarray(e2.pos), atol=1e-6)
+    # and close to the true nodes (3 markers on a 5 cm cable: within a millimetre)
+    np.testing.assert_allclose(np.asarray(e3.pos), ps.rel[0], atol=1e-3)
