@@ -13,13 +13,17 @@ import pytest
 
 from dlo_jax import load_dataset
 from dlo_jax import panda_kinematics as pk
-from dlo_jax.config import CableConfig, ConfigError, DatasetConfig, SimConfig
+from dlo_jax.config import CableConfig, ConfigError, DatasetConfig, RepresentationConfig, SimConfig
+from dlo_jax.control.mppi import make_mppi
 from dlo_jax.data.generate import content_configs, dataset_dir, generate
-from dlo_jax.sim import cable_xml, ik, panda, tcp_path
+from dlo_jax.eval import closed_loop
+from dlo_jax.eval.plant import ArmMujocoPlant
+from dlo_jax.sim import cable_xml, ik, panda, tcp_path, tracking
 from dlo_jax.sim.arm_plant import ArmPlant
 from dlo_jax.sim.model import arm_qpos_slice, build_model, capsule_centers, chain
 from dlo_jax.stages.pipeline import parse
 from tests.conftest import ROOT, TINY_OVERRIDES, run_cli
+from tests.test_control import DT, cfg, rigid_step
 
 # Franka's modified (Craig) DH parameters of the Panda, from Franka's FCI documentation
 # ("Robot and interface specifications"): a, d, alpha per joint, then the flange d = 0.107
@@ -408,10 +412,60 @@ def test_cli_generates_through_the_arm(tmp_path):
     assert man["config"]["sim"]["robot"] == "panda"
 
 
-def test_closed_loop_with_the_arm_is_refused_naming_the_key():
-    """Closed-loop trials still drive the mocap TCP: with an arm they would silently run
-    without it, so the control stage refuses sim.robot=panda before any work."""
+def test_control_stage_takes_the_arm_and_refuses_what_it_cannot_run():
+    """stage=control parses with the arm on C MuJoCo; the camera models (they would see the
+    commanded TCP, not the arm's) and MJX are refused naming their keys, before any work."""
 
-    with pytest.raises(ConfigError, match=r"^sim.robot='panda': closed-loop"):
-        parse({"stage": "control", "sim": dict(ARM)})
-    assert parse({"stage": "generate", "sim": dict(ARM)})["sim"].robot == "panda"
+    assert parse({"stage": "control", "sim": {**ARM, "backend": "mujoco"}})["sim"].robot == "panda"
+    with pytest.raises(ConfigError, match=r"^eval.observation.kind='markers'"):
+        parse({"stage": "control", "sim": {**ARM, "backend": "mujoco"},
+               "eval": {"observation": {"kind": "markers"}}})
+    with pytest.raises(ConfigError, match=r"^sim.backend="):
+        parse({"stage": "control", "sim": {**ARM, "backend": "mjx"}})
+
+
+# 6 capsules over 0.3 m with lab_cable's damping: the paper cable's 1 N m s/rad per joint
+# saturates the wrist's 12 N m on so few capsules (see the tracking test above)
+LOOP_SIM = dict(ARM, backend="mujoco", cable=dict(n_capsules=6, length=0.3, damping=6.4e-3))
+
+
+def test_closed_loop_through_the_arm_equals_an_independent_arm_run():
+    """2 short closed-loop trials (MPPI on a toy rigid model, 8 control steps of 40 ms)
+    with the arm as plant: finite and healthy; replaying the trials' actions through the
+    ideal tracking law into a fresh ``ArmPlant`` (mocap targets moved linearly inside each
+    20 ms interval) gives the same joint positions and measured TCP at every control step
+    (< 1e-9; measured 5e-14), the controller saw the measured TCP (not the commanded
+    one: they differ by the arm's lag, > 0.01 mm), and the measured TCP follows the
+    commanded path within 5 mm at every physics step (measured 2.8 mm)."""
+
+    sim = SimConfig.from_dict(LOOP_SIM)
+    rep = RepresentationConfig(n_nodes=2, stride=2, offset=1)
+    plant = ArmMujocoPlant(sim, rep, DT)
+    c = cfg(n_samples=8, horizon=2, noise_window=8, noise_std=(0.05, 0.05, 0.0, 0.5))
+    mp = make_mppi(c, rigid_step, {}, 2, DT, sim.tcp_height, (sim.clamp_vertex_x, 0.0),
+                   sim.reach)
+    start = plant.absolute_nodes(plant.init(1))
+    tgt = np.concatenate([start + [0.0, 0.02], start + [0.01, -0.03]]).astype(np.float32)
+    n_steps = 8
+    tr = closed_loop.run_mujoco_batch(plant, mp, c, DT, n_steps, {},
+                                      jax.random.split(jax.random.PRNGKey(0), 2), tgt)
+    assert tr["ok"].all() and all(np.isfinite(v).all() for v in tr.values()
+                                  if v.dtype.kind == "f")
+    track = tracking.law(c, DT, np)
+    n_sub, R = round(c.dt / DT), round(DT / sim.timestep)
+    follow, lag = [], []
+    for b in range(2):
+        arm = ArmPlant(sim)
+        cmd = np.array([0.0, 0.0, sim.tcp_height, 0, 0, 0, 0, 0])
+        for i in range(n_steps):
+            for _ in range(n_sub):
+                new = track(cmd, tr["action"][b, i])
+                for k in range(R):
+                    p = cmd[:4] + (new[:4] - cmd[:4]) * (k + 1) / R
+                    arm.step(p)
+                    follow.append(np.linalg.norm(arm.tcp_pose()[:3] - p[:3]))
+                cmd = new
+            np.testing.assert_allclose(arm.qpos, tr["qpos"][b, i], atol=1e-9)
+            np.testing.assert_allclose(arm.tcp_pose(), tr["tcp"][b, i], atol=1e-9)
+            lag.append(np.linalg.norm(tr["tcp"][b, i, :2] - cmd[:2]))
+    assert max(follow) < 5e-3 and max(lag) > 1e-5

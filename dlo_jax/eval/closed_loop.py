@@ -24,6 +24,7 @@ import numpy as np
 
 from dlo_jax.control.mppi import MPPI
 from dlo_jax.eval.observe import Observer
+from dlo_jax.eval.plant import law_state
 from dlo_jax.model.dynamics import ModelState
 from dlo_jax.sim import tracking
 
@@ -54,8 +55,8 @@ def make_jax_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int,
             # i is the scan's own counter, not batched by the vmap over trials
             u, cs, info = mppi.command(cs, observe(ps), target, params, i)
 
-            def interval(ps, _):
-                return plant.advance(ps, track(ps.tcp, u)), None
+            def interval(ps, _):  # the law goes on from the commanded S_TCP (an arm's)
+                return plant.advance(ps, track(law_state(ps), u)), None
 
             ps, _ = jax.lax.scan(interval, ps, None, length=n_sub)
             return (ps, cs), {"err": err, "action": u, "ok": ps.ok, "tcp": ps.tcp[:4],
@@ -172,7 +173,7 @@ def run_mujoco_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int
             out["obs_err"].append(np.linalg.norm(est - plant.absolute_nodes(ps), axis=-1))
         u, cs, info = command(cs, obs, tgt, params, jnp.int32(i))
         u = np.asarray(u, np.float64)
-        tcp, seq = ps.tcp, []
+        tcp, seq = law_state(ps), []  # with an arm: the commanded path, not the measured
         for _ in range(n_sub):
             tcp = track(tcp, u)
             seq.append(tcp)

@@ -19,6 +19,7 @@ from flax import struct
 
 from dlo_jax.config import RepresentationConfig, SimConfig
 from dlo_jax.sim import tcp_path
+from dlo_jax.sim.arm_plant import ArmPlant
 from dlo_jax.sim.model import build_model, capsule_centers, chain
 from dlo_jax.sim.planar_jax import make_step, planar_params
 
@@ -167,4 +168,125 @@ class MujocoPlant:
         return new, caps
 
     def absolute_nodes(self, ps: PlantState):
+        return ps.rel + ps.tcp[:, None, :2]
+
+
+# ------------------------------------------------------------------ the arm (sim.robot=panda)
+
+
+@struct.dataclass
+class ArmState:
+    """A plant state with the Panda holding the cable. ``tcp`` is the arm's *measured*
+    S_TCP (grip frame pose, velocity over the last model interval), what the controller
+    sees; ``cmd`` [.., 8] is the tracking law's own state, the commanded path the mocap
+    target moves along (the law continues from it, never from the measured TCP, so the
+    arm's lag does not feed back into its targets)."""
+    theta: object  # C plant: [B, F] MuJoCo full physics state, then the IK's commanded q [7]
+    omega: object  # jax plant: [B, 7] joint velocities of the servo model (C plant: None)
+    tcp: object  # [8] measured S_TCP
+    rel: object  # [n, 2] node positions relative to the measured TCP
+    vel: object  # [n, 2]
+    ok: object
+    cmd: object  # [8] the law's S_TCP: the mocap target's path
+
+
+def law_state(ps):
+    """The S_TCP the tracking law continues from: the commanded one with an arm."""
+    return ps.cmd if isinstance(ps, ArmState) else ps.tcp
+
+
+class ArmMujocoPlant:
+    """C MuJoCo plant with the Panda (``sim.robot=panda``): B trials one after the other
+    (mink's IK is Python), each physics step as ``sim.arm_plant.ArmPlant.step``: the
+    mocap target moves linearly along the law's path inside each model interval, mink ->
+    servos -> ``mj_step``. Same interface as ``MujocoPlant`` (numpy in, numpy out)."""
+
+    def __init__(self, sim: SimConfig, rep: RepresentationConfig, sample_dt: float):
+        import mujoco
+
+        self._mj = mujoco
+        self.sim, self.sample_dt = sim, sample_dt
+        self.arm = ArmPlant(sim)
+        self.model = self.arm.model
+        self.ch = chain(sim)
+        self.idx = np.asarray(rep.node_indices())
+        self.R = round(sample_dt / sim.timestep)
+        self.nq = self.model.nq
+        self._spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+        self._nstate = mujoco.mj_stateSize(self.model, self._spec)
+        self.arm.reset()
+        self._state0 = np.concatenate([self._get(), self.arm.ik.q])
+
+    def _get(self):
+        s = np.empty(self._nstate)
+        self._mj.mj_getState(self.model, self.arm.data, s, self._spec)
+        return s
+
+    def _set(self, state):
+        self._mj.mj_setState(self.model, self.arm.data, state[:self._nstate], self._spec)
+        self.arm.ik.reset(state[self._nstate:])
+        self._mj.mj_forward(self.model, self.arm.data)
+
+    def init(self, B: int) -> ArmState:
+        self._set(self._state0)
+        rel = capsule_centers(self.arm.qpos[:self.ch.nq], self.ch)[self.idx, :2]
+        tcp = np.zeros(8)
+        tcp[:4] = self.arm.tcp_pose()
+        cmd = np.zeros(8)
+        cmd[2] = self.sim.tcp_height
+        return ArmState(np.tile(self._state0, (B, 1)), None, np.tile(tcp, (B, 1)),
+                        np.tile(rel, (B, 1, 1)), np.zeros((B,) + rel.shape), np.ones(B, bool),
+                        np.tile(cmd, (B, 1)))
+
+    def capsules(self, ps: ArmState):
+        """Capsule centres [B, N, 3] of the plant's state."""
+        return capsule_centers(ps.theta[:, 1:1 + self.ch.nq], self.ch)
+
+    def run_targets(self, state, targets):
+        """One trial from ``state`` through the physics-step TCP targets [T, 4] ->
+        (state after, measured TCP poses [T, 4], qpos [T, nq]), finite or not."""
+        self._set(state)
+        T = len(targets)
+        tcp, qpos = np.empty((T, 4)), np.empty((T, self.nq))
+        for k in range(T):
+            self.arm.step(targets[k])
+            tcp[k], qpos[k] = self.arm.tcp_pose(), self.arm.data.qpos
+        return np.concatenate([self._get(), self.arm.ik.q]), tcp, qpos
+
+    def advance(self, ps: ArmState, tcp_seq, centres: bool = False):
+        """``tcp_seq [B, S, 8]``: the law's S_TCP at the end of S consecutive model intervals
+        (the commanded path). ``centres``: also the capsule centres at each interval's end
+        [B, S, N, 3], as ``MujocoPlant.advance``."""
+        B, S = tcp_seq.shape[:2]
+        prev = np.concatenate([ps.cmd[:, None], tcp_seq[:, :-1]], 1)[..., :4]
+        frac = (np.arange(self.R) + 1) / self.R
+        pose = prev[:, :, None] + (tcp_seq[..., None, :4] - prev[:, :, None]) * frac[:, None]
+        pose = pose.reshape(B, S * self.R, 4)
+        theta, tcp, rel, vel = ps.theta.copy(), ps.tcp.copy(), ps.rel.copy(), ps.vel.copy()
+        ok, cmd = ps.ok.copy(), ps.cmd.copy()
+        caps = np.repeat(self.capsules(ps)[:, None], S, 1)
+        for b in np.flatnonzero(ps.ok):
+            try:
+                state, m_tcp, qpos = self.run_targets(ps.theta[b], pose[b])
+            except Exception:  # the IK's QP failed: the trial has diverged
+                ok[b] = False
+                continue
+            ends = slice(self.R - 1, None, self.R)
+            c = capsule_centers(qpos[ends, :self.ch.nq], self.ch)  # [S, N, 3]
+            prev_tcp = np.concatenate([ps.tcp[b, None, :4], m_tcp[ends][:-1]], 0)
+            good = (np.isfinite(state).all()
+                    and np.linalg.norm(c[-1, 0, :2] - m_tcp[-1, :2]) < GRIP_LOST)
+            if not good:
+                ok[b] = False
+                continue
+            r = c[:, self.idx, :2] - m_tcp[ends][:, None, :2]  # [S, n, 2]
+            r_prev = np.concatenate([ps.rel[b, None], r[:-1]], 0)
+            theta[b], rel[b], vel[b] = state, r[-1], (r[-1] - r_prev[-1]) / self.sample_dt
+            tcp[b] = np.concatenate([m_tcp[-1], (m_tcp[-1] - prev_tcp[-1]) / self.sample_dt])
+            cmd[b] = tcp_seq[b, -1]
+            caps[b] = c
+        new = ArmState(theta, None, tcp, rel, vel, ok, cmd)
+        return (new, caps) if centres else new
+
+    def absolute_nodes(self, ps: ArmState):
         return ps.rel + ps.tcp[:, None, :2]

@@ -22,7 +22,7 @@ from dlo_jax.config import ConfigError, to_dict
 from dlo_jax.control.mppi import make_mppi
 from dlo_jax.data.generate import content_configs
 from dlo_jax.eval import closed_loop, observe, report, targets
-from dlo_jax.eval.plant import JaxPlant, MujocoPlant
+from dlo_jax.eval.plant import ArmMujocoPlant, JaxPlant, MujocoPlant
 from dlo_jax.eval.render import render_trials
 from dlo_jax.model.dynamics import inference_step
 from dlo_jax.model.pretrained import DEFAULT_NAME, load_pretrained, shipped_for
@@ -118,7 +118,9 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
                                          ctrl, model.dt, n_steps, observer=observer)
     else:
 
-        plant = MujocoPlant(sim, ds.representation, model.dt)
+        # with the arm: trials one after the other, mink -> servos -> mj_step per step
+        plant = (ArmMujocoPlant if sim.robot == "panda" else MujocoPlant)(
+            sim, ds.representation, model.dt)
     hold_steps = int(round(ev.early_stop_hold_s / ctrl.dt))
     stop_tol = ev.success_tol if ev.early_stop_hold_s < ev.max_time else None
     parts = []
@@ -177,7 +179,9 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
     if ev.render and ev.render_trials:
 
         k = min(ev.render_trials, n_trials)
-        q0 = np.broadcast_to(build_model(sim).qpos0, (k, 1, traces["qpos"].shape[-1]))
+        m0 = build_model(sim)  # the start: the keyframe (with an arm: its home posture)
+        q0 = np.broadcast_to(m0.key_qpos[0] if m0.nkey else m0.qpos0,
+                             (k, 1, traces["qpos"].shape[-1]))
         p0 = np.broadcast_to(np.array([0.0, 0.0, sim.tcp_height, 0.0]), (k, 1, 4))
         figures["videos"] = render_trials(
             sim, np.concatenate([q0, traces["qpos"][:k]], 1),

@@ -45,15 +45,16 @@ def parse(raw: dict, gpu: bool | None = None) -> dict:
         raise ConfigError(f"stage={stage!r}: allowed: {', '.join(STAGES)}")
     distributed = _distributed(raw.get("distributed"), stage)
     sim = SimConfig.from_dict(raw.get("sim"))
-    if stage == "control" and sim.robot != "none":
-        # the closed-loop plants (C MuJoCo and the batched jax one) drive the mocap TCP
-        raise ConfigError(f"sim.robot={sim.robot!r}: closed-loop trials with the arm are not "
-                          "implemented yet (issue 20); stage=control allows sim.robot=none")
     ds = DatasetConfig.from_dict(raw.get("dataset"), sim)
     model = ModelConfig.from_dict(raw.get("model"))
     train = TrainConfig.from_dict(raw.get("train"))
     controller = ControllerConfig.from_dict(raw.get("controller"))
     ev = EvalConfig.from_dict(raw.get("eval"), sim)
+    if stage == "control" and sim.robot != "none" and ev.observation.kind != "exact":
+        # the camera models see the commanded TCP, not the arm's measured one
+        raise ConfigError(f"eval.observation.kind={ev.observation.kind!r}: with "
+                          f"sim.robot={sim.robot} closed-loop trials observe exactly "
+                          "(eval.observation.kind=exact)")
     sample_dt = ds.record_every * sim.timestep
     controller.check_against(sample_dt, ds.representation.n_nodes)
     ev.observation.check_against(sample_dt)
