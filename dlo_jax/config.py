@@ -190,7 +190,8 @@ MAX_THREADS_PER_CORE = 4
 BACKENDS = ("mujoco", "mjx", "jax", "auto")
 ROBOTS = ("none", "panda")
 # the backends that can simulate the arm (the batched GPU plant is later work)
-ROBOT_BACKENDS = ("mujoco", "auto")
+ROBOT_BACKENDS = ("mujoco", "auto", "jax")  # jax: closed loop only, one-way (docs/robot.md)
+ROBOT_SERVOS = ("model", "ideal")
 # the IK closes sigma^2 / (sigma^2 + damping) of its error per step: at the box's smallest
 # singular value 0.11 and damping 1e-2 only half, beyond that it lags by several steps
 IK_DAMPING_MAX = 1e-2
@@ -227,6 +228,9 @@ class SimConfig:
     robot_base_yaw: float = panda_kinematics.DEFAULT_BASE_YAW  # [rad] about z
     robot_ik_damping: float = 1e-4  # Levenberg-Marquardt damping of the IK's QP
     robot_ik_posture: float = 1e-3  # cost of the posture task (the redundant dof) [1/rad]
+    # the one-way jax arm plant's joint servos (closed loop with sim.backend=jax): model
+    # (implicit PD with the start posture's inertia, torque limits) | ideal (q = q_cmd)
+    robot_servo: str = "model"
 
     def validate(self, p: str = "sim") -> None:
         if self.model not in MODELS:
@@ -296,6 +300,8 @@ class SimConfig:
             v = getattr(self, k)
             if not (math.isfinite(v) and 0 <= v <= hi):
                 _fail(f"{p}.{k}", v, f"must be in [0, {hi:g}]")
+        if self.robot_servo not in ROBOT_SERVOS:
+            _fail(f"{p}.robot_servo", self.robot_servo, f"allowed: {', '.join(ROBOT_SERVOS)}")
         if self.robot == "none":
             return
         if self.integrator != "implicitfast":
@@ -304,7 +310,8 @@ class SimConfig:
                   "servo damping explicitly, which rings at the 1 ms step (docs/robot.md)")
         if self.backend not in ROBOT_BACKENDS:
             _fail(f"{p}.backend", self.backend,
-                  f"sim.robot={self.robot} runs on C MuJoCo only for now: allowed "
+                  f"sim.robot={self.robot} runs on C MuJoCo (or, closed loop only, the "
+                  "one-way jax plant): allowed "
                   f"{', '.join(ROBOT_BACKENDS)}")
         why = panda_kinematics.box_problem(self.robot_base, self.robot_base_yaw)
         if why is not None:
@@ -571,6 +578,8 @@ class TrainConfig:
 
 WARM_STARTS = ("zero", "hold")
 TEMPERATURES = ("fixed", "adaptive")
+TCP_LAWS = ("ideal", "panda")
+PANDA_LAW_INPUTS = (0.1, 0.4, 1.5)  # the ideal law's constants the arm's fit is for
 MODEL_DTYPES = ("float32", "bfloat16")
 
 
@@ -606,6 +615,9 @@ class ControllerConfig:
     time_constant: float = 0.1  # [s]
     max_speed: float = 0.4  # [m/s] linear, about the data's fastest minimum-jerk move
     max_angular_speed: float = 1.5  # [rad/s]
+    # the prediction's TCP law: ideal (the law above, what the plant's TCP follows) or
+    # panda: fitted to the arm's measured TCP (sim/tracking.py PANDA_FIT, docs/robot.md)
+    tcp_law: str = "ideal"
     # arithmetic of the K x H model rollouts (weights stay float32): bfloat16 halves
     # their memory traffic on a GPU; on a CPU it is emulated and slower
     model_dtype: str = "float32"
@@ -622,6 +634,14 @@ class ControllerConfig:
         if self.temperature_mode not in TEMPERATURES:
             _fail(f"{p}.temperature_mode", self.temperature_mode,
                   f"allowed: {', '.join(TEMPERATURES)}")
+        if self.tcp_law not in TCP_LAWS:
+            _fail(f"{p}.tcp_law", self.tcp_law, f"allowed: {', '.join(TCP_LAWS)}")
+        if self.tcp_law == "panda" and (self.time_constant, self.max_speed,
+                                        self.max_angular_speed) != PANDA_LAW_INPUTS:
+            # the fit is the arm's response to the mocap path these constants make
+            _fail(f"{p}.tcp_law", self.tcp_law,
+                  "the Panda's law was fitted with controller.time_constant, max_speed, "
+                  f"max_angular_speed = {PANDA_LAW_INPUTS}: keep them")
         if self.warm_start not in WARM_STARTS:
             _fail(f"{p}.warm_start", self.warm_start, f"allowed: {', '.join(WARM_STARTS)}")
         if self.model_dtype not in MODEL_DTYPES:

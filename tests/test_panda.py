@@ -7,17 +7,19 @@ import math
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
 
 from dlo_jax import load_dataset
 from dlo_jax import panda_kinematics as pk
-from dlo_jax.config import CableConfig, ConfigError, DatasetConfig, RepresentationConfig, SimConfig
+from dlo_jax.config import (CableConfig, ConfigError, ControllerConfig, DatasetConfig,
+                            RepresentationConfig, SimConfig)
 from dlo_jax.control.mppi import make_mppi
 from dlo_jax.data.generate import content_configs, dataset_dir, generate
 from dlo_jax.eval import closed_loop
-from dlo_jax.eval.plant import ArmMujocoPlant
+from dlo_jax.eval.plant import ArmMujocoPlant, JaxArmPlant
 from dlo_jax.sim import cable_xml, ik, panda, tcp_path, tracking
 from dlo_jax.sim.arm_plant import ArmPlant
 from dlo_jax.sim.model import arm_qpos_slice, build_model, capsule_centers, chain
@@ -265,7 +267,6 @@ ARM = {"robot": "panda", "integrator": "implicitfast"}
 @pytest.mark.parametrize("override,key", [
     ({"robot": "ur5"}, "sim.robot"),
     ({"robot": "panda"}, "sim.integrator"),  # Euler: the servos ring
-    ({**ARM, "backend": "jax"}, "sim.backend"),
     ({**ARM, "backend": "mjx"}, "sim.backend"),
     ({**ARM, "robot_base": [-0.8, 0.0, 0.0]}, "sim.robot_base"),  # out of reach
     ({**ARM, "robot_base": [-0.2, 0.0, 0.0]}, "sim.robot_base"),  # too close
@@ -274,6 +275,7 @@ ARM = {"robot": "panda", "integrator": "implicitfast"}
     ({**ARM, "robot_ik_damping": 1.0}, "sim.robot_ik_damping"),
     ({**ARM, "robot_ik_posture": -1e-3}, "sim.robot_ik_posture"),
     ({**ARM, "tcp_height": 0.3}, "sim.tcp_height"),
+    ({**ARM, "robot_servo": "pid"}, "sim.robot_servo"),
 ])
 def test_bad_robot_configs_name_their_key(override, key):
 
@@ -300,6 +302,9 @@ def test_robot_keys_leave_existing_dataset_hashes_alone():
     assert dataset_dir(moved, small).name == "small-8bb0fbd202abf9ba"
     arm = content_configs(SimConfig(backend="mujoco", **ARM), small)["sim"]
     assert arm["robot"] == "panda" and arm["robot_base"] == list(pk.DEFAULT_BASE)
+    # the jax arm plant's servo model is the closed loop's only: never hashed
+    assert dataset_dir(SimConfig(backend="mujoco", robot_servo="ideal", **ARM), small) == \
+        dataset_dir(SimConfig(backend="mujoco", **ARM), small)
     other = SimConfig(backend="mujoco", robot_base=(-0.36, 0.0, 0.0), **ARM)
     assert dataset_dir(other, small) != dataset_dir(SimConfig(backend="mujoco", **ARM),
                                                     small)
@@ -422,6 +427,10 @@ def test_control_stage_takes_the_arm_and_refuses_what_it_cannot_run():
                "eval": {"observation": {"kind": "markers"}}})
     with pytest.raises(ConfigError, match=r"^sim.backend="):
         parse({"stage": "control", "sim": {**ARM, "backend": "mjx"}})
+    # the jax backend with the arm is the closed loop's one-way plant, not a data simulator
+    assert parse({"stage": "control", "sim": {**ARM, "backend": "jax"}})["sim"].backend == "jax"
+    with pytest.raises(ConfigError, match=r"^sim.backend='jax'"):
+        parse({"stage": "generate", "sim": {**ARM, "backend": "jax"}})
 
 
 # 6 capsules over 0.3 m with lab_cable's damping: the paper cable's 1 N m s/rad per joint
@@ -469,3 +478,88 @@ def test_closed_loop_through_the_arm_equals_an_independent_arm_run():
             np.testing.assert_allclose(arm.tcp_pose(), tr["tcp"][b, i], atol=1e-9)
             lag.append(np.linalg.norm(tr["tcp"][b, i, :2] - cmd[:2]))
     assert max(follow) < 5e-3 and max(lag) > 1e-5
+
+
+def _law_targets(c, sim, actions):
+    """The closed loop's mocap path [T, 4] for actions [S, 4] each held one control step."""
+    track = tracking.law(c, DT, np)
+    R, n_sub = round(DT / sim.timestep), round(c.dt / DT)
+    cmd = np.array([0.0, 0.0, sim.tcp_height, 0, 0, 0, 0, 0])
+    out, states = [], []
+    for u in actions:
+        for _ in range(n_sub):
+            new = track(cmd, u)
+            out += [cmd[:4] + (new[:4] - cmd[:4]) * (k + 1) / R for k in range(R)]
+            states.append(new)
+            cmd = new
+    return np.array(out), np.array(states)
+
+
+def test_one_way_jax_arm_plant_against_the_coupled_c_plant():
+    """The batched JAX arm plant (JAX IK + servo model -> grip pose -> planar jax cable
+    step; jit, vmap over 2 trials, scan over 16 intervals) on the same mocap paths as the
+    coupled C MuJoCo plant (mink -> servos -> mj_step, the cable loading the arm): the
+    measured TCP within 1 mm and 0.05 rad, every capsule centre within 6 mm (measured
+    0.36 mm, 0.018 rad, 3.5 mm for these 6 capsules; 50 capsules: docs/robot.md), the plant
+    healthy; its state is the scene's qpos (cable, then arm)."""
+
+    sim = SimConfig.from_dict(dict(LOOP_SIM, backend="jax"))
+    rep = RepresentationConfig(n_nodes=2, stride=2, offset=1)
+    c = cfg()
+    # sideways moves: pushing the straight cable towards the clamp would buckle it, to
+    # either side on differences of a micrometre
+    acts = np.array([[[0.002, 0.02, 0.15, -0.1], [0.004, 0.03, 0.15, -0.2]] * 2,
+                     [[0.002, -0.02, 0.15, 0.1], [0.004, -0.03, 0.15, 0.2]] * 2])  # [2, 4, 4]
+    paths, states = zip(*(_law_targets(c, sim, a) for a in acts))
+    plant = JaxArmPlant(sim, rep, DT)
+
+    @jax.jit
+    def run(states):  # [2, S, 8] law states -> traces of one vmapped scan
+        def one(seq):
+            def body(ps, s):
+                ps = plant.advance(ps, s)
+                return ps, (ps.tcp, ps.theta, ps.ok)
+            return jax.lax.scan(body, plant.init(), seq)[1]
+        return jax.vmap(one)(states)
+
+    tcp, qpos, ok = (np.asarray(x, np.float64) for x in run(jnp.asarray(np.stack(states),
+                                                                     jnp.float32)))
+    assert ok.all()
+    c_plant, ch = ArmMujocoPlant(SimConfig.from_dict(LOOP_SIM), rep, DT), chain(sim)
+    R = round(DT / sim.timestep)
+    for b in range(2):
+        _, m_tcp, m_qpos = c_plant.run_targets(c_plant.init(1).theta[0], paths[b])
+        m_tcp, m_qpos = m_tcp[R - 1::R], m_qpos[R - 1::R]
+        assert qpos.shape[-1] == c_plant.nq
+        e_tcp = np.linalg.norm(tcp[b, :, :3] - m_tcp[:, :3], axis=-1)
+        node = np.linalg.norm(capsule_centers(qpos[b, :, :ch.nq], ch)
+                              - capsule_centers(m_qpos[:, :ch.nq], ch), axis=-1)
+        assert e_tcp.max() < 1e-3 and np.abs(tcp[b, :, 3] - m_tcp[:, 3]).max() < 0.05
+        assert node.max() < 6e-3
+
+
+# ------------------------------------------------------------------ the fitted TCP law
+
+
+def test_lagged_law_by_hand_and_the_config_key_selecting_it():
+    """``tcp_next_lagged``: lag 1 is the ideal law; lag 0.5 moves half way from the old
+    velocity to the law's (by hand: from rest towards u = p + (0.01, 0, 0, 0.02) with
+    time constant 0.1 s, v_law = (0.1, 0, 0, 0.2), so v = (0.05, 0, 0, 0.1) and the pose
+    advances by 20 ms x v). ``controller.tcp_law=panda`` selects PANDA_FIT for the
+    prediction; it refuses law constants other than those it was fitted with."""
+
+    tcp = np.array([0.1, 0.0, 0.15, 0.0, 0, 0, 0, 0])
+    u = np.array([0.11, 0.0, 0.15, 0.02])
+    ideal = tracking.tcp_next(tcp, u, 0.02, 0.1, 0.4, 1.5)
+    np.testing.assert_allclose(tracking.tcp_next_lagged(tcp, u, 0.02, 0.1, 0.4, 1.5, 1.0), ideal)
+    half = tracking.tcp_next_lagged(tcp, u, 0.02, 0.1, 0.4, 1.5, 0.5)
+    np.testing.assert_allclose(half, [0.101, 0.0, 0.15, 0.002, 0.05, 0, 0, 0.1], atol=1e-12)
+    c = ControllerConfig.from_dict({"tcp_law": "panda"})
+    f = tracking.prediction_law(c, 0.02)
+    p = tracking.PANDA_FIT
+    np.testing.assert_allclose(f(tcp, u), tracking.tcp_next_lagged(
+        tcp, u, 0.02, p["time_constant"], p["max_speed"], p["max_angular_speed"], p["lag"]))
+    np.testing.assert_allclose(tracking.prediction_law(ControllerConfig(), 0.02)(tcp, u), ideal)
+    for bad in ({"tcp_law": "ur5"}, {"tcp_law": "panda", "max_speed": 0.3}):
+        with pytest.raises(ConfigError, match=r"^controller.tcp_law="):
+            ControllerConfig.from_dict(bad)

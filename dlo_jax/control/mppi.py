@@ -63,7 +63,7 @@ def make_mppi(cfg: ControllerConfig, step: Callable, params, n_nodes: int, sampl
     q = jnp.broadcast_to(jnp.asarray(cfg.q, jnp.float32), (n_nodes,))
     r = jnp.broadcast_to(jnp.asarray(cfg.r, jnp.float32), (4,))
     hw = jnp.ones((H,), jnp.float32).at[-1].set(cfg.terminal_weight)
-    track = tracking.law(cfg, sample_dt, jnp)
+    track = tracking.prediction_law(cfg, sample_dt, jnp)  # controller.tcp_law
 
     c = jnp.asarray(clamp_xy, jnp.float32)
 

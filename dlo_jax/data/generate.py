@@ -45,6 +45,7 @@ def content_configs(sim: SimConfig, ds: DatasetConfig) -> dict:
         for k in ("track_time_constant", "track_max_speed", "track_max_angular_speed"):
             d.pop(k)
     s = to_dict(sim)
+    s.pop("robot_servo")  # the closed-loop jax arm plant's: no dataset is simulated with it
     if sim.robot == "none":
         for k in _ROBOT_SIM_KEYS:
             s.pop(k)

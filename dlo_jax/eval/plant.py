@@ -14,13 +14,18 @@ as the difference of the last two samples over ``sample_dt``, and S_TCP.
 """
 from __future__ import annotations
 
+import jax
+import jax.numpy as jnp
+import mujoco
 import numpy as np
 from flax import struct
 
 from dlo_jax.config import RepresentationConfig, SimConfig
-from dlo_jax.sim import tcp_path
+from dlo_jax import panda_kinematics as pk
+from dlo_jax.sim import arm_jax, tcp_path
+from dlo_jax.sim.arm_jax import make_arm_step
 from dlo_jax.sim.arm_plant import ArmPlant
-from dlo_jax.sim.model import build_model, capsule_centers, chain
+from dlo_jax.sim.model import build_model, cable_only, capsule_centers, chain
 from dlo_jax.sim.planar_jax import make_step, planar_params
 
 GRIP_LOST = 0.005  # [m] the gripped capsule this far from the TCP: the plant diverged
@@ -181,13 +186,16 @@ class ArmState:
     sees; ``cmd`` [.., 8] is the tracking law's own state, the commanded path the mocap
     target moves along (the law continues from it, never from the measured TCP, so the
     arm's lag does not feed back into its targets)."""
-    theta: object  # C plant: [B, F] MuJoCo full physics state, then the IK's commanded q [7]
-    omega: object  # jax plant: [B, 7] joint velocities of the servo model (C plant: None)
+    # C plant: [B, F] MuJoCo full physics state, then the IK's commanded q [7];
+    # jax plant: [m + 7] the cable's joint angles, then the arm's (the scene's qpos)
+    theta: object
+    omega: object  # jax plant: [m + 7] their velocities (C plant: None)
     tcp: object  # [8] measured S_TCP
     rel: object  # [n, 2] node positions relative to the measured TCP
     vel: object  # [n, 2]
     ok: object
     cmd: object  # [8] the law's S_TCP: the mocap target's path
+    q_cmd: object = None  # jax plant: [7] the IK's commanded joints (C plant: in theta)
 
 
 def law_state(ps):
@@ -202,8 +210,6 @@ class ArmMujocoPlant:
     servos -> ``mj_step``. Same interface as ``MujocoPlant`` (numpy in, numpy out)."""
 
     def __init__(self, sim: SimConfig, rep: RepresentationConfig, sample_dt: float):
-        import mujoco
-
         self._mj = mujoco
         self.sim, self.sample_dt = sim, sample_dt
         self.arm = ArmPlant(sim)
@@ -236,7 +242,7 @@ class ArmMujocoPlant:
         cmd[2] = self.sim.tcp_height
         return ArmState(np.tile(self._state0, (B, 1)), None, np.tile(tcp, (B, 1)),
                         np.tile(rel, (B, 1, 1)), np.zeros((B,) + rel.shape), np.ones(B, bool),
-                        np.tile(cmd, (B, 1)))
+                        np.tile(cmd, (B, 1)), None)
 
     def capsules(self, ps: ArmState):
         """Capsule centres [B, N, 3] of the plant's state."""
@@ -285,8 +291,69 @@ class ArmMujocoPlant:
             tcp[b] = np.concatenate([m_tcp[-1], (m_tcp[-1] - prev_tcp[-1]) / self.sample_dt])
             cmd[b] = tcp_seq[b, -1]
             caps[b] = c
-        new = ArmState(theta, None, tcp, rel, vel, ok, cmd)
+        new = ArmState(theta, None, tcp, rel, vel, ok, cmd, None)
         return (new, caps) if centres else new
 
     def absolute_nodes(self, ps: ArmState):
         return ps.rel + ps.tcp[:, None, :2]
+
+
+class JaxArmPlant:
+    """The batched GPU plant with the Panda, one-way coupled (``sim.arm_jax``): per physics
+    step the JAX IK and servo model move the arm towards the mocap target, and the grip
+    frame's pose drives the planar ``jax`` cable step as its mocap TCP (the cable's load
+    never reaches the arm; its error against the coupled C MuJoCo plant: docs/robot.md).
+    Same interface as ``JaxPlant``: pure functions of one trial."""
+
+    def __init__(self, sim: SimConfig, rep: RepresentationConfig, sample_dt: float):
+        self.sim, self.sample_dt = sim, sample_dt
+        self.params = planar_params(cable_only(sim))
+        self._cable = make_step(self.params)
+        self._arm = make_arm_step(sim, sim.robot_servo)
+        self.ch = chain(sim)
+        self.idx = np.asarray(rep.node_indices())
+        self.R = round(sample_dt / sim.timestep)
+        self._tcp0 = np.asarray(pk.tcp_pose(arm_jax.arm_start(sim)[0], tuple(sim.robot_base),
+                                            float(sim.robot_base_yaw)))
+
+    def centers(self, theta):
+        return capsule_centers(theta[:self.params.m], self.ch, jnp)
+
+    def init(self) -> ArmState:
+        q, qd, qc = arm_jax.arm_start(self.sim)
+        z = jnp.zeros((self.params.m,), jnp.float32)
+        tcp = jnp.zeros((8,), jnp.float32).at[:4].set(jnp.asarray(self._tcp0, jnp.float32))
+        cmd = jnp.zeros((8,), jnp.float32).at[2].set(self.sim.tcp_height)
+        rel = self.centers(z)[self.idx, :2] - tcp[:2]
+        return ArmState(jnp.concatenate([z, q]), jnp.concatenate([z, qd]), tcp, rel,
+                        jnp.zeros_like(rel), jnp.asarray(True), cmd, qc)
+
+    def advance(self, ps: ArmState, tcp_new) -> ArmState:
+        """One model interval: the mocap target moves linearly from the law's last S_TCP to
+        ``tcp_new [8]`` (the commanded path)."""
+        import jax
+        m = self.params.m
+        a, b = ps.cmd[:4], tcp_new[:4]
+
+        def sub(state, k):
+            th, om, arm = state
+            arm, tcp = self._arm(arm, a + (b - a) * (k + 1) / self.R)
+            th, om = self._cable(th, om, tcp[jnp.asarray([0, 1, 3])])
+            return (th, om, arm), tcp
+
+        arm0 = (ps.theta[m:], ps.omega[m:], ps.q_cmd)
+        (th, om, (q, qd, qc)), tcps = jax.lax.scan(
+            sub, (ps.theta[:m], ps.omega[:m], arm0), jnp.arange(self.R))
+        pose = tcps[-1]
+        tcp = jnp.concatenate([pose, (pose - ps.tcp[:4]) / self.sample_dt])
+        c = self.centers(th)
+        rel = c[self.idx, :2] - pose[:2]
+        grip = jnp.linalg.norm(c[0, :2] - pose[:2])
+        ok = (ps.ok & jnp.isfinite(th).all() & jnp.isfinite(om).all() & jnp.isfinite(q).all()
+              & (grip < GRIP_LOST))
+        new = ArmState(jnp.concatenate([th, q]), jnp.concatenate([om, qd]), tcp, rel,
+                       (rel - ps.rel) / self.sample_dt, ok, tcp_new, qc)
+        return jax.tree_util.tree_map(lambda n, o: jnp.where(ok, n, o), new, ps).replace(ok=ok)
+
+    def absolute_nodes(self, ps: ArmState):
+        return ps.rel + ps.tcp[None, :2]

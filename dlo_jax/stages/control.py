@@ -22,13 +22,13 @@ from dlo_jax.config import ConfigError, to_dict
 from dlo_jax.control.mppi import make_mppi
 from dlo_jax.data.generate import content_configs
 from dlo_jax.eval import closed_loop, observe, report, targets
-from dlo_jax.eval.plant import ArmMujocoPlant, JaxPlant, MujocoPlant
+from dlo_jax.eval.plant import ArmMujocoPlant, JaxArmPlant, JaxPlant, MujocoPlant
 from dlo_jax.eval.render import render_trials
 from dlo_jax.model.dynamics import inference_step
 from dlo_jax.model.pretrained import DEFAULT_NAME, load_pretrained, shipped_for
 from dlo_jax.model.train import load_model
 from dlo_jax.sim.backends import resolve_backend
-from dlo_jax.sim.model import build_model
+from dlo_jax.sim.model import build_model, cable_only
 from dlo_jax.stages.model import train_stage
 
 log = logging.getLogger(__name__)
@@ -84,7 +84,8 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
     if ev.task == "u_shape":
         targets.check_u_pose(ev, ctrl)
         t0 = time.perf_counter()
-        u_target = targets.u_shape_equilibrium(sim, ev, ds.representation)
+        # the target shapes are the cable's own (with an arm: those of the ideal TCP)
+        u_target = targets.u_shape_equilibrium(cable_only(sim), ev, ds.representation)
         t_u = time.perf_counter() - t0
     model, source = load_control_model(cfg, run_dir)
     if model.n_nodes != n_nodes or abs(model.dt - sample_dt) > 1e-9:
@@ -99,7 +100,7 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
         tgt = np.repeat(u_target.nodes, n_trials, 0)
         poses = np.repeat(u_target.pose, n_trials, 0)
     else:
-        tgt, poses = targets.random_goals(sim, ds, ev, n_trials)
+        tgt, poses = targets.random_goals(cable_only(sim), ds, ev, n_trials)
     targets.check_target(tgt, n_nodes, sim)
     t_targets = time.perf_counter() - t0 + (t_u if u_target is not None else 0.0)
 
@@ -114,7 +115,10 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
     if plant_kind == "jax":
 
         params = sharding.put_replicated(model.params)
-        run = closed_loop.make_jax_batch(JaxPlant(sim, ds.representation, model.dt), mppi,
+        # with the arm: the one-way JAX arm (IK + servo model) drives the cable step
+        jplant = (JaxArmPlant if sim.robot == "panda" else JaxPlant)(
+            sim, ds.representation, model.dt)
+        run = closed_loop.make_jax_batch(jplant, mppi,
                                          ctrl, model.dt, n_steps, observer=observer)
     else:
 
@@ -157,7 +161,7 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
     wall = time.perf_counter() - t1
     traces = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
     summary = closed_loop.summarize(traces, ctrl.dt, ev.success_tol)
-    extra = {"task": ev.task, "model_source": source, "plant": plant_kind,
+    extra = {"task": ev.task, "model_source": source, "plant": plant_kind, "robot": sim.robot,
              "device": getattr(jax.devices()[0], "device_kind", str(jax.devices()[0])),
              "trials_wall_s": wall, "n_devices": sharding.n_devices() if plant_kind == "jax" else 1, "targets_wall_s": t_targets,
              "control_steps_per_trial": n_steps, "n_trials_requested": ev.n_trials,

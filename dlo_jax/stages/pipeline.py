@@ -50,6 +50,10 @@ def parse(raw: dict, gpu: bool | None = None) -> dict:
     train = TrainConfig.from_dict(raw.get("train"))
     controller = ControllerConfig.from_dict(raw.get("controller"))
     ev = EvalConfig.from_dict(raw.get("eval"), sim)
+    if stage != "control" and sim.robot != "none" and sim.backend == "jax":
+        raise ConfigError(f"sim.backend={sim.backend!r}: with sim.robot={sim.robot} the jax "
+                          "backend is the closed loop's one-way plant; datasets through the "
+                          "arm are simulated on C MuJoCo (sim.backend=mujoco)")
     if stage == "control" and sim.robot != "none" and ev.observation.kind != "exact":
         # the camera models see the commanded TCP, not the arm's measured one
         raise ConfigError(f"eval.observation.kind={ev.observation.kind!r}: with "

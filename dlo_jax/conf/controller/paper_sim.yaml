@@ -19,5 +19,6 @@ psi_bounds: [-1.0, 1.0]
 time_constant: 0.1     # [s] TCP tracking law
 max_speed: 0.4         # [m/s]
 max_angular_speed: 1.5 # [rad/s]
+tcp_law: ideal         # the prediction's TCP law: ideal (the law above) | panda (fitted to the arm's measured TCP, sim/tracking.py PANDA_FIT; docs/robot.md)
 model_dtype: float32   # rollouts' arithmetic: float32 | bfloat16 (GPU)
 seed: 0
