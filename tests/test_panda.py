@@ -18,7 +18,7 @@ from dlo_jax.config import (CableConfig, ConfigError, ControllerConfig, DatasetC
                             RepresentationConfig, SimConfig)
 from dlo_jax.control.mppi import make_mppi
 from dlo_jax.data.generate import content_configs, dataset_dir, generate
-from dlo_jax.eval import closed_loop
+from dlo_jax.eval import closed_loop, render
 from dlo_jax.eval.plant import ArmMujocoPlant, JaxArmPlant
 from dlo_jax.sim import cable_xml, ik, panda, tcp_path, tracking
 from dlo_jax.sim.arm_plant import ArmPlant
@@ -563,3 +563,26 @@ def test_lagged_law_by_hand_and_the_config_key_selecting_it():
     for bad in ({"tcp_law": "ur5"}, {"tcp_law": "panda", "max_speed": 0.3}):
         with pytest.raises(ConfigError, match=r"^controller.tcp_law="):
             ControllerConfig.from_dict(bad)
+
+
+# ---------------------------------------------------------------------------- video
+
+
+def test_video_fallback_draws_the_arm(tmp_path):
+    """The matplotlib fallback's arm: base, joints 1-7 and grip from above, where MuJoCo
+    puts link0-7 and the grip site at the same qpos (< 1e-9 m); and a GIF of 2 frames
+    with the arm is written."""
+
+    sim = SimConfig.from_dict(dict(ARM, backend="mujoco", cable={"n_capsules": 6, "length": 0.3}))
+    m = build_model(sim)
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    d.qpos[arm_qpos_slice(m)] += 0.1
+    mujoco.mj_kinematics(m, d)
+    want = [d.body(f"panda_link{i}").xpos[:2] for i in range(8)] + [d.site(panda.GRIP_BODY).xpos[:2]]
+    got = render.arm_links(d.qpos[arm_qpos_slice(m)].copy(), sim)
+    np.testing.assert_allclose(got, want, atol=1e-9)
+    q = np.stack([m.key_qpos[0], d.qpos.copy()])[None]  # [1, 2, nq]
+    tcp = np.array([[[0.0, 0.0, 0.15, 0.0], [0.01, 0.0, 0.15, 0.0]]])
+    names = render._matplotlib_gifs(sim, q, tcp, np.zeros((1, 2, 2)), 0.2, tmp_path, 1)
+    assert names == ["trial_000.gif"] and (tmp_path / names[0]).stat().st_size > 1000

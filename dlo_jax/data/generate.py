@@ -38,7 +38,10 @@ _LATER_CABLE_KEYS = {"rest_curvature": 0.0}
 
 def content_configs(sim: SimConfig, ds: DatasetConfig) -> dict:
     """The config values that determine a dataset's bytes (not where it is cached)."""
-    sim = dataclasses.replace(sim, backend=resolve_backend(sim), n_threads=0, mjx_batch=0)
+    # through an arm the data is C MuJoCo's whatever the backend (the jax one is the
+    # closed loop's one-way plant)
+    backend = "mujoco" if sim.robot != "none" else resolve_backend(sim)
+    sim = dataclasses.replace(sim, backend=backend, n_threads=0, mjx_batch=0)
     d = to_dict(ds)
     d.pop("cache_dir")
     if ds.protocol != "tracking":  # unused there: the hashes of earlier datasets stay valid

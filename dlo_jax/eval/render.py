@@ -5,6 +5,8 @@ MuJoCo's offscreen renderer draws the cable at the recorded joint positions, the
 or OSMesa: set MUJOCO_GL) it cannot start; ``render_trials`` then says so once and draws
 the same view with matplotlib instead (capsule centres from the joint positions), so a
 CPU-only machine still gets its video. Frames become a GIF (Pillow, which matplotlib brings).
+With the Panda (``sim.robot=panda``, qpos = the cable's then the arm's) MuJoCo draws the
+arm from the side and above; the fallback draws its links seen from above (``arm_links``).
 """
 from __future__ import annotations
 
@@ -13,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dlo_jax import panda_kinematics as pk
 from dlo_jax.sim import tcp_path
 from dlo_jax.sim.model import build_model, capsule_centers, chain
 
@@ -48,8 +51,12 @@ def render_trials(sim, qpos, tcp, targets, dt: float, run_dir: Path, n: int,
     d = mujoco.MjData(m)
     cam = mujoco.MjvCamera()
     cam.type = mujoco.mjtCamera.mjCAMERA_FREE
-    cam.lookat[:] = (0.25, 0.05, sim.tcp_height)
-    cam.distance, cam.elevation, cam.azimuth = 0.9, -90.0, 90.0
+    if sim.robot == "none":
+        cam.lookat[:] = (0.25, 0.05, sim.tcp_height)
+        cam.distance, cam.elevation, cam.azimuth = 0.9, -90.0, 90.0
+    else:  # from the side and above, the arm behind the cable
+        cam.lookat[:] = (0.12, 0.03, sim.tcp_height + 0.05)
+        cam.distance, cam.elevation, cam.azimuth = 1.05, -55.0, 120.0
     names = []
     for b in range(min(n, len(qpos))):
         frames = []
@@ -76,6 +83,15 @@ def render_trials(sim, qpos, tcp, targets, dt: float, run_dir: Path, n: int,
     return names
 
 
+def arm_links(arm_q, sim) -> np.ndarray:
+    """The Panda's base, joint origins 1-7 and grip point seen from above [..., 9, 2]
+    at joint positions [..., 7]."""
+    p, _ = pk.joint_frames(arm_q, tuple(sim.robot_base), float(sim.robot_base_yaw))
+    base = np.broadcast_to(np.asarray(sim.robot_base, float), p[..., :1, :].shape)
+    tip = pk.grip_pose(arm_q, tuple(sim.robot_base), float(sim.robot_base_yaw))[0][..., None, :]
+    return np.concatenate([base, p, tip], -2)[..., :2]
+
+
 def _matplotlib_gifs(sim, qpos, tcp, targets, dt: float, run_dir: Path, n: int,
                      max_frames: int = 100) -> list[str]:
     import matplotlib
@@ -89,22 +105,31 @@ def _matplotlib_gifs(sim, qpos, tcp, targets, dt: float, run_dir: Path, n: int,
     for b in range(min(n, len(qpos))):
         frames = np.unique(np.linspace(0, qpos.shape[1] - 1, min(max_frames, qpos.shape[1])).astype(int))
         c = capsule_centers(np.asarray(qpos[b, frames], np.float64), ch)[..., :2]  # [F, N, 2]
+        links = None
+        if sim.robot != "none":  # the arm from above: base, joints 1-7, grip [F, 9, 2]
+            links = arm_links(np.asarray(qpos[b, frames, ch.nq:ch.nq + 7], np.float64), sim)
         fig, ax = plt.subplots(figsize=(4.5, 4.5))
         ax.plot(targets[b, :, 0], targets[b, :, 1], "o", mfc="none", color="C3", label="target")
+        (arm,) = ax.plot([], [], "-o", lw=6, ms=4, color="0.6", alpha=0.8,
+                         label="Panda (from above)" if links is not None else None)
         (line,) = ax.plot([], [], "-", lw=3, color="C0", label="cable")
         (grip,) = ax.plot([], [], "s", color="k", label="TCP")
         title = ax.set_title("")
-        lo = np.minimum(c.reshape(-1, 2).min(0), targets[b].min(0)) - 0.03
-        hi = np.maximum(c.reshape(-1, 2).max(0), targets[b].max(0)) + 0.03
+        pts = c.reshape(-1, 2) if links is None else np.vstack([c.reshape(-1, 2),
+                                                                 links.reshape(-1, 2)])
+        lo = np.minimum(pts.min(0), targets[b].min(0)) - 0.03
+        hi = np.maximum(pts.max(0), targets[b].max(0)) + 0.03
         ax.set(xlim=(lo[0], hi[0]), ylim=(lo[1], hi[1]), xlabel="x [m]", ylabel="y [m]")
         ax.set_aspect("equal")
         ax.legend(loc="upper left", fontsize=7)
 
-        def draw(k, _b=b, _c=c, _f=frames):
+        def draw(k, _b=b, _c=c, _f=frames, _l=links):
+            if _l is not None:
+                arm.set_data(_l[k, :, 0], _l[k, :, 1])
             line.set_data(_c[k, :, 0], _c[k, :, 1])
             grip.set_data([tcp[_b, _f[k], 0]], [tcp[_b, _f[k], 1]])
             title.set_text(f"trial {_b}, t = {_f[k] * dt:.1f} s")
-            return line, grip, title
+            return arm, line, grip, title
 
         anim = FuncAnimation(fig, draw, frames=len(frames), blit=False)
         name = f"trial_{b:03d}.gif"
