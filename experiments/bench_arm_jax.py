@@ -9,7 +9,7 @@ servo. Also the ideal TCP (no arm: the cable's TCP is the mocap target itself), 
 error the arm makes at all. Figures every 20 ms: the TCP position [mm], the capsule
 centres (max over the cable) [mm].
 
-    python experiments/bench_arm_jax.py [--n-seq 3] [--seconds 4]
+    python experiments/bench_arm_jax.py [--n-seq 3] [--seconds 4] [--targets tracking]
 """
 from __future__ import annotations
 
@@ -26,8 +26,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from fit_panda_law import actions  # noqa: E402
 
-from dlo_jax.config import ControllerConfig, SimConfig  # noqa: E402
-from dlo_jax.sim import tracking  # noqa: E402
+from dlo_jax.config import ControllerConfig, DatasetConfig, SimConfig  # noqa: E402
+from dlo_jax.sim import tcp_path, tracking  # noqa: E402
 from dlo_jax.sim.arm_jax import make_one_way_rollout  # noqa: E402
 from dlo_jax.sim.arm_plant import ArmPlant  # noqa: E402
 from dlo_jax.sim.model import cable_only, capsule_centers, chain  # noqa: E402
@@ -76,16 +76,22 @@ def ideal_tcp(sim, targets):
 
 
 def stats(e_tcp, e_node):
-    """[mm] figures of the TCP and max-over-capsules node errors (every 20 ms)."""
+    """[mm] figures of the TCP and max-over-capsules node errors (every 20 ms); samples
+    where a cable went non-finite are counted, not averaged."""
+    bad = ~np.isfinite(e_node)
     return {"tcp_mm_max": 1e3 * e_tcp.max(), "tcp_mm_mean": 1e3 * e_tcp.mean(),
-            "node_mm_max": 1e3 * e_node.max(), "node_mm_mean": 1e3 * e_node.mean(),
-            "node_mm_median": 1e3 * float(np.median(e_node))}
+            "node_mm_max": 1e3 * np.nanmax(e_node), "node_mm_mean": 1e3 * np.nanmean(e_node),
+            "node_mm_median": 1e3 * float(np.nanmedian(e_node)),
+            "n_nonfinite_samples": int(bad.sum()), "n_samples": int(bad.size)}
 
 
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--n-seq", type=int, default=3)
     ap.add_argument("--seconds", type=float, default=4.0)
+    ap.add_argument("--targets", choices=("actions", "sideways_first", "tracking"),
+                    default="actions", help="MPPI-like actions through the law (the first "
+                    "0.4 s sideways: sideways_first), or the tracking protocol's paths")
     ap.add_argument("--grip-timeconst", type=float, default=None,
                     help="sim.grip_solref's timeconst (default: the config's 0.002 s)")
     a = ap.parse_args()
@@ -93,14 +99,26 @@ def main():
     sim = SimConfig.from_dict({"robot": "panda", "backend": "mujoco", "integrator": "implicitfast",
                                **extra})
     ctrl, ch = ControllerConfig(), chain(sim)
-    rng = np.random.default_rng(1)
-    seqs = [law_path(sim, ctrl, actions(rng, sim, ctrl, round(a.seconds / ctrl.dt)))
-            for _ in range(a.n_seq)]
+    if a.targets in ("actions", "sideways_first"):
+        rng = np.random.default_rng(1)
+        acts = [actions(rng, sim, ctrl, round(a.seconds / ctrl.dt)) for _ in range(a.n_seq)]
+        if a.targets == "sideways_first":
+            # 0.4 s sideways first: the straight cable pushed towards the clamp buckles to
+            # a side that differences of a micrometre decide; bent first, it is decided
+            for i, u in enumerate(acts):
+                side = 1.0 if i % 2 == 0 else -1.0
+                u[:2] = [0.05, 0.1 * side, sim.tcp_height, -0.2 * side]
+        seqs = [law_path(sim, ctrl, u) for u in acts]
+    else:  # the tracking protocol's paths (the datasets')
+        ds = DatasetConfig.from_dict({"protocol": "tracking", "n_waypoints": 4,
+                                      "move_time": a.seconds / 4, "duration": a.seconds}, sim)
+        seqs = list(tcp_path.step_targets(ds, sim, tcp_path.sample_waypoints(
+            ds, sim, range(a.n_seq)), round(a.seconds / sim.timestep)))
     t0 = time.perf_counter()
     ref = [coupled(sim, s) for s in seqs]
     t_c = time.perf_counter() - t0
     tg = jnp.asarray(np.stack(seqs, 1), jnp.float32)  # [T, B, 4]
-    out = {"n_seq": a.n_seq, "seconds": a.seconds, "grip_solref": list(sim.grip_solref),
+    out = {"targets": a.targets, "n_seq": a.n_seq, "seconds": a.seconds, "grip_solref": list(sim.grip_solref),
            "coupled_wall_s": t_c}
     for servo in ("model", "ideal"):
         roll = make_one_way_rollout(sim, servo, R)
@@ -113,6 +131,8 @@ def main():
             c = capsule_centers(th[:, b], ch)[..., :2]
             e_tcp.append(np.linalg.norm(tcp[:, b, :2] - r_tcp[:, :2], axis=-1))
             e_node.append(np.linalg.norm(c - r_caps, axis=-1).max(-1))
+        out[f"one_way_{servo}_node_mm_max_per_seq"] = [1e3 * float(e.max()) for e in e_node]
+        out[f"one_way_{servo}_node_mm_median_per_seq"] = [1e3 * float(np.median(e)) for e in e_node]
         e_tcp, e_node = np.concatenate(e_tcp), np.concatenate(e_node)
         out[f"one_way_{servo}"] = stats(e_tcp, e_node)
     e_tcp, e_node = [], []
