@@ -9,6 +9,10 @@ the interval's physics steps, so the TCP the model is told about is the one simu
 * ``MujocoPlant`` (``sim.backend=mujoco``): C MuJoCo, all trials of a batch in parallel
   threads (``mujoco.rollout``) for one control interval per call.
 
+With the Panda (``sim.robot=panda``): ``ArmMujocoPlant`` (coupled, C MuJoCo, mink) and
+``JaxArmPlant`` (one-way, batched); their ``ArmState`` keeps the law's commanded S_TCP
+apart from the arm's measured one (``law_state``), see docs/robot.md.
+
 Observations are the paper's representation: node xy relative to the TCP, node velocities
 as the difference of the last two samples over ``sample_dt``, and S_TCP.
 """
@@ -20,8 +24,8 @@ import mujoco
 import numpy as np
 from flax import struct
 
-from dlo_jax.config import RepresentationConfig, SimConfig
 from dlo_jax import panda_kinematics as pk
+from dlo_jax.config import RepresentationConfig, SimConfig
 from dlo_jax.sim import arm_jax, tcp_path
 from dlo_jax.sim.arm_jax import make_arm_step
 from dlo_jax.sim.arm_plant import ArmPlant
@@ -235,9 +239,9 @@ class ArmMujocoPlant:
 
     def init(self, B: int) -> ArmState:
         self._set(self._state0)
-        rel = capsule_centers(self.arm.qpos[:self.ch.nq], self.ch)[self.idx, :2]
         tcp = np.zeros(8)
         tcp[:4] = self.arm.tcp_pose()
+        rel = capsule_centers(self.arm.qpos[:self.ch.nq], self.ch)[self.idx, :2] - tcp[:2]
         cmd = np.zeros(8)
         cmd[2] = self.sim.tcp_height
         return ArmState(np.tile(self._state0, (B, 1)), None, np.tile(tcp, (B, 1)),
