@@ -302,9 +302,12 @@ def test_robot_keys_leave_existing_dataset_hashes_alone():
     assert dataset_dir(moved, small).name == "small-8bb0fbd202abf9ba"
     arm = content_configs(SimConfig(backend="mujoco", **ARM), small)["sim"]
     assert arm["robot"] == "panda" and arm["robot_base"] == list(pk.DEFAULT_BASE)
-    # the jax arm plant's servo model is the closed loop's only: never hashed
+    # the jax arm plant's servo model is the closed loop's only: never hashed; and data
+    # through the arm is C MuJoCo's whatever sim.backend (a control run on the jax plant
+    # finds the dataset generated with sim.backend=mujoco)
     assert dataset_dir(SimConfig(backend="mujoco", robot_servo="ideal", **ARM), small) == \
-        dataset_dir(SimConfig(backend="mujoco", **ARM), small)
+        dataset_dir(SimConfig(backend="mujoco", **ARM), small) == \
+        dataset_dir(SimConfig(backend="jax", **ARM), small)
     other = SimConfig(backend="mujoco", robot_base=(-0.36, 0.0, 0.0), **ARM)
     assert dataset_dir(other, small) != dataset_dir(SimConfig(backend="mujoco", **ARM),
                                                     small)
