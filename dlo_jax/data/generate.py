@@ -46,7 +46,10 @@ def tracks_z(sim: SimConfig, ds: DatasetConfig) -> bool:
 
 def content_configs(sim: SimConfig, ds: DatasetConfig) -> dict:
     """The config values that determine a dataset's bytes (not where it is cached)."""
-    sim = dataclasses.replace(sim, backend=resolve_backend(sim), n_threads=0, mjx_batch=0)
+    # through an arm the data is C MuJoCo's whatever the backend (the jax one is the
+    # closed loop's one-way plant)
+    backend = "mujoco" if sim.robot != "none" else resolve_backend(sim)
+    sim = dataclasses.replace(sim, backend=backend, n_threads=0, mjx_batch=0)
     d = to_dict(ds)
     d.pop("cache_dir")
     if not ds.randomize.enabled:  # off: the hashes of earlier datasets stay valid
@@ -55,6 +58,7 @@ def content_configs(sim: SimConfig, ds: DatasetConfig) -> dict:
         for k in ("track_time_constant", "track_max_speed", "track_max_angular_speed"):
             d.pop(k)
     s = to_dict(sim)
+    s.pop("robot_servo")  # the closed-loop jax arm plant's: no dataset is simulated with it
     if sim.robot == "none":
         for k in _ROBOT_SIM_KEYS:
             s.pop(k)

@@ -26,13 +26,14 @@ from dlo_jax.control.mppi import make_mppi
 from dlo_jax.data.generate import content_configs
 from dlo_jax.data.representation import node_dim
 from dlo_jax.eval import closed_loop, observe, report, targets
-from dlo_jax.eval.plant import JaxPlant, MujocoPlant, SpatialJaxPlant
+from dlo_jax.eval.plant import (ArmMujocoPlant, JaxArmPlant, JaxPlant, MujocoPlant,
+                                 SpatialJaxPlant)
 from dlo_jax.eval.render import render_trials
 from dlo_jax.model.dynamics import inference_step
 from dlo_jax.model.pretrained import DEFAULT_NAME, load_pretrained, shipped_for
 from dlo_jax.model.train import load_model
 from dlo_jax.sim.backends import resolve_backend
-from dlo_jax.sim.model import build_model, capsule_centers, chain
+from dlo_jax.sim.model import build_model, cable_only, capsule_centers, chain
 from dlo_jax.stages.model import train_stage
 
 log = logging.getLogger(__name__)
@@ -88,13 +89,14 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
     if ev.task != "random_goals":
         targets.check_task_poses(ev, ctrl, sim)
         t0 = time.perf_counter()
+        # the target shapes are the cable's own (with an arm: those of the ideal TCP)
         if dim == 3:  # the settled 3D shape; the start (straight, taut) is its own rest
             rest = capsule_centers(build_model(sim).qpos0.copy(), chain(sim))
             u_target = targets.spatial_equilibrium(
-                sim, ev.u_shape_pose, ds.representation, ctrl,
+                cable_only(sim), ev.u_shape_pose, ds.representation, ctrl,
                 rest[np.asarray(ds.representation.node_indices())], ev.success_tol)
         else:  # the U, or a failure mode's target and start (planar only: EvalConfig)
-            setup = targets.task_setup(sim, ev, ds.representation)
+            setup = targets.task_setup(cable_only(sim), ev, ds.representation)
             u_target = setup.target
             if setup.start is not None:  # (qpos, TCP pose) the plants start from
                 start = (setup.start.qpos, setup.start.pose[0])
@@ -115,7 +117,7 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
         tgt = np.repeat(u_target.nodes, n_trials, 0)
         poses = np.repeat(u_target.pose, n_trials, 0)
     else:
-        tgt, poses = targets.random_goals(sim, ds, ev, n_trials)
+        tgt, poses = targets.random_goals(cable_only(sim), ds, ev, n_trials)
     targets.check_target(tgt, n_nodes, sim)
     t_targets = time.perf_counter() - t0 + (t_u if u_target is not None else 0.0)
 
@@ -132,12 +134,18 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
     if plant_kind == "jax":
 
         params = sharding.put_replicated(model.params)
-        plant = (SpatialJaxPlant(sim, ds.representation, model.dt) if dim == 3
-                 else JaxPlant(sim, ds.representation, model.dt, start))
+        if sim.robot == "panda":  # the one-way JAX arm (IK + servo model) drives the cable step
+            plant = JaxArmPlant(sim, ds.representation, model.dt)
+        elif dim == 3:
+            plant = SpatialJaxPlant(sim, ds.representation, model.dt)
+        else:
+            plant = JaxPlant(sim, ds.representation, model.dt, start)
         run = closed_loop.make_jax_batch(plant, mppi, ctrl, model.dt, n_steps, observer=observer)
     else:
 
-        plant = MujocoPlant(sim, ds.representation, model.dt, start)
+        # with the arm: trials one after the other, mink -> servos -> mj_step per step
+        plant = (ArmMujocoPlant(sim, ds.representation, model.dt) if sim.robot == "panda"
+                 else MujocoPlant(sim, ds.representation, model.dt, start))
     hold_steps = int(round(ev.early_stop_hold_s / ctrl.dt))
     stop_tol = ev.success_tol if ev.early_stop_hold_s < ev.max_time else None
     parts = []
@@ -174,7 +182,7 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
     wall = time.perf_counter() - t1
     traces = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
     summary = closed_loop.summarize(traces, ctrl.dt, ev.success_tol)
-    extra = {"task": ev.task, "model_source": source, "plant": plant_kind,
+    extra = {"task": ev.task, "model_source": source, "plant": plant_kind, "robot": sim.robot,
              "device": getattr(jax.devices()[0], "device_kind", str(jax.devices()[0])),
              "trials_wall_s": wall, "n_devices": sharding.n_devices() if plant_kind == "jax" else 1, "targets_wall_s": t_targets,
              "control_steps_per_trial": n_steps, "n_trials_requested": ev.n_trials,
@@ -202,8 +210,9 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
     if ev.render and ev.render_trials:
 
         k = min(ev.render_trials, n_trials)
+        m0 = build_model(sim)  # the start: the keyframe (with an arm: its home posture)
         q_start, p_start = start if start is not None else (
-            build_model(sim).qpos0, np.array([0.0, 0.0, sim.tcp_height, 0.0]))
+            m0.key_qpos[0] if m0.nkey else m0.qpos0, np.array([0.0, 0.0, sim.tcp_height, 0.0]))
         q0 = np.broadcast_to(q_start, (k, 1, traces["qpos"].shape[-1]))
         p0 = np.broadcast_to(p_start, (k, 1, 4))
         figures["videos"] = render_trials(

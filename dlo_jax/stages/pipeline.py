@@ -45,15 +45,29 @@ def parse(raw: dict, gpu: bool | None = None) -> dict:
         raise ConfigError(f"stage={stage!r}: allowed: {', '.join(STAGES)}")
     distributed = _distributed(raw.get("distributed"), stage)
     sim = SimConfig.from_dict(raw.get("sim"))
-    if stage == "control" and sim.robot != "none":
-        # the closed-loop plants (C MuJoCo and the batched jax one) drive the mocap TCP
-        raise ConfigError(f"sim.robot={sim.robot!r}: closed-loop trials with the arm are not "
-                          "implemented yet (issue 20); stage=control allows sim.robot=none")
     ds = DatasetConfig.from_dict(raw.get("dataset"), sim)
     model = ModelConfig.from_dict(raw.get("model"))
     train = TrainConfig.from_dict(raw.get("train"))
     controller = ControllerConfig.from_dict(raw.get("controller"))
     ev = EvalConfig.from_dict(raw.get("eval"), sim)
+    if stage != "control" and sim.robot != "none" and sim.backend == "jax":
+        raise ConfigError(f"sim.backend={sim.backend!r}: with sim.robot={sim.robot} the jax "
+                          "backend is the closed loop's one-way plant; datasets through the "
+                          "arm are simulated on C MuJoCo (sim.backend=mujoco)")
+    if stage == "control" and sim.robot != "none" and ev.observation.kind != "exact":
+        # the camera models see the commanded TCP, not the arm's measured one
+        raise ConfigError(f"eval.observation.kind={ev.observation.kind!r}: with "
+                          f"sim.robot={sim.robot} closed-loop trials observe exactly "
+                          "(eval.observation.kind=exact)")
+    if stage == "control" and sim.robot != "none" and ev.task not in ("u_shape", "random_goals"):
+        raise ConfigError(f"eval.task={ev.task!r}: with sim.robot={sim.robot} the tasks are "
+                          "u_shape and random_goals (the failure modes start the bare cable "
+                          "in a settled shape the arm's scene has no state for)")
+    if (stage == "control" and sim.robot != "none" and sim.backend == "jax"
+            and sim.model == "spatial"):
+        raise ConfigError(f"sim.model={sim.model!r}: the jax arm plant (sim.robot={sim.robot}, "
+                          "sim.backend=jax) is planar; the spatial cable with the arm runs on "
+                          "C MuJoCo (sim.backend=mujoco)")
     sample_dt = ds.record_every * sim.timestep
     controller.check_against(sample_dt, ds.representation.n_nodes)
     controller.check_against_sim(sim)

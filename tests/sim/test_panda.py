@@ -7,19 +7,25 @@ import math
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
 
 from dlo_jax import load_dataset
 from dlo_jax import panda_kinematics as pk
-from dlo_jax.config import CableConfig, ConfigError, DatasetConfig, SimConfig
+from dlo_jax.config import (CableConfig, ConfigError, ControllerConfig, DatasetConfig,
+                            RepresentationConfig, SimConfig)
+from dlo_jax.control.mppi import make_mppi
 from dlo_jax.data.generate import content_configs, dataset_dir, generate
-from dlo_jax.sim import cable_xml, ik, panda, tcp_path
+from dlo_jax.eval import closed_loop, render
+from dlo_jax.eval.plant import ArmMujocoPlant, JaxArmPlant
+from dlo_jax.sim import cable_xml, ik, panda, tcp_path, tracking
 from dlo_jax.sim.arm_plant import ArmPlant
 from dlo_jax.sim.model import arm_qpos_slice, build_model, capsule_centers, chain
 from dlo_jax.stages.pipeline import parse
 from tests.conftest import ROOT, TINY_OVERRIDES, run_cli
+from tests.test_control import DT, cfg, rigid_step
 
 # Franka's modified (Craig) DH parameters of the Panda, from Franka's FCI documentation
 # ("Robot and interface specifications"): a, d, alpha per joint, then the flange d = 0.107
@@ -261,7 +267,6 @@ ARM = {"robot": "panda", "integrator": "implicitfast"}
 @pytest.mark.parametrize("override,key", [
     ({"robot": "ur5"}, "sim.robot"),
     ({"robot": "panda"}, "sim.integrator"),  # Euler: the servos ring
-    ({**ARM, "backend": "jax"}, "sim.backend"),
     ({**ARM, "backend": "mjx"}, "sim.backend"),
     ({**ARM, "robot_base": [-0.8, 0.0, 0.0]}, "sim.robot_base"),  # out of reach
     ({**ARM, "robot_base": [-0.2, 0.0, 0.0]}, "sim.robot_base"),  # too close
@@ -270,6 +275,7 @@ ARM = {"robot": "panda", "integrator": "implicitfast"}
     ({**ARM, "robot_ik_damping": 1.0}, "sim.robot_ik_damping"),
     ({**ARM, "robot_ik_posture": -1e-3}, "sim.robot_ik_posture"),
     ({**ARM, "tcp_height": 0.3}, "sim.tcp_height"),
+    ({**ARM, "robot_servo": "pid"}, "sim.robot_servo"),
 ])
 def test_bad_robot_configs_name_their_key(override, key):
 
@@ -296,6 +302,12 @@ def test_robot_keys_leave_existing_dataset_hashes_alone():
     assert dataset_dir(moved, small).name == "small-8bb0fbd202abf9ba"
     arm = content_configs(SimConfig(backend="mujoco", **ARM), small)["sim"]
     assert arm["robot"] == "panda" and arm["robot_base"] == list(pk.DEFAULT_BASE)
+    # the jax arm plant's servo model is the closed loop's only: never hashed; and data
+    # through the arm is C MuJoCo's whatever sim.backend (a control run on the jax plant
+    # finds the dataset generated with sim.backend=mujoco)
+    assert dataset_dir(SimConfig(backend="mujoco", robot_servo="ideal", **ARM), small) == \
+        dataset_dir(SimConfig(backend="mujoco", **ARM), small) == \
+        dataset_dir(SimConfig(backend="jax", **ARM), small)
     other = SimConfig(backend="mujoco", robot_base=(-0.36, 0.0, 0.0), **ARM)
     assert dataset_dir(other, small) != dataset_dir(SimConfig(backend="mujoco", **ARM),
                                                     small)
@@ -408,10 +420,183 @@ def test_cli_generates_through_the_arm(tmp_path):
     assert man["config"]["sim"]["robot"] == "panda"
 
 
-def test_closed_loop_with_the_arm_is_refused_naming_the_key():
-    """Closed-loop trials still drive the mocap TCP: with an arm they would silently run
-    without it, so the control stage refuses sim.robot=panda before any work."""
+def test_control_stage_takes_the_arm_and_refuses_what_it_cannot_run():
+    """stage=control parses with the arm on C MuJoCo; the camera models (they would see the
+    commanded TCP, not the arm's) and MJX are refused naming their keys, before any work."""
 
-    with pytest.raises(ConfigError, match=r"^sim.robot='panda': closed-loop"):
-        parse({"stage": "control", "sim": dict(ARM)})
-    assert parse({"stage": "generate", "sim": dict(ARM)})["sim"].robot == "panda"
+    assert parse({"stage": "control", "sim": {**ARM, "backend": "mujoco"}})["sim"].robot == "panda"
+    with pytest.raises(ConfigError, match=r"^eval.observation.kind='markers'"):
+        parse({"stage": "control", "sim": {**ARM, "backend": "mujoco"},
+               "eval": {"observation": {"kind": "markers"}}})
+    with pytest.raises(ConfigError, match=r"^sim.backend="):
+        parse({"stage": "control", "sim": {**ARM, "backend": "mjx"}})
+    # the jax backend with the arm is the closed loop's one-way plant, not a data simulator
+    assert parse({"stage": "control", "sim": {**ARM, "backend": "jax"}})["sim"].backend == "jax"
+    with pytest.raises(ConfigError, match=r"^sim.backend='jax'"):
+        parse({"stage": "generate", "sim": {**ARM, "backend": "jax"}})
+
+
+# 6 capsules over 0.3 m with lab_cable's damping: the paper cable's 1 N m s/rad per joint
+# saturates the wrist's 12 N m on so few capsules (see the tracking test above)
+LOOP_SIM = dict(ARM, backend="mujoco", cable=dict(n_capsules=6, length=0.3, damping=6.4e-3))
+
+
+def test_closed_loop_through_the_arm_equals_an_independent_arm_run():
+    """2 short closed-loop trials (MPPI on a toy rigid model, 8 control steps of 40 ms)
+    with the arm as plant: finite and healthy; replaying the trials' actions through the
+    ideal tracking law into a fresh ``ArmPlant`` (mocap targets moved linearly inside each
+    20 ms interval) gives the same joint positions and measured TCP at every control step
+    (< 1e-9; measured 5e-14), the controller saw the measured TCP (not the commanded
+    one: they differ by the arm's lag, > 0.01 mm), and the measured TCP follows the
+    commanded path within 5 mm at every physics step (measured 2.8 mm)."""
+
+    sim = SimConfig.from_dict(LOOP_SIM)
+    rep = RepresentationConfig(n_nodes=2, stride=2, offset=1)
+    plant = ArmMujocoPlant(sim, rep, DT)
+    c = cfg(n_samples=8, horizon=2, noise_window=8, noise_std=(0.05, 0.05, 0.0, 0.5))
+    mp = make_mppi(c, rigid_step, {}, 2, DT, sim.tcp_height, (sim.clamp_vertex_x, 0.0),
+                   sim.reach)
+    start = plant.absolute_nodes(plant.init(1))
+    tgt = np.concatenate([start + [0.0, 0.02], start + [0.01, -0.03]]).astype(np.float32)
+    n_steps = 8
+    tr = closed_loop.run_mujoco_batch(plant, mp, c, DT, n_steps, {},
+                                      jax.random.split(jax.random.PRNGKey(0), 2), tgt)
+    assert tr["ok"].all() and all(np.isfinite(v).all() for v in tr.values()
+                                  if v.dtype.kind == "f")
+    track = tracking.law(c, DT, np)
+    n_sub, R = round(c.dt / DT), round(DT / sim.timestep)
+    follow, lag = [], []
+    for b in range(2):
+        arm = ArmPlant(sim)
+        cmd = np.array([0.0, 0.0, sim.tcp_height, 0, 0, 0, 0, 0])
+        for i in range(n_steps):
+            for _ in range(n_sub):
+                new = track(cmd, tr["action"][b, i])
+                for k in range(R):
+                    p = cmd[:4] + (new[:4] - cmd[:4]) * (k + 1) / R
+                    arm.step(p)
+                    follow.append(np.linalg.norm(arm.tcp_pose()[:3] - p[:3]))
+                cmd = new
+            np.testing.assert_allclose(arm.qpos, tr["qpos"][b, i], atol=1e-9)
+            np.testing.assert_allclose(arm.tcp_pose(), tr["tcp"][b, i], atol=1e-9)
+            lag.append(np.linalg.norm(tr["tcp"][b, i, :2] - cmd[:2]))
+    assert max(follow) < 5e-3 and max(lag) > 1e-5
+
+
+def _law_targets(c, sim, actions):
+    """The closed loop's mocap path [T, 4] for actions [S, 4] each held one control step."""
+    track = tracking.law(c, DT, np)
+    R, n_sub = round(DT / sim.timestep), round(c.dt / DT)
+    cmd = np.array([0.0, 0.0, sim.tcp_height, 0, 0, 0, 0, 0])
+    out, states = [], []
+    for u in actions:
+        for _ in range(n_sub):
+            new = track(cmd, u)
+            out += [cmd[:4] + (new[:4] - cmd[:4]) * (k + 1) / R for k in range(R)]
+            states.append(new)
+            cmd = new
+    return np.array(out), np.array(states)
+
+
+def test_one_way_jax_arm_plant_against_the_coupled_c_plant():
+    """The batched JAX arm plant (JAX IK + servo model -> grip pose -> planar jax cable
+    step; jit, vmap over 2 trials, scan over 16 intervals) on the same mocap paths as the
+    coupled C MuJoCo plant (mink -> servos -> mj_step, the cable loading the arm): the
+    measured TCP within 1 mm and 0.05 rad, every capsule centre within 6 mm (measured
+    0.36 mm, 0.018 rad, 3.5 mm for these 6 capsules; 50 capsules: docs/robot.md), the plant
+    healthy; its state is the scene's qpos (cable, then arm)."""
+
+    sim = SimConfig.from_dict(dict(LOOP_SIM, backend="jax"))
+    rep = RepresentationConfig(n_nodes=2, stride=2, offset=1)
+    c = cfg()
+    # sideways moves: pushing the straight cable towards the clamp would buckle it, to
+    # either side on differences of a micrometre
+    acts = np.array([[[0.002, 0.02, 0.15, -0.1], [0.004, 0.03, 0.15, -0.2]] * 2,
+                     [[0.002, -0.02, 0.15, 0.1], [0.004, -0.03, 0.15, 0.2]] * 2])  # [2, 4, 4]
+    paths, states = zip(*(_law_targets(c, sim, a) for a in acts))
+    plant = JaxArmPlant(sim, rep, DT)
+
+    @jax.jit
+    def run(states):  # [2, S, 8] law states -> traces of one vmapped scan
+        def one(seq):
+            def body(ps, s):
+                ps = plant.advance(ps, s)
+                return ps, (ps.tcp, ps.theta, ps.ok)
+            return jax.lax.scan(body, plant.init(), seq)[1]
+        return jax.vmap(one)(states)
+
+    tcp, qpos, ok = (np.asarray(x, np.float64) for x in run(jnp.asarray(np.stack(states),
+                                                                     jnp.float32)))
+    assert ok.all()
+    c_plant, ch = ArmMujocoPlant(SimConfig.from_dict(LOOP_SIM), rep, DT), chain(sim)
+    R = round(DT / sim.timestep)
+    for b in range(2):
+        _, m_tcp, m_qpos = c_plant.run_targets(c_plant.init(1).theta[0], paths[b])
+        m_tcp, m_qpos = m_tcp[R - 1::R], m_qpos[R - 1::R]
+        assert qpos.shape[-1] == c_plant.nq
+        e_tcp = np.linalg.norm(tcp[b, :, :3] - m_tcp[:, :3], axis=-1)
+        node = np.linalg.norm(capsule_centers(qpos[b, :, :ch.nq], ch)
+                              - capsule_centers(m_qpos[:, :ch.nq], ch), axis=-1)
+        assert e_tcp.max() < 1e-3 and np.abs(tcp[b, :, 3] - m_tcp[:, 3]).max() < 0.05
+        assert node.max() < 6e-3
+
+
+# ------------------------------------------------------------------ the fitted TCP law
+
+
+def test_lagged_law_by_hand_and_the_config_key_selecting_it():
+    """``tcp_next_lagged``: lag 1 is the ideal law; lag 0.5 moves half way from the old
+    velocity to the law's (by hand: from rest towards u = p + (0.01, 0, 0, 0.02) with
+    time constant 0.1 s, v_law = (0.1, 0, 0, 0.2), so v = (0.05, 0, 0, 0.1) and the pose
+    advances by 20 ms x v). ``controller.tcp_law=panda`` selects PANDA_FIT for the
+    prediction; it refuses law constants other than those it was fitted with."""
+
+    tcp = np.array([0.1, 0.0, 0.15, 0.0, 0, 0, 0, 0])
+    u = np.array([0.11, 0.0, 0.15, 0.02])
+    ideal = tracking.tcp_next(tcp, u, 0.02, 0.1, 0.4, 1.5)
+    np.testing.assert_allclose(tracking.tcp_next_lagged(tcp, u, 0.02, 0.1, 0.4, 1.5, 1.0), ideal)
+    half = tracking.tcp_next_lagged(tcp, u, 0.02, 0.1, 0.4, 1.5, 0.5)
+    np.testing.assert_allclose(half, [0.101, 0.0, 0.15, 0.002, 0.05, 0, 0, 0.1], atol=1e-12)
+    c = ControllerConfig.from_dict({"tcp_law": "panda"})
+    f = tracking.prediction_law(c, 0.02)
+    p = tracking.PANDA_FIT
+    np.testing.assert_allclose(f(tcp, u), tracking.tcp_next_lagged(
+        tcp, u, 0.02, p["time_constant"], p["max_speed"], p["max_angular_speed"], p["lag"]))
+    np.testing.assert_allclose(tracking.prediction_law(ControllerConfig(), 0.02)(tcp, u), ideal)
+    for bad in ({"tcp_law": "ur5"}, {"tcp_law": "panda", "max_speed": 0.3}):
+        with pytest.raises(ConfigError, match=r"^controller.tcp_law="):
+            ControllerConfig.from_dict(bad)
+
+
+# ---------------------------------------------------------------------------- video
+
+
+def test_video_fallback_draws_the_arm(tmp_path):
+    """The matplotlib fallback's arm: base, joints 1-7 and grip from above, where MuJoCo
+    puts link0-7 and the grip site at the same qpos (< 1e-9 m); and a GIF of 2 frames
+    with the arm is written."""
+
+    sim = SimConfig.from_dict(dict(ARM, backend="mujoco", cable={"n_capsules": 6, "length": 0.3}))
+    m = build_model(sim)
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    d.qpos[arm_qpos_slice(m)] += 0.1
+    mujoco.mj_kinematics(m, d)
+    want = [d.body(f"panda_link{i}").xpos[:2] for i in range(8)] + [d.site(panda.GRIP_BODY).xpos[:2]]
+    got = render.arm_links(d.qpos[arm_qpos_slice(m)].copy(), sim)
+    np.testing.assert_allclose(got, want, atol=1e-9)
+    q = np.stack([m.key_qpos[0], d.qpos.copy()])[None]  # [1, 2, nq]
+    tcp = np.array([[[0.0, 0.0, 0.15, 0.0], [0.01, 0.0, 0.15, 0.0]]])
+    names = render._matplotlib_gifs(sim, q, tcp, np.zeros((1, 2, 2)), 0.2, tmp_path, 1)
+    assert names == ["trial_000.gif"] and (tmp_path / names[0]).stat().st_size > 1000
+
+
+@pytest.mark.parametrize("raw,key", [
+    ({"stage": "control", "sim": ARM, "eval": {"task": "wrong_start"}}, "eval.task"),
+    ({"stage": "control", "sim": {**ARM, "model": "spatial", "backend": "jax"}}, "sim.model"),
+])
+def test_closed_loop_with_the_arm_refuses_what_it_cannot_run(raw, key):
+    """The failure modes start the bare cable in a settled shape; the jax arm plant is
+    planar: both refused before any work, naming the key."""
+    with pytest.raises(ConfigError, match=rf"^{key}="):
+        parse(raw)
