@@ -25,7 +25,7 @@ from dlo_jax.sim.arm_plant import ArmPlant
 from dlo_jax.sim.model import arm_qpos_slice, build_model, capsule_centers, chain
 from dlo_jax.stages.pipeline import parse
 from tests.conftest import ROOT, TINY_OVERRIDES, run_cli
-from tests.test_control import DT, cfg, rigid_step
+from tests.toys import DT, cfg, rigid_step
 
 # Franka's modified (Craig) DH parameters of the Panda, from Franka's FCI documentation
 # ("Robot and interface specifications"): a, d, alpha per joint, then the flange d = 0.107
