@@ -55,7 +55,7 @@ def main():
     n, sample_dt = ds.representation.n_nodes, ds.record_every * sim.timestep
     plant = JaxPlant(sim, ds.representation, sample_dt)
     if args.task == "u_shape":
-        targets.check_u_pose(ev, controller_preset(args.preset))
+        targets.check_u_pose(ev, controller_preset(args.preset), sim)
         tgt, _ = targets.u_shape(sim, ds, ev)
         tgt = np.repeat(tgt, args.trials, 0)
     else:

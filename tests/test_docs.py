@@ -65,6 +65,6 @@ def test_repository_paths_named_in_the_docs_exist(page):
     """Paths written as code (`tests/sim/test_beam.py`, `experiments/bench_sim.py`, ...) name
     files of this repository: a moved file leaves no stale name behind."""
     named = re.findall(r"`((?:tests|experiments|dlo_jax|benchmarks|notebooks|docs)/[\w/.-]+"
-                       r"\.(?:py|md|yaml|npz|ipynb|json))`", page.read_text())
+                       r"\.(?:py|md|yaml|npz|ipynb|json))(?:::\w+)?`", page.read_text())
     missing = sorted({p for p in named if not (ROOT / p).exists()})
     assert not missing, f"{page.name}: no such file {missing}"

@@ -135,9 +135,12 @@ def make_generic_mppi(dynamics: Callable, running_cost: Callable,
     sigma = jnp.broadcast_to(jnp.asarray(cfg.noise_std, jnp.float32), (nu,))
     calls_per_window = L // H
 
-    def init(key) -> MPPIState:
+    def init(key, u0=None) -> MPPIState:
+        """``u0 [nu]``: the initial plan holds it (clipped; default ``u_rest``): the
+        system's current action where a trial starts away from rest."""
         k_noise, key = jax.random.split(key)
-        return MPPIState(U=jnp.tile(u_rest, (H, 1)),
+        start = u_rest if u0 is None else clip(jnp.asarray(u0, jnp.float32))
+        return MPPIState(U=jnp.tile(start, (H, 1)),
                          noise=colored_noise(k_noise, cfg.noise_beta, (K, L, nu)),
                          t=jnp.zeros((), jnp.int32), key=key)
 

@@ -107,8 +107,11 @@ def make_mppi(cfg: ControllerConfig, step: Callable, params, n_nodes: int, sampl
         du = v - jnp.concatenate([obs.tcp[None, :4], v[:-1]], 0)
         return 0.5 * jnp.sum(r * du * du)
 
+    # the rest action: the TCP's start pose (its z the TCP height: a spatial z_bounds must
+    # not pull the rest plan to its lower bound; planar, the box sets z there anyway)
+    u_rest = jnp.asarray([0.0, 0.0, tcp_height, 0.0], jnp.float32)
     core = make_generic_mppi(dynamics, shape_cost, None, MPPIConfig.from_controller(cfg),
-                             jnp.zeros((4,), jnp.float32), clip, displacement_cost, unroll)
+                             u_rest, clip, displacement_cost, unroll)
 
     def costs(obs, target, V, net=None):
         return core.costs(obs, (params if net is None else net, target), V)

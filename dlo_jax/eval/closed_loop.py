@@ -68,7 +68,8 @@ def make_jax_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int,
                               "all_nonfinite": info["all_nonfinite"],
                               "n_nonfinite": info["n_nonfinite"]}
 
-        (ps, _), tr = jax.lax.scan(control, (plant.init(), mppi.init(key)), jnp.arange(n_steps))
+        ps0 = plant.init()  # the plan starts at the trial's TCP (a failure mode's start pose)
+        (ps, _), tr = jax.lax.scan(control, (ps0, mppi.init(key, ps0.tcp[:4])), jnp.arange(n_steps))
         tr["err"] = jnp.concatenate(
             [tr["err"], jnp.linalg.norm(plant.absolute_nodes(ps) - target, axis=-1)[None]], 0)
         tr["final_nodes"] = plant.absolute_nodes(ps)
@@ -110,7 +111,8 @@ def _make_jax_batch_observed(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_st
 
         ps0 = plant.init()
         os0 = observer.init(okey, plant.centers(ps0.theta), ps0.tcp)
-        (ps, _, _), tr = jax.lax.scan(control, (ps0, mppi.init(key), os0), jnp.arange(n_steps))
+        (ps, _, _), tr = jax.lax.scan(control, (ps0, mppi.init(key, ps0.tcp[:4]), os0),
+                                      jnp.arange(n_steps))
         tr["err"] = jnp.concatenate(
             [tr["err"], jnp.linalg.norm(plant.absolute_nodes(ps) - target, axis=-1)[None]], 0)
         tr["final_nodes"] = plant.absolute_nodes(ps)
@@ -139,8 +141,8 @@ def run_mujoco_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int
     track = tracking.law(ctrl_cfg, sample_dt, np, move_z=D == 3)
     B = len(targets)
     command = jax.jit(jax.vmap(mppi.command, in_axes=(0, 0, 0, None, None)))
-    cs = jax.vmap(mppi.init)(keys)
     ps = plant.init(B) if qpos0 is None else plant.init(B, qpos0)
+    cs = jax.vmap(mppi.init)(keys, jnp.asarray(ps.tcp[:, :4], jnp.float32))
     tgt = jnp.asarray(targets)
     names = ("err", "action", "ok", "tcp", "qpos", "all_nonfinite", "n_nonfinite")
     if observer is not None:

@@ -23,11 +23,15 @@ straight cable.
 """
 from __future__ import annotations
 
+import os
+
 import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
 from flax import struct
+from mink.exceptions import NoSolutionFound, NotWithinConfigurationLimits
+from mujoco import rollout
 
 from dlo_jax import panda_kinematics as pk
 from dlo_jax.config import RepresentationConfig, SimConfig
@@ -66,13 +70,9 @@ class JaxPlant:
         self.R = round(sample_dt / sim.timestep)
 
     def centers(self, theta):
-        import jax.numpy as jnp
-
         return capsule_centers(theta, self.ch, jnp)
 
     def init(self) -> PlantState:
-        import jax.numpy as jnp
-
         z = jnp.zeros((self.params.m,), jnp.float32)
         tcp = jnp.zeros((8,), jnp.float32).at[2].set(self.sim.tcp_height)
         theta = z
@@ -84,8 +84,6 @@ class JaxPlant:
 
     def advance(self, ps: PlantState, tcp_new) -> PlantState:
         """One model interval towards the TCP state ``tcp_new [8]``."""
-        import jax
-        import jax.numpy as jnp
 
         a, b = ps.tcp[jnp.asarray([0, 1, 3])], tcp_new[jnp.asarray([0, 1, 3])]
 
@@ -112,11 +110,6 @@ class MujocoPlant:
     def __init__(self, sim: SimConfig, rep: RepresentationConfig, sample_dt: float,
                  start=None):
         """``start``: as ``JaxPlant``'s."""
-        import os
-
-        import mujoco
-        from mujoco import rollout
-
         self._mj, self._rollout = mujoco, rollout
         self.sim, self.sample_dt = sim, sample_dt
         self.model = build_model(sim)
@@ -363,7 +356,7 @@ class ArmMujocoPlant:
         for b in np.flatnonzero(ps.ok):
             try:
                 state, m_tcp, qpos = self.run_targets(ps.theta[b], pose[b])
-            except Exception:  # the IK's QP failed: the trial has diverged
+            except (NoSolutionFound, NotWithinConfigurationLimits):  # the IK failed: diverged
                 ok[b] = False
                 continue
             ends = slice(self.R - 1, None, self.R)
@@ -420,7 +413,6 @@ class JaxArmPlant:
     def advance(self, ps: ArmState, tcp_new) -> ArmState:
         """One model interval: the mocap target moves linearly from the law's last S_TCP to
         ``tcp_new [8]`` (the commanded path)."""
-        import jax
         m = self.params.m
         a, b = ps.cmd[:4], tcp_new[:4]
 

@@ -79,10 +79,10 @@ def _check_pose(key: str, pose, ctrl: ControllerConfig) -> None:
                               f"outside controller.{name}_bounds={[lo, hi]}: no action reaches it")
 
 
-def check_u_pose(ev: EvalConfig, ctrl: ControllerConfig, sim: SimConfig | None = None) -> None:
-    """The U pose must be one the controller can command (its box; given ``sim``, a
-    spatial model's pose with z: ``check_spatial_pose``)."""
-    if len(ev.u_shape_pose) == 4 or (sim is not None and sim.model == "spatial"):
+def check_u_pose(ev: EvalConfig, ctrl: ControllerConfig, sim: SimConfig) -> None:
+    """The U pose must be one the controller can command (its box; a spatial model's pose
+    with z: ``check_spatial_pose``)."""
+    if len(ev.u_shape_pose) == 4 or sim.model == "spatial":
         return check_spatial_pose(ev.u_shape_pose, ctrl, sim)
     _check_pose("eval.u_shape_pose", ev.u_shape_pose, ctrl)
 
@@ -93,8 +93,7 @@ def mirror(pose) -> tuple:
     return (x, 0.0 - y, 0.0 - psi)
 
 
-def check_task_poses(ev: EvalConfig, ctrl: ControllerConfig,
-                     sim: SimConfig | None = None) -> None:
+def check_task_poses(ev: EvalConfig, ctrl: ControllerConfig, sim: SimConfig) -> None:
     """Every pose the task may hold lies in the controller's box (before any work); the
     failure modes are planar (``EvalConfig.validate`` refuses them for the spatial model)."""
     if ev.task == "random_goals":

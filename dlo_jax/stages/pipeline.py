@@ -63,11 +63,14 @@ def parse(raw: dict, gpu: bool | None = None) -> dict:
         raise ConfigError(f"eval.task={ev.task!r}: with sim.robot={sim.robot} the tasks are "
                           "u_shape and random_goals (the failure modes start the bare cable "
                           "in a settled shape the arm's scene has no state for)")
-    if (stage == "control" and sim.robot != "none" and sim.backend == "jax"
-            and sim.model == "spatial"):
-        raise ConfigError(f"sim.model={sim.model!r}: the jax arm plant (sim.robot={sim.robot}, "
-                          "sim.backend=jax) is planar; the spatial cable with the arm runs on "
-                          "C MuJoCo (sim.backend=mujoco)")
+    if stage == "control" and sim.robot != "none" and sim.model == "spatial":
+        raise ConfigError(f"sim.model={sim.model!r}: closed-loop trials with sim.robot="
+                          f"{sim.robot} are planar (both arm plants); the spatial cable is "
+                          "controlled with the ideal TCP (sim.robot=none)")
+    if stage == "control" and controller.tcp_law != "ideal" and (
+            sim.robot == "none" or sim.model == "spatial"):
+        raise ConfigError(f"controller.tcp_law={controller.tcp_law!r}: fitted to the Panda "
+                          "holding the planar cable; needs sim.robot=panda and sim.model=planar")
     sample_dt = ds.record_every * sim.timestep
     controller.check_against(sample_dt, ds.representation.n_nodes)
     controller.check_against_sim(sim)

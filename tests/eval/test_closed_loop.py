@@ -94,8 +94,9 @@ def test_u_poses_that_do_not_make_a_target_are_refused(pose, match):
 
 def test_u_pose_outside_the_controllers_box_is_refused():
     with pytest.raises(ConfigError, match=r"eval\.u_shape_pose=.*psi=5.*psi_bounds"):
-        targets.check_u_pose(EvalConfig(u_shape_pose=(0.3, 0.0, 5.0)), ControllerConfig())
-    targets.check_u_pose(EvalConfig(), ControllerConfig())
+        targets.check_u_pose(EvalConfig(u_shape_pose=(0.3, 0.0, 5.0)), ControllerConfig(),
+                            SimConfig())
+    targets.check_u_pose(EvalConfig(), ControllerConfig(), SimConfig())
 
 
 def test_closed_loop_is_deterministic_for_a_seed():

@@ -113,10 +113,10 @@ def test_large_deformation_moves_farther_than_the_u_or_is_refused():
 def test_task_poses_outside_the_controllers_box_are_refused(kw, key):
     ev = dataclasses.replace(EvalConfig(), **kw)
     if key is None:
-        targets.check_task_poses(ev, ControllerConfig())
+        targets.check_task_poses(ev, ControllerConfig(), SimConfig())
         return
     with pytest.raises(ConfigError, match="^" + key.replace(".", r"\.") + "=.*bounds"):
-        targets.check_task_poses(ev, ControllerConfig())
+        targets.check_task_poses(ev, ControllerConfig(), SimConfig())
 
 
 # soft and lightly damped so that gravity bends the 6 cm cable by millimetres and it

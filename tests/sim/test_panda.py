@@ -422,7 +422,8 @@ def test_cli_generates_through_the_arm(tmp_path):
 
 def test_control_stage_takes_the_arm_and_refuses_what_it_cannot_run():
     """stage=control parses with the arm on C MuJoCo; the camera models (they would see the
-    commanded TCP, not the arm's) and MJX are refused naming their keys, before any work."""
+    commanded TCP, not the arm's), MJX, the failure modes, the spatial cable and the fitted
+    law without the arm are refused naming their keys, before any work."""
 
     assert parse({"stage": "control", "sim": {**ARM, "backend": "mujoco"}})["sim"].robot == "panda"
     with pytest.raises(ConfigError, match=r"^eval.observation.kind='markers'"):
@@ -434,6 +435,14 @@ def test_control_stage_takes_the_arm_and_refuses_what_it_cannot_run():
     assert parse({"stage": "control", "sim": {**ARM, "backend": "jax"}})["sim"].backend == "jax"
     with pytest.raises(ConfigError, match=r"^sim.backend='jax'"):
         parse({"stage": "generate", "sim": {**ARM, "backend": "jax"}})
+    # the failure modes start the bare cable in a settled shape; both arm plants are
+    # planar; the fitted TCP law belongs to the arm
+    for raw, key in (({"sim": ARM, "eval": {"task": "wrong_start"}}, "eval.task"),
+                     ({"sim": {**ARM, "model": "spatial", "backend": "jax"}}, "sim.model"),
+                     ({"sim": {**ARM, "model": "spatial", "backend": "mujoco"}}, "sim.model"),
+                     ({"controller": {"tcp_law": "panda"}}, "controller.tcp_law")):
+        with pytest.raises(ConfigError, match=rf"^{key}="):
+            parse({"stage": "control", **raw})
 
 
 # 6 capsules over 0.3 m with lab_cable's damping: the paper cable's 1 N m s/rad per joint
@@ -589,14 +598,3 @@ def test_video_fallback_draws_the_arm(tmp_path):
     tcp = np.array([[[0.0, 0.0, 0.15, 0.0], [0.01, 0.0, 0.15, 0.0]]])
     names = render._matplotlib_gifs(sim, q, tcp, np.zeros((1, 2, 2)), 0.2, tmp_path, 1)
     assert names == ["trial_000.gif"] and (tmp_path / names[0]).stat().st_size > 1000
-
-
-@pytest.mark.parametrize("raw,key", [
-    ({"stage": "control", "sim": ARM, "eval": {"task": "wrong_start"}}, "eval.task"),
-    ({"stage": "control", "sim": {**ARM, "model": "spatial", "backend": "jax"}}, "sim.model"),
-])
-def test_closed_loop_with_the_arm_refuses_what_it_cannot_run(raw, key):
-    """The failure modes start the bare cable in a settled shape; the jax arm plant is
-    planar: both refused before any work, naming the key."""
-    with pytest.raises(ConfigError, match=rf"^{key}="):
-        parse(raw)

@@ -17,4 +17,7 @@ reach_margin: 0.99
 max_grip_error: 0.005  # [m] reject beyond
 max_speed: 5.0         # [m/s] reject beyond
 representation: {n_nodes: 10, stride: 5, offset: 2}
+# domain randomization (dataset=randomized, docs/data.md): [low, high] per key, empty = off
+randomize: {radius: [], bending_stiffness: [], shear_ratio: [], damping: [], density: [],
+            rest_curvature: [], gravity: [], clamp_height: []}
 cache_dir: ~/.cache/dlo_jax
