@@ -970,6 +970,10 @@ class EvalConfig:
                   "!= 0, e.g. sim/cable=lab_wire): a straight one has no pre-bend to oppose")
         if self.scenario not in SCENARIOS:
             _fail(f"{p}.scenario", self.scenario, f"allowed: {', '.join(SCENARIOS)}")
+        if self.scenario != "none" and (self.scenario == "lab_3d_platform") != (
+                sim.model == "spatial"):  # its paper figures are those of another scene
+            _fail(f"{p}.scenario", self.scenario, f"does not match sim.model={sim.model} "
+                  "(lab_3d_platform is the spatial scene, the others planar)")
         if self.model not in MODEL_SOURCES:
             _fail(f"{p}.model", self.model, f"allowed: {', '.join(MODEL_SOURCES)}")
         for k in ("n_trials", "batch"):

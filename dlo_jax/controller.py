@@ -119,11 +119,16 @@ class ShapeController:
                               "ControllerConfig")
         self.config = cfg
         self.sim = SimConfig() if sim is None else sim
+        if self.sim.model != "planar" or cfg.z_bounds:  # the planar API: nodes [N, 2]
+            raise ConfigError(f"sim.model={self.sim.model!r}, controller.z_bounds="
+                              f"{list(cfg.z_bounds)}: ShapeController is planar (nodes "
+                              "[N, 2], z held at sim.tcp_height); the spatial model runs "
+                              "through the control stage")
         step, self._params, self.n_nodes, self.model_dt, self.model_source = _resolve_model(
             model, n_nodes, dt, params, cfg.model_dtype)
         self.dt = cfg.dt
         self.seed = cfg.seed if seed is None else int(seed)
-        reach = DatasetConfig.reach_margin * self.sim.reach_xy  # as the control stage
+        reach = DatasetConfig.reach_margin * self.sim.reach_xy  # as the planar control stage
         self._mppi = make_mppi(cfg, step, self._params, self.n_nodes, self.model_dt,
                                self.sim.tcp_height, (self.sim.clamp_vertex_x, 0.0), reach)
         N = self.n_nodes

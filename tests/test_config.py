@@ -162,6 +162,7 @@ BAD_MORE = [
     ({"stage": "control", "eval": {"u_shape_pose": [0.4, 0.0, 1.0]}}, "eval.u_shape_pose"),
     # the failure-mode tasks and the lab scenario (eval/targets.py, eval/report.py)
     ({"eval": {"scenario": "lab_4d"}}, "eval.scenario"),
+    ({"eval": {"scenario": "lab_3d_platform"}}, "eval.scenario"),  # a planar sim
     ({"eval": {"start_pose": [0.1, 0.0, nan]}}, "eval.start_pose"),
     ({"eval": {"task": "large_deformation", "large_deformation_pose": [1.0, 0.0, 1.0]}}, "eval.large_deformation_pose"),
     ({"eval": {"task": "against_prebend"}}, "eval.task"),  # a straight cable

@@ -106,7 +106,7 @@ def test_shape_controller_reaches_the_known_optimum_of_a_rigid_toy(toy):
 
 def test_bad_inputs_name_the_argument(toy):
     import dlo_jax
-    from dlo_jax.config import ConfigError
+    from dlo_jax.config import ConfigError, SimConfig
 
     ok_nodes, tcp = REL3 + [0.05, 0.0], np.array([0.0, 0.0, 0.15, 0.0])
     for bad, match in ((REL3[:2], r"target_nodes: shape \[2, 2\], expected \[3, 2\]"),
@@ -116,6 +116,11 @@ def test_bad_inputs_name_the_argument(toy):
                            else ConfigError, match=match):
             toy.reset(bad)
     toy.reset(ok_nodes)
+    for kw, match in (({"sim": SimConfig(model="spatial")}, "sim.model='spatial'"),
+                      ({"controller": small_cfg(z_bounds=(0.1, 0.2))}, "controller.z_bounds")):
+        with pytest.raises(ConfigError, match=match):  # before any compiling
+            dlo_jax.ShapeController(drift_step, **({"controller": small_cfg()} | kw),
+                                    n_nodes=3, dt=0.02, params={"decay": jnp.asarray(0.5)})
     cases = [((REL3.T, tcp, 0.0), r"observation: shape \[2, 3\], expected \[3, 2\]"),
              ((np.where(REL3 > 0.25, np.inf, REL3), tcp, 0.0), r"observation: non-finite value at index \[2, 0\]"),
              ((ok_nodes, tcp[:3], 0.0), r"tcp_pose: shape \[3\], expected \[4\] or \[8\]"),

@@ -98,7 +98,7 @@ def _make_jax_batch_observed(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_st
 
             def interval(c, m):
                 ps, os_ = c
-                ps = plant.advance(ps, track(ps.tcp, u))
+                ps = plant.advance(ps, track(law_state(ps), u))
                 # i (the scan's counter) is unbatched: the frame schedule is shared
                 os_ = observer.interval(os_, plant.centers(ps.theta), ps.tcp, i * n_sub + m)
                 return (ps, os_), None

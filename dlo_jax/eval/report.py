@@ -54,8 +54,8 @@ def lab_table(scenario: str, figures: dict, time_limit_s: float) -> str:
     obs = figures.get("observation", {}).get("kind", "?")
     head = (f"# {scenario}: task {task}, controller {ctrl}, observation {obs}\n\n"
             + ("" if task == "u_shape" else
-               f"The paper gives no rate for the failure mode {task}; its column is its lab "
-               "U-shape result in this scenario.\n\n"))
+               f"The paper gives no rate for the task {task} in its lab; its column is its "
+               "lab U-shape result in this scenario.\n\n"))
     rows = [("trials", str(n), str(ref["n_trials"])),
             ("time limit [s]", num(time_limit_s, "{:g}"), num(ref["time_limit_s"], "{:g}")),
             ("success rate (95 % Wilson interval)", rate(k / n, wilson_interval(k, n)),

@@ -31,17 +31,29 @@ PRETRAINED_DIR = Path(__file__).resolve().parents[1] / "pretrained"
 DEFAULT_NAME = "bilstm_paper"
 
 
-def shipped_for(dataset_content: dict, model_cfg: ModelConfig, directory=None) -> str | None:
+# how a dataset was simulated, not what: the same physics whatever the backend
+_HOW = ("backend", "mjx_batch", "n_threads")
+
+
+def shipped_for(dataset_content: dict, model_cfg: ModelConfig, directory=None,
+                sim_content: dict | None = None) -> str | None:
     """The shipped model whose card's dataset config equals ``dataset_content`` (the
-    dataset as ``data.generate.content_configs`` gives it: no cache_dir) and whose
-    architecture is ``model_cfg``; None if there is none."""
+    dataset as ``data.generate.content_configs`` gives it: no cache_dir), whose
+    architecture is ``model_cfg`` and, given ``sim_content`` (``content_configs``' sim),
+    whose cable and scene are those (the backend aside); None if there is none."""
     root = Path(directory) if directory is not None else PRETRAINED_DIR
+
+    def physics(s):
+        return {k: v for k, v in s.items() if k not in _HOW}
+
     for c in sorted(root.glob("*.card.json")):
         try:
             card = json.loads(c.read_text())
             same = (card["data"]["dataset"] == dataset_content
-                    and ModelConfig(**card["model_meta"]["model"]) == model_cfg)
-        except (KeyError, TypeError, json.JSONDecodeError):
+                    and ModelConfig(**card["model_meta"]["model"]) == model_cfg
+                    and (sim_content is None
+                         or physics(card["data"]["sim"]) == physics(sim_content)))
+        except (KeyError, TypeError, AttributeError, json.JSONDecodeError):
             continue
         if same:
             return c.name[:-len(".card.json")]

@@ -49,9 +49,11 @@ def load_control_model(cfg: dict, run_dir: Path):
         src = "train" if cfg["gpu"] else "pretrained"
     if src == "pretrained":
         # the shipped model of this dataset and architecture, else the paper's
-        name = shipped_for(content_configs(cfg["sim"], cfg["dataset"])["dataset"], cfg["model"])
+        content = content_configs(cfg["sim"], cfg["dataset"])
+        name = shipped_for(content["dataset"], cfg["model"], sim_content=content["sim"])
         m = load_pretrained(name or DEFAULT_NAME)
-        why = "" if name else f" (none ships for dataset={cfg['dataset'].name} and this model)"
+        why = "" if name else (f" (none ships for dataset={cfg['dataset'].name}, this cable "
+                               "and scene, and this model)")
         return m, (f"the shipped pretrained model {m.meta['source']}{why} "
                    "(eval.model=pretrained or no GPU)")
     figures = train_stage(cfg, run_dir)

@@ -46,6 +46,6 @@ def test_failure_modes_have_no_paper_rate():
     assert report.paper_figures("wrong_start", "lab_wire") is None
     assert report.paper_figures("u_shape") == report.PAPER["u_shape"]
     text = report.lab_table("lab_wire", _figures(task="against_prebend"), 90.0)
-    assert "gives no rate for the failure mode against_prebend" in text
+    assert "gives no rate for the task against_prebend in its lab" in text
     # the console table shows the run's own paper figures: none for a failure mode
     assert report.format_table("against_prebend", _figures(paper=None)).splitlines()[-1].endswith(" -")

@@ -361,3 +361,18 @@ def test_the_shipped_model_is_chosen_by_dataset_config_and_architecture():
     assert shipped_for(content("paper"), mlp) is None
     assert shipped_for(content("tracking", seed=1), ModelConfig()) is None
     assert shipped_for(content("paper"), SMALL) is None
+    # the cable and scene count, the backend does not
+    import dataclasses
+
+    from dlo_jax.config import CableConfig
+
+    def sim_of(s):
+        return content_configs(s, DatasetConfig.from_dict(
+            yaml.safe_load((conf / "tracking.yaml").read_text()), s))["sim"]
+
+    assert shipped_for(content("tracking"), ModelConfig(), sim_content=sim_of(sim)) == \
+        "bilstm_tracking"
+    assert shipped_for(content("tracking"), ModelConfig(), sim_content=sim_of(
+        dataclasses.replace(sim, backend="jax"))) == "bilstm_tracking"
+    lab = dataclasses.replace(sim, cable=CableConfig(radius=0.003, damping=0.05))
+    assert shipped_for(content("tracking"), ModelConfig(), sim_content=sim_of(lab)) is None
