@@ -189,7 +189,7 @@ MODELS = ("planar", "spatial")
 MAX_THREADS_PER_CORE = 4
 BACKENDS = ("mujoco", "mjx", "jax", "auto")
 ROBOTS = ("none", "panda")
-# the backends that can simulate the arm (the batched GPU plant is later work)
+# the backends that can simulate the arm
 ROBOT_BACKENDS = ("mujoco", "auto", "jax")  # jax: closed loop only, one-way (docs/robot.md)
 ROBOT_SERVOS = ("model", "ideal")
 # the IK closes sigma^2 / (sigma^2 + damping) of its error per step: at the box's smallest

@@ -39,7 +39,8 @@ _LATER_CABLE_KEYS = {"rest_curvature": 0.0}
 
 def tracks_z(sim: SimConfig, ds: DatasetConfig) -> bool:
     """Whether the tracking protocol moves the TCP in z (spatial model, waypoints off the
-    TCP's height); before, z stayed put, so such datasets are hashed apart."""
+    TCP's height): such datasets carry ``tcp_z`` in their hash, apart from those whose TCP
+    stays at its height."""
     return (sim.model == "spatial" and ds.protocol == "tracking"
             and tuple(ds.z_range) != (sim.tcp_height, sim.tcp_height))
 
@@ -67,7 +68,7 @@ def content_configs(sim: SimConfig, ds: DatasetConfig) -> dict:
             if tree[k] == default:
                 tree.pop(k)
     out = {"sim": s, "dataset": d}
-    if tracks_z(sim, ds):  # the TCP followed z only from then on: not the earlier data
+    if tracks_z(sim, ds):  # the TCP follows z: other content than a z held at the height
         out["tcp_z"] = "tracked"
     if sim.backend == "jax":
         out["jax_step"] = JAX_STEP_VERSION[sim.model]

@@ -69,7 +69,7 @@ def controller_step(model, ctrl):
 
 def trial_keys(ctrl, n_trials: int):
     """The MPPI noise keys of the trials, from ``controller.seed`` (the same seed, the same
-    trials; eval.seed did this before and defaulted to the same 0, so earlier figures hold)."""
+    trials)."""
     return jax.random.split(jax.random.PRNGKey(ctrl.seed), n_trials)
 
 
