@@ -785,6 +785,9 @@ class ControllerConfig:
         if self.z_bounds and sim.model != "spatial":
             _fail(f"{p}.z_bounds", list(self.z_bounds),
                   "the planar model keeps the TCP at sim.tcp_height: use [] or sim.model=spatial")
+        if self.z_bounds and self.z_bounds[0] < self.z_bounds[1] and self.noise_std[2] == 0:
+            _fail(f"{p}.noise_std", list(self.noise_std), "its z entry is 0, so MPPI never "
+                  f"samples the z range controller.z_bounds={list(self.z_bounds)}")
 
     def check_against(self, sample_dt: float, n_nodes: int, p: str = "controller") -> None:
         """Cross-field rules against the model: dt a multiple of its step, one q per node."""

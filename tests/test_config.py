@@ -151,6 +151,8 @@ BAD_MORE = [
     ({"controller": {"psi_bounds": [-4.0, 1.0]}}, "controller.psi_bounds"),
     ({"controller": {"z_bounds": [0.2, 0.1]}}, "controller.z_bounds"),
     ({"controller": {"z_bounds": [0.1, 0.2]}}, "controller.z_bounds"),  # planar: no z
+    ({"sim": {"model": "spatial"}, "controller": {"z_bounds": [0.1, 0.2]}},
+     "controller.noise_std"),  # z in a range no sample explores
     ({"eval": {"u_shape_pose": [0.3, 0.0, 0.15, 1.0]}}, "eval.u_shape_pose"),  # planar: no z
     ({"sim": {"model": "spatial"}, "eval": {"u_shape_pose": [0.3, 0.0, 0.9, 1.0]}},
      "eval.u_shape_pose"),  # out of reach in 3D

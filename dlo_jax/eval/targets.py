@@ -108,20 +108,20 @@ def check_task_poses(ev: EvalConfig, ctrl: ControllerConfig, sim: SimConfig) -> 
         _check_pose("eval.large_deformation_pose", ev.large_deformation_pose, ctrl)
 
 
-def equilibrium(sim: SimConfig, pose, key: str, rep: RepresentationConfig, success_tol: float,
-                move_time: float = 2.0) -> UTarget:
-    """The cable's settled equilibrium under the TCP pose (x, y, psi), reached from the
-    straight start along a minimum-jerk move (see the module docstring); ``key`` names
-    the config key that chose the pose in every refusal."""
-    x, y, psi = pose
-    key = f"{key}={list(pose)}"
+def _settle(sim: SimConfig, target, label: str, move_time: float):
+    """C MuJoCo: the TCP moved (minimum-jerk, ``move_time``) from the rest pose (0, 0, h, 0)
+    to ``target`` (x, y, z, psi) and held until the cable settles (the remaining motion,
+    extrapolated from the decay of the last seconds, below ``SETTLE_TOL``); ``label`` names
+    the pose in the refusals (a grip that breaks, a cable that does not settle).
+    -> (capsule centres [N, 3] at the start and settled, qpos, settle time [s], the last
+    second's motion [m], the remaining motion [m])."""
     m = build_model(dataclasses.replace(sim, backend="mujoco"))
     d = mujoco.MjData(m)
     ch = chain(sim)
     start = capsule_centers(m.qpos0.copy(), ch)
-    wp = np.array([[[0.0, 0.0, sim.tcp_height, 0.0], [x, y, sim.tcp_height, psi]]])
+    wp = np.array([[[0.0, 0.0, sim.tcp_height, 0.0], target]])
     per_s = int(round(1.0 / m.opt.timestep))
-    hist, moves = [start], []
+    last, moves = start, []
     for second in range(int(MAX_SETTLE_TIME)):
         t = (second * per_s + np.arange(1, per_s + 1)) * m.opt.timestep
         p_t, _ = tcp_path.pose_and_velocity(t, wp, move_time)
@@ -131,11 +131,11 @@ def equilibrium(sim: SimConfig, pose, key: str, rep: RepresentationConfig, succe
             mujoco.mj_step(m, d)
         c = capsule_centers(d.qpos.copy(), ch)
         if not np.isfinite(c).all() or np.linalg.norm(c[0] - p_t[0, -1, :3]) > GRIP_TOL:
-            raise ConfigError(f"{key}: the grip breaks while the TCP moves there (the gripped "
+            raise ConfigError(f"{label}: the grip breaks while the TCP moves there (the gripped "
                               f"capsule leaves the TCP by > {1e3 * GRIP_TOL:g} mm): not a "
                               "shape the cable can hold")
-        moves.append(float(np.linalg.norm(c - hist[-1], axis=-1).max()))
-        hist.append(c)
+        moves.append(float(np.linalg.norm(c - last, axis=-1).max()))
+        last = c
         if second + 1 < move_time + 3:
             continue
         ratio = min(moves[-1] / max(moves[-2], 1e-300), 0.999)
@@ -143,15 +143,27 @@ def equilibrium(sim: SimConfig, pose, key: str, rep: RepresentationConfig, succe
         if moves[-1] <= SETTLE_TOL and remaining <= SETTLE_TOL:
             break
     else:
-        raise ConfigError(f"{key}: the cable did not settle within {MAX_SETTLE_TIME:g} s "
+        raise ConfigError(f"{label}: the cable did not settle within {MAX_SETTLE_TIME:g} s "
                           f"(still moving {1e3 * moves[-1]:.3f} mm/s)")
+    return start, c, d.qpos.copy(), float(second + 1), moves[-1], remaining
+
+
+def equilibrium(sim: SimConfig, pose, key: str, rep: RepresentationConfig, success_tol: float,
+                move_time: float = 2.0) -> UTarget:
+    """The cable's settled equilibrium under the TCP pose (x, y, psi), reached from the
+    straight start along a minimum-jerk move (see the module docstring); ``key`` names
+    the config key that chose the pose in every refusal."""
+    x, y, psi = pose
+    key = f"{key}={list(pose)}"
+    target = np.array([x, y, sim.tcp_height, psi])
+    start, c, qpos, t_settle, last, remaining = _settle(sim, target, key, move_time)
     idx = np.asarray(rep.node_indices())
     nodes = c[idx, :2]
     if np.linalg.norm(nodes - start[idx, :2], axis=-1).max() <= success_tol:
         raise ConfigError(f"{key}: its equilibrium is the straight start shape (every node "
                           f"within eval.success_tol={success_tol:g} m): nothing to control")
-    return UTarget(nodes[None].astype(np.float32), wp[:, -1], c, d.qpos.copy(), float(second + 1),
-                   1e3 * moves[-1], 1e3 * remaining)
+    return UTarget(nodes[None].astype(np.float32), target[None], c, qpos, t_settle,
+                   1e3 * last, 1e3 * remaining)
 
 
 def u_shape_equilibrium(sim: SimConfig, ev: EvalConfig, rep: RepresentationConfig,
@@ -357,38 +369,10 @@ def spatial_equilibrium(sim: SimConfig, pose, rep: RepresentationConfig,
     if ctrl is not None:
         check_spatial_pose(pose, ctrl, sim, key)
     label = f"{key}={list(pose)}"
-    m = build_model(dataclasses.replace(sim, backend="mujoco"))
-    d = mujoco.MjData(m)
-    ch = chain(sim)
-    wp = np.array([[[0.0, 0.0, sim.tcp_height, 0.0], target]])
-    per_s = int(round(1.0 / m.opt.timestep))
-    last, moves = capsule_centers(m.qpos0.copy(), ch), []
-    for second in range(int(MAX_SETTLE_TIME)):
-        t = (second * per_s + np.arange(1, per_s + 1)) * m.opt.timestep
-        poses, _ = tcp_path.pose_and_velocity(t, wp, move_time)
-        for p in poses[0]:
-            d.mocap_pos[0] = p[:3]
-            d.mocap_quat[0] = tcp_path.mocap_quat(p[3])
-            mujoco.mj_step(m, d)
-        c = capsule_centers(d.qpos.copy(), ch)
-        if not np.isfinite(c).all() or np.linalg.norm(c[0] - poses[0, -1, :3]) > GRIP_TOL:
-            raise ConfigError(f"{label}: the grip breaks while the TCP moves there (the "
-                              f"gripped capsule leaves the TCP by > {1e3 * GRIP_TOL:g} mm): "
-                              "not a shape the cable can hold")
-        moves.append(float(np.linalg.norm(c - last, axis=-1).max()))
-        last = c
-        if second + 1 < move_time + 3:
-            continue
-        ratio = min(moves[-1] / max(moves[-2], 1e-300), 0.999)
-        remaining = moves[-1] * ratio / (1 - ratio)
-        if moves[-1] <= SETTLE_TOL and remaining <= SETTLE_TOL:
-            break
-    else:
-        raise ConfigError(f"{label}: the cable did not settle within {MAX_SETTLE_TIME:g} s "
-                          f"(still moving {1e3 * moves[-1]:.3f} mm/s)")
+    _, c, qpos, t_settle, last, remaining = _settle(sim, target, label, move_time)
     nodes = c[np.asarray(rep.node_indices())]
     if start is not None and np.linalg.norm(nodes - start, axis=-1).max() <= success_tol:
         raise ConfigError(f"{label}: its equilibrium is the start's (every node within "
                           f"eval.success_tol={success_tol:g} m of it): nothing to control")
-    return UTarget(nodes[None].astype(np.float32), target[None], c, d.qpos.copy(),
-                   float(second + 1), 1e3 * moves[-1], 1e3 * remaining)
+    return UTarget(nodes[None].astype(np.float32), target[None], c, qpos, t_settle,
+                   1e3 * last, 1e3 * remaining)

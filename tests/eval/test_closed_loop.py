@@ -11,7 +11,6 @@ from dlo_jax.config import ConfigError, ControllerConfig, EvalConfig, SimConfig
 from dlo_jax.control.mppi import make_mppi
 from dlo_jax.eval import closed_loop, targets
 from dlo_jax.eval.plant import MujocoPlant
-from dlo_jax.model.dynamics import ModelState
 from dlo_jax.sim import tracking
 from tests.eval import closed_loop_golden
 from tests.eval.test_plant import DT as DT3
@@ -232,14 +231,10 @@ CTRL = ControllerConfig(n_samples=32, horizon=3, dt=0.04, noise_window=6, r=(0.0
                         z_bounds=(0.14, 0.17))
 
 
-def _rigid(params, s, tcp_next):  # nodes rigid to the TCP: an optimum known by hand
-    return ModelState(s.pos, jnp.zeros_like(s.vel), tcp_next)
-
-
 def _mppi():
     CTRL.check_against_sim(SIM3)
     cx, cz = SIM3.clamp_vertex
-    return make_mppi(CTRL, _rigid, {}, 2, DT3, SIM3.tcp_height, (cx, 0.0), SIM3.reach, dim=3,
+    return make_mppi(CTRL, rigid_step, {}, 2, DT3, SIM3.tcp_height, (cx, 0.0), SIM3.reach, dim=3,
                      clamp_z=cz)
 
 

@@ -15,12 +15,12 @@ from dlo_jax.control.mppi import make_mppi
 from dlo_jax.eval import closed_loop, observe
 from dlo_jax.eval.observe import make_observer
 from dlo_jax.eval.plant import MujocoPlant
-from dlo_jax.model.dynamics import ModelState
 from dlo_jax.sim.model import build_model, capsule_centers, chain
 from tests.eval.test_plant import DT as DT3
 from tests.eval.test_plant import REP as REP3
 from tests.eval.test_plant import SIM as SIM3
 from tests.eval.test_plant import _tcp_sequence
+from tests.toys import rigid_step
 
 SIM = SimConfig()  # the paper cable: 50 capsules of 1 cm, span 0.49 m
 SEG = 0.01
@@ -285,10 +285,6 @@ def test_bad_observation_values_name_the_key(kw, key):
     with pytest.raises(ConfigError, match=rf"^eval\.observation\.{key}="):
         EvalConfig.from_dict({"observation": kw}, SIM)
     assert EvalConfig.from_dict({}, SIM).observation.kind == "exact"
-
-
-def rigid_step(params, s, tcp_next):
-    return ModelState(s.pos, jnp.zeros_like(s.vel), tcp_next)
 
 
 @pytest.mark.parametrize("plant_kind", ["jax", "mujoco"])

@@ -1,7 +1,8 @@
 """The paper's failure modes as targets and starts (tiny 6-capsule cable, C MuJoCo):
 settled, gripped, in the controller's box, and with the hand-derived properties each
 claims: the sign of the bend against the pre-bend, the side of the wrong start's bulge,
-the total curvature the grip's psi fixes."""
+the total curvature the grip's psi fixes; and the spatial cable's settled equilibrium under
+gravity on a raised clamp (the 3D targets)."""
 from __future__ import annotations
 
 import dataclasses
@@ -124,7 +125,6 @@ def test_task_poses_outside_the_controllers_box_are_refused(kw, key):
 SIM = SimConfig(model="spatial", gravity=9.81, clamp_height=0.01, backend="mujoco",
                 cable=CableConfig(n_capsules=6, length=0.06, damping=0.001, youngs_modulus=4e4,
                                   shear_modulus=1e4))
-REP = RepresentationConfig(n_nodes=2, stride=2, offset=1)
 POSE = (0.02, 0.005, 0.155, 0.3)
 CTRL = ControllerConfig(x_bounds=(0.0, 0.04), y_bounds=(-0.02, 0.02), z_bounds=(0.14, 0.17))
 
