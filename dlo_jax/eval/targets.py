@@ -70,12 +70,16 @@ class UTarget:
                 "remaining_motion_mm": self.remaining_motion_mm}
 
 
-def _check_pose(key: str, pose, ctrl: ControllerConfig) -> None:
+def _check_pose(key: str, pose, ctrl: ControllerConfig, given=None) -> None:
+    """``pose`` in the controller's box; ``given``: the pose the user wrote when ``pose`` is
+    derived from it (its mirror), so the refusal names what was typed."""
     x, y, psi = pose
+    what = f"{key}={list(pose)}" if given is None else (
+        f"{key}={list(given)}: its mirror {list(pose)}")
     for v, (lo, hi), name in ((x, ctrl.x_bounds, "x"), (y, ctrl.y_bounds, "y"),
                               (psi, ctrl.psi_bounds, "psi")):
         if not lo <= v <= hi:
-            raise ConfigError(f"{key}={list(pose)}: {name}={v:g} is "
+            raise ConfigError(f"{what}: {name}={v:g} is "
                               f"outside controller.{name}_bounds={[lo, hi]}: no action reaches it")
 
 
@@ -100,10 +104,10 @@ def check_task_poses(ev: EvalConfig, ctrl: ControllerConfig, sim: SimConfig) -> 
         return
     check_u_pose(ev, ctrl, sim)
     if ev.task == "against_prebend":
-        _check_pose("eval.u_shape_pose", mirror(ev.u_shape_pose), ctrl)
+        _check_pose("eval.u_shape_pose", mirror(ev.u_shape_pose), ctrl, ev.u_shape_pose)
     if ev.task == "wrong_start":
         _check_pose("eval.start_pose", ev.start_pose, ctrl)
-        _check_pose("eval.start_pose", mirror(ev.start_pose), ctrl)
+        _check_pose("eval.start_pose", mirror(ev.start_pose), ctrl, ev.start_pose)
     if ev.task == "large_deformation":
         _check_pose("eval.large_deformation_pose", ev.large_deformation_pose, ctrl)
 

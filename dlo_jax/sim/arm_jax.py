@@ -27,13 +27,11 @@ import mujoco
 import numpy as np
 
 from dlo_jax import panda_kinematics as pk
-from dlo_jax.config import SimConfig
+from dlo_jax.config import ROBOT_SERVOS, SimConfig
 from dlo_jax.sim import cable_xml, panda
 from dlo_jax.sim.ik import ik_params, jax_ik_step
 from dlo_jax.sim.model import cable_only
 from dlo_jax.sim.planar_jax import make_step, planar_params
-
-SERVOS = ("model", "ideal")
 
 
 def start_inertia(sim: SimConfig) -> np.ndarray:
@@ -52,8 +50,8 @@ def make_arm_step(sim: SimConfig, servo: str = "model"):
     """-> ``step((q, qd, q_cmd), target [4]) -> ((q, qd, q_cmd), tcp [4])``: one physics
     step of the arm towards the mocap target (x, y, z, psi); tcp is the measured grip pose.
     Pure jnp (jit, vmap, scan)."""
-    if servo not in SERVOS:
-        raise ValueError(f"servo={servo!r}: allowed {SERVOS}")
+    if servo not in ROBOT_SERVOS:
+        raise ValueError(f"servo={servo!r}: allowed {ROBOT_SERVOS}")
     dt = sim.timestep
     ik = functools.partial(jax_ik_step, **ik_params(sim))
     base, yaw = tuple(sim.robot_base), float(sim.robot_base_yaw)
