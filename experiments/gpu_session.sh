@@ -6,6 +6,9 @@
 #          paper-config training throughput
 #   headline  the main command: +experiment=u_shape (trains = the retrained bilstm_tracking,
 #          exported), then controller=tuned; headline2: random_goals, paper_sim and tuned
+#   arm    the Panda in the loop: U-shape (100) and random goals (1000), ideal TCP vs the
+#          one-way jax arm vs the arm with the fitted law (shipped bilstm_tracking)
+#   lab    the three lab scenarios with paper_exp (their datasets and models first)
 #   randomized  domain randomization: jax generation throughput off / on, the full
 #          dataset=randomized, a 500-trajectory spatial platform variant on C MuJoCo
 #   retrain  the tracking dataset with the corrected step; bilstm_tracking and mlp_tracking
@@ -91,6 +94,35 @@ if [ "$part" = headline2 ]; then
   ( time timeout 150 python3 -m dlo_jax.main +experiment=random_goals controller=tuned dataset.cache_dir=/tmp/cache \
       eval.render=false hydra.run.dir=/tmp/rt ) 2>&1 | grep -v -i warp | tail -8 | tee -a $log
   cp /tmp/rt/control.json "$OUT/control_random_goals_tuned.json"
+  exit
+fi
+if [ "$part" = arm ]; then
+  # the Panda in the loop (docs/robot.md): 100 U-shape trials with the shipped bilstm_tracking
+  # on the ideal TCP, through the one-way jax arm, and with the law fitted to the arm; then
+  # 1000 random goals the same three ways
+  C="dataset.cache_dir=/tmp/cache eval.render=false"
+  ARM="sim.robot=panda sim.integrator=implicitfast sim.backend=jax"
+  for task in u_shape random_goals; do
+    n=100; [ $task = random_goals ] && n=1000
+    for v in "ideal:sim.backend=jax" "panda:$ARM" "panda_fit:$ARM controller.tcp_law=panda"; do
+      name=${v%%:*}; args=${v#*:}
+      ( time timeout 200 python3 -m dlo_jax.main +experiment=$task $args eval.model=pretrained \
+          eval.n_trials=$n $C hydra.run.dir=/tmp/arm/${task}_$name ) 2>&1 | grep -v -i warp \
+          | tail -6 | tee -a $log
+      cp /tmp/arm/${task}_$name/control.json "$OUT/control_${task}_arm_$name.json"
+    done
+  done
+  exit
+fi
+if [ "$part" = lab ]; then
+  # the lab scenarios (docs/lab_scenarios.md, docs/control_3d.md): each generates its own
+  # dataset and fine-tunes (3D: trains) its model on the first call, then 100 trials with
+  # paper_exp; lab_table.md beside each control.json
+  for s in lab_2d_cable lab_wire lab_3d_platform; do
+    ( time timeout 560 python3 -m dlo_jax.main +experiment=$s dataset.cache_dir=/tmp/cache \
+        eval.render=false hydra.run.dir=/tmp/lab/$s ) 2>&1 | grep -v -i warp | tail -8 | tee -a $log
+    cp /tmp/lab/$s/control.json "$OUT/control_$s.json"; cp /tmp/lab/$s/lab_table.md "$OUT/lab_table_$s.md"
+  done
   exit
 fi
 if [ "$part" = randomized ]; then
