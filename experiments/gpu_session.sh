@@ -8,6 +8,7 @@
 #          exported), then controller=tuned; headline2: random_goals, paper_sim and tuned
 #   arm    the Panda in the loop: U-shape (100) and random goals (1000), ideal TCP vs the
 #          one-way jax arm vs the arm with the fitted law (shipped bilstm_tracking)
+#   arm_model  a model trained on data through the arm, U-shape through the arm and ideal
 #   lab    the three lab scenarios with paper_exp (their datasets and models first)
 #   randomized  domain randomization: jax generation throughput off / on, the full
 #          dataset=randomized, a 500-trajectory spatial platform variant on C MuJoCo
@@ -112,6 +113,26 @@ if [ "$part" = arm ]; then
       cp /tmp/arm/${task}_$name/control.json "$OUT/control_${task}_arm_$name.json"
     done
   done
+  exit
+fi
+if [ "$part" = arm_model ]; then
+  # a model trained with the arm: 120 tracking trajectories through the arm (C MuJoCo and
+  # mink, one after another: ~3.2 s each), the paper model fine-tuned on them; U-shape with
+  # it through the arm and on the ideal TCP
+  C="dataset.cache_dir=/tmp/cache eval.render=false"
+  ARM="sim.robot=panda sim.integrator=implicitfast"
+  N="dataset=tracking dataset.n_trajectories=120 dataset.shard_size=120"
+  ( time timeout 480 python3 -m dlo_jax.main +experiment=generate $N $ARM sim.backend=mujoco \
+      dataset.cache_dir=/tmp/cache hydra.run.dir=/tmp/arm/gen ) 2>&1 | grep -v -i warp | tail -3 | tee -a $log
+  ( time timeout 400 python3 -m dlo_jax.main +experiment=u_shape $ARM sim.backend=jax $N \
+      eval.model=train eval.n_trials=100 $C hydra.run.dir=/tmp/arm/u_armmodel ) 2>&1 \
+      | grep -v -i warp | tail -6 | tee -a $log
+  cp /tmp/arm/u_armmodel/control.json "$OUT/control_u_shape_arm_armmodel.json"
+  CK=$(python3 -c "import json;print(json.load(open('/tmp/arm/u_armmodel/train.json'))['checkpoint_dir'])")
+  ( time timeout 200 python3 -m dlo_jax.main +experiment=u_shape sim.backend=jax checkpoint=$CK \
+      eval.n_trials=100 $C hydra.run.dir=/tmp/arm/u_ideal_armmodel ) 2>&1 | grep -v -i warp \
+      | tail -6 | tee -a $log
+  cp /tmp/arm/u_ideal_armmodel/control.json "$OUT/control_u_shape_ideal_armmodel.json"
   exit
 fi
 if [ "$part" = lab ]; then
