@@ -93,7 +93,7 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
         t0 = time.perf_counter()
         # the target shapes are the cable's own (with an arm: those of the ideal TCP)
         if dim == 3:  # the settled 3D shape; the start (straight, taut) is its own rest
-            rest = capsule_centers(build_model(sim).qpos0.copy(), chain(sim))
+            rest = capsule_centers(build_model(cable_only(sim)).qpos0.copy(), chain(sim))
             u_target = targets.spatial_equilibrium(
                 cable_only(sim), ev.u_shape_pose, ds.representation, ctrl,
                 rest[np.asarray(ds.representation.node_indices())], ev.success_tol)
