@@ -62,6 +62,7 @@ def test_generation_killed_repeatedly_completes_without_loss_or_duplicates(tmp_p
         np.testing.assert_array_equal(arr[k], arr_ref[k], err_msg=k)
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(900)
 def test_training_killed_mid_epoch_resumes_bit_identically(tmp_path):
     ref = cli(TRAIN + [f"dataset.cache_dir={tmp_path / 'ref'}"], tmp_path, "ref")

@@ -28,7 +28,6 @@ def test_bad_value_exits_with_the_key_and_writes_nothing(tmp_path):
     assert not (tmp_path / "c").exists() and not (tmp_path / "run").exists()
 
 
-@pytest.mark.mjx
 @pytest.mark.timeout(900)
 def test_generate_with_mjx_on_cpu(tmp_path):
     run = tmp_path / "run"

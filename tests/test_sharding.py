@@ -24,6 +24,7 @@ def cli(args, tmp_path, name, devices):
     return tmp_path / name / "run"
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(900)
 def test_four_devices_give_the_results_of_one(tmp_path):
     from dlo_jax import load_dataset
