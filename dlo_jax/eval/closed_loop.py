@@ -124,7 +124,7 @@ def _make_jax_batch_observed(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_st
 def run_mujoco_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int, params,
                      keys, targets, progress: Callable | None = None,
                      stop_tol: float | None = None, hold_steps: int = 0,
-                     observer: Observer | None = None, obs_keys=None, qpos0=None) -> dict:
+                     observer: Observer | None = None, obs_keys=None) -> dict:
     """The same traces with the C MuJoCo plant (threads) and a vmapped controller.
 
     ``stop_tol``: once every trial has diverged or been within stop_tol (max node error) at
@@ -134,14 +134,14 @@ def run_mujoco_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int
     the time).
 
     ``observer``, ``obs_keys [B, 2]``: the controller runs on the observer's estimate
-    (see ``make_jax_batch``); the traces add ``obs_err``. ``qpos0``: the rest state the
-    trials start from (``MujocoPlant.init``)."""
+    (see ``make_jax_batch``); the traces add ``obs_err``. The trials start where the
+    plant was built to start (its ``start``)."""
     n_sub = round(ctrl_cfg.dt / sample_dt)
     D = _dim(plant)
     track = tracking.law(ctrl_cfg, sample_dt, np, move_z=D == 3)
     B = len(targets)
     command = jax.jit(jax.vmap(mppi.command, in_axes=(0, 0, 0, None, None)))
-    ps = plant.init(B) if qpos0 is None else plant.init(B, qpos0)
+    ps = plant.init(B)
     cs = jax.vmap(mppi.init)(keys, jnp.asarray(ps.tcp[:, :4], jnp.float32))
     tgt = jnp.asarray(targets)
     names = ("err", "action", "ok", "tcp", "qpos", "all_nonfinite", "n_nonfinite")

@@ -17,9 +17,9 @@ apart from the arm's measured one (``law_state``), see docs/robot.md.
 
 Observations are the model's representation (``data.representation``): node positions
 relative to the TCP (xy, or xyz for the spatial model: ``dim``), node velocities as the
-difference of the last two samples over ``sample_dt``, and S_TCP. The spatial plants can
-start from a given rest state (``qpos0``: e.g. a settled equilibrium) instead of the
-straight cable.
+difference of the last two samples over ``sample_dt``, and S_TCP. Every plant without an
+arm can start from a given rest state, ``start=(qpos, TCP pose [4])`` (e.g. a settled
+equilibrium of ``eval.targets``), instead of the straight cable.
 """
 from __future__ import annotations
 
@@ -132,17 +132,11 @@ class MujocoPlant:
         self.nq = self.model.nq
         self.dim = node_dim(sim.model)
 
-    def init(self, B: int, qpos0=None) -> PlantState:
-        """``qpos0 [nq]``: start at rest there (the TCP at the start pose) instead of the
-        constructor's ``start``."""
-        state0, q0 = self._state0.copy(), self._q0
-        if qpos0 is not None:
-            state0[1:1 + self.nq] = qpos0  # FULLPHYSICS: time, qpos, qvel (zero), ...
-            q0 = np.asarray(qpos0)
+    def init(self, B: int) -> PlantState:
         tcp = np.zeros(8)
         tcp[:4] = self._tcp0
-        rel = capsule_centers(q0, self.ch)[self.idx, :self.dim] - tcp[:self.dim]
-        return PlantState(np.tile(state0, (B, 1)), None, np.tile(tcp, (B, 1)),
+        rel = capsule_centers(self._q0, self.ch)[self.idx, :self.dim] - tcp[:self.dim]
+        return PlantState(np.tile(self._state0, (B, 1)), None, np.tile(tcp, (B, 1)),
                           np.tile(rel, (B, 1, 1)), np.zeros((B,) + rel.shape),
                           np.ones(B, bool))
 
@@ -212,8 +206,8 @@ class SpatialJaxPlant:
     dim = 3
 
     def __init__(self, sim: SimConfig, rep: RepresentationConfig, sample_dt: float,
-                 qpos0=None):
-        """``qpos0 [4 m]``: the rest state trials start from (default: straight)."""
+                 start=None):
+        """``start``: as ``JaxPlant``'s, qpos [4 m] (default: the straight cable)."""
         self.sim, self.sample_dt = sim, sample_dt
         self.params = spatial_jax.spatial_params(sim)
         self._step = spatial_jax.make_step(self.params)
@@ -224,14 +218,16 @@ class SpatialJaxPlant:
         self.nq = 4 * m
         q0 = np.zeros((m, 4))
         q0[:, 0] = 1.0  # identity ball joints: the straight start
-        self.qpos0 = np.asarray(q0.reshape(-1) if qpos0 is None else qpos0, np.float32)
+        q0, pose = (q0.reshape(-1), (0.0, 0.0, sim.tcp_height, 0.0)) if start is None else start
+        self.qpos0 = np.asarray(q0, np.float32)
+        self.pose0 = np.asarray(pose, np.float32)
 
     def centers(self, theta):
         return capsule_centers(theta, self.ch, jnp)
 
     def init(self) -> PlantState:
         q = jnp.asarray(self.qpos0)
-        tcp = jnp.zeros((8,), jnp.float32).at[2].set(self.sim.tcp_height)
+        tcp = jnp.zeros((8,), jnp.float32).at[:4].set(jnp.asarray(self.pose0))
         rel = self.centers(q)[self.idx] - tcp[:3]
         return PlantState(q, jnp.zeros((self.params.m, 3), jnp.float32), tcp, rel,
                           jnp.zeros_like(rel), jnp.asarray(True))

@@ -51,13 +51,14 @@ def test_the_spatial_jax_plant_is_the_c_plant_in_3d():
 
 
 def test_the_spatial_plants_start_at_a_given_rest_state():
-    """qpos0 (here the state after 0.3 s of a 3D TCP move) is where both start, and their
-    nodes are xyz relative to the TCP's start (0, 0, h)."""
+    """``start`` (here the qpos after 0.3 s of a 3D TCP move, the TCP back at (0, 0, h, 0))
+    is where both start, and their nodes are xyz relative to the TCP's start."""
     seq = _tcp_sequence()
     c = MujocoPlant(SIM, REP, DT)
     moved = c.advance(c.init(1), seq[None]).theta[0, 1:1 + c.nq]
-    ps_c = c.init(1, moved)
-    ps_j = SpatialJaxPlant(SIM, REP, DT, qpos0=moved).init()
+    start = (moved, [0.0, 0.0, SIM.tcp_height, 0.0])
+    ps_c = MujocoPlant(SIM, REP, DT, start).init(1)
+    ps_j = SpatialJaxPlant(SIM, REP, DT, start).init()
     np.testing.assert_allclose(np.asarray(ps_j.theta), moved, atol=1e-7)
     np.testing.assert_allclose(np.asarray(ps_j.rel), ps_c.rel[0], atol=1e-6)
     assert np.abs(ps_c.rel - c.init(1).rel).max() > 1e-3
