@@ -95,7 +95,10 @@ def main():
                    "compile_s": compile_s}
             if not args.no_roofline:
                 counts = roofline.dot_counts(jax.make_jaxpr(mp.command)(st, obs, target, params))
-                b = bounds.setdefault(frozenset(counts.items()), roofline.matmul_bound(counts))
+                key = frozenset(counts.items())
+                if key not in bounds:  # setdefault would time the matmuls again every row
+                    bounds[key] = roofline.matmul_bound(counts)
+                b = bounds[key]
                 achieved = b["flops"] / (row["step_ms_median"] * 1e-3)
                 peak = roofline.peak_flops(d, dtype)
                 row |= {"gflop_per_call": b["flops"] / 1e9, "achieved_tflop_s": achieved / 1e12,
