@@ -2,7 +2,8 @@
 # Device calls; results under $OUT (at most 8 files come back: keep them few).
 #   sim    the simulator: spatial jax step vs C (speed, 3D agreement with/without gravity),
 #          planar step after the weld fix (stress paths, batch 10,000), MJX vs C f32/f64
-#   perf   the MPPI step's roofline (K 1024/4096, bf16/float32, biLSTM and MLP) and the
+#   perf   device traces of a training step and an MPPI step (profile_step.py), the MPPI
+#          step's roofline (K 1024/4096, bf16/float32, biLSTM and MLP) and the
 #          paper-config training throughput
 #   headline  the main command: +experiment=u_shape (trains = the retrained bilstm_tracking,
 #          exported), then controller=tuned; headline2: random_goals, paper_sim and tuned
@@ -61,9 +62,18 @@ if [ "$part" = sim ]; then
   exit
 fi
 if [ "$part" = perf ]; then
-  # issue 19's rooflines: the MPPI step (biLSTM node-major, bf16 and float32; MLP) at K 1024
-  # and 4096, H 8, with its matmul FLOPs, achieved TFLOP/s, the same matmuls timed alone
-  # (x_bound) and the card's peak (x_peak); then the paper-config training throughput
+  # issue 19: where a step's time goes (device traces: busy vs idle, kernels per step,
+  # the largest kernels) for paper-config training in float32 and bf16 and the MPPI step
+  # K 1024 H 8 in bf16; then the rooflines: the MPPI step (biLSTM node-major, bf16 and
+  # float32; MLP) at K 1024 and 4096, H 8, with its matmul FLOPs, achieved TFLOP/s, the
+  # same matmuls timed alone (x_bound) and the card's peak (x_peak); then the paper-config
+  # training throughput
+  for d in float32 bfloat16; do
+    timeout 90 python3 experiments/profile_step.py --what train --dtype $d --out "$OUT" 2>&1 \
+        | grep -v -i warp | tail -18 | cut -c1-400 | tee -a $log
+  done
+  timeout 60 python3 experiments/profile_step.py --what mppi --dtype bfloat16 --K 1024 --H 8 \
+      --out "$OUT" 2>&1 | grep -v -i warp | tail -18 | cut -c1-400 | tee -a $log
   timeout 150 python3 experiments/bench_mppi.py --out "$OUT" --reps 20 --dt 0.02 --H 8 \
       --K 1024,4096 --kinds bilstm,mlp --impls node_major --dtypes bfloat16,float32 2>&1 \
       | grep '^{' | cut -c1-600 | tee -a $log
