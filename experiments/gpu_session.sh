@@ -68,10 +68,17 @@ if [ "$part" = perf ]; then
   # float32; MLP) at K 1024 and 4096, H 8, with its matmul FLOPs, achieved TFLOP/s, the
   # same matmuls timed alone (x_bound) and the card's peak (x_peak); then the paper-config
   # training throughput
-  for d in float32 bfloat16; do
-    timeout 90 python3 experiments/profile_step.py --what train --dtype $d --out "$OUT" 2>&1 \
+  for d in bfloat16 float32; do
+    timeout 100 python3 experiments/profile_step.py --what train --dtype $d --out "$OUT" 2>&1 \
         | grep -v -i warp | tail -18 | cut -c1-400 | tee -a $log
   done
+  # training throughput with XLA's default command buffers (CUDA graphs of a loop body's
+  # kernels) and with them off: whether graphs are what keeps the launches cheap now
+  timeout 100 python3 experiments/bench_model.py --out "$OUT/graph" --latency none \
+      --kinds bilstm_bf16 2>&1 | grep '^{' | cut -c1-400 | tee -a $log
+  XLA_FLAGS="--xla_gpu_enable_command_buffer=" timeout 100 python3 experiments/bench_model.py \
+      --out "$OUT/nograph" --latency none --kinds bilstm_bf16 2>&1 | grep '^{' | cut -c1-400 \
+      | sed 's/^/no command buffers: /' | tee -a $log
   timeout 60 python3 experiments/profile_step.py --what mppi --dtype bfloat16 --K 1024 --H 8 \
       --out "$OUT" 2>&1 | grep -v -i warp | tail -18 | cut -c1-400 | tee -a $log
   timeout 150 python3 experiments/bench_mppi.py --out "$OUT" --reps 20 --dt 0.02 --H 8 \
@@ -203,7 +210,7 @@ if [ "$part" = short ] || [ "$part" = bench ] || [ "$part" = loop ]; then
   # the essentials of speed + closed_loop in one call, most important first
   # (bench = the three benchmarks only, loop = the closed-loop runs only)
   if [ "$part" != loop ]; then
-  timeout 100 python3 experiments/bench_model.py --out "$OUT" --latency none \
+  timeout 100 python3 experiments/bench_model.py --out "$OUT/graph" --latency none \
       --kinds bilstm,bilstm_autodiff 2>&1 | grep '^{' | cut -c1-300 | tee -a $log
   timeout 70 python3 experiments/bench_mppi.py --out "$OUT" --reps 10 --dt 0.02 --H 8 \
       --K 1024,4096 --dtypes bfloat16,float32 2>&1 | grep '^{' | tee -a $log

@@ -141,7 +141,7 @@ def train_step(args):
         cfg = ModelConfig(kind="mlp", hidden=16 if q else 512, layers=3)
     spc = args.steps_per_call
     tcfg = TrainConfig(steps_per_call=spc, compute_dtype=args.dtype)
-    tr = Trainer(cfg, tcfg, synthetic(40 if q else 800), 0.02)
+    tr = Trainer(cfg, tcfg, synthetic(40 if q else 2000), 0.02)
     state = {"carry": tr.init()}
     batches = tr.epoch_batches(0)
     if len(batches) < spc:
@@ -186,10 +186,10 @@ def main():
     ap.add_argument("--out", default=os.environ.get("OUT", "bench_out"))
     ap.add_argument("--model", choices=("bilstm", "mlp"), default="bilstm")
     ap.add_argument("--dtype", default="float32", help="float32 | bfloat16 arithmetic")
-    ap.add_argument("--steps-per-call", type=int, default=50)
+    ap.add_argument("--steps-per-call", type=int, default=200)
     ap.add_argument("--K", type=int, default=1024)
     ap.add_argument("--H", type=int, default=8)
-    ap.add_argument("--calls", type=int, default=5)
+    ap.add_argument("--calls", type=int, default=3)
     ap.add_argument("--quick", action="store_true", help="a tiny model (a smoke test)")
     args = ap.parse_args()
     out = Path(args.out)
