@@ -210,7 +210,7 @@ if [ "$part" = short ] || [ "$part" = bench ] || [ "$part" = loop ]; then
   # the essentials of speed + closed_loop in one call, most important first
   # (bench = the three benchmarks only, loop = the closed-loop runs only)
   if [ "$part" != loop ]; then
-  timeout 100 python3 experiments/bench_model.py --out "$OUT/graph" --latency none \
+  timeout 100 python3 experiments/bench_model.py --out "$OUT" --latency none \
       --kinds bilstm,bilstm_autodiff 2>&1 | grep '^{' | cut -c1-300 | tee -a $log
   timeout 70 python3 experiments/bench_mppi.py --out "$OUT" --reps 10 --dt 0.02 --H 8 \
       --K 1024,4096 --dtypes bfloat16,float32 2>&1 | grep '^{' | tee -a $log
