@@ -31,6 +31,7 @@ from dlo_jax.model.dynamics import ModelState, make_dynamics  # noqa: E402
 from dlo_jax.model.networks import BiLSTM  # noqa: E402
 from dlo_jax.model.train import Trainer  # noqa: E402
 from dlo_jax.model.train import make_optimizer as _package_optimizer  # noqa: E402
+from experiments import roofline  # noqa: E402
 
 
 def synthetic(n_traj, T=251, n=10, seed=0):
@@ -55,17 +56,17 @@ class FlaxBiLSTM(nn.Module):
 
 
 VARIANTS = {  # label -> network built instead of the package's for that kind
-    "bilstm_flax": lambda cfg, n, dtype="float32", node_major=False: FlaxBiLSTM(
+    "bilstm_flax": lambda cfg, n, dtype="float32", node_major=False, dim=2: FlaxBiLSTM(
         cfg.hidden, cfg.layers),
     # autodiff through the node loop instead of the hand-written backward pass
-    "bilstm_autodiff": lambda cfg, n, dtype="float32", node_major=False: BiLSTM(
-        cfg.hidden, cfg.layers, dtype, manual_vjp=False),
+    "bilstm_autodiff": lambda cfg, n, dtype="float32", node_major=False, dim=2: BiLSTM(
+        cfg.hidden, cfg.layers, dtype, manual_vjp=False, dim=dim),
     # the node-major inference layout trained through autodiff
-    "bilstm_node_major": lambda cfg, n, dtype="float32", node_major=False: BiLSTM(
-        cfg.hidden, cfg.layers, dtype, manual_vjp=False, node_major=True),
+    "bilstm_node_major": lambda cfg, n, dtype="float32", node_major=False, dim=2: BiLSTM(
+        cfg.hidden, cfg.layers, dtype, manual_vjp=False, node_major=True, dim=dim),
     # bfloat16 arithmetic in training too (float32 weights and optimizer)
-    "bilstm_bf16": lambda cfg, n, dtype="float32", node_major=False: BiLSTM(
-        cfg.hidden, cfg.layers, "bfloat16"),
+    "bilstm_bf16": lambda cfg, n, dtype="float32", node_major=False, dim=2: BiLSTM(
+        cfg.hidden, cfg.layers, "bfloat16", dim=dim),
 }
 
 
@@ -99,6 +100,23 @@ def median_time(f, reps):
     return float(np.median(ts))
 
 
+def train_roofline(tr: Trainer, carry, idx, steps_per_s: float, dtype: str) -> dict:
+    """The training step's matmul FLOPs (forward and backward, counted from the chunk's
+    jaxpr), the FLOP/s achieved at ``steps_per_s``, the time the same matmuls take timed
+    one shape at a time on this device (``x_bound`` = step / that), and the card's peak."""
+    counts = roofline.dot_counts(jax.make_jaxpr(tr._chunk_fn)(carry, tr.data, tr.norm, idx))
+    b = roofline.matmul_bound(counts)
+    per_step = b["flops"] / len(idx)
+    achieved = per_step * steps_per_s
+    peak = roofline.peak_flops(jax.devices()[0], dtype)
+    return {"gflop_per_step": per_step / 1e9, "achieved_tflop_s": achieved / 1e12,
+            "bound_ms_per_step": 1e3 * b["seconds"] / len(idx),
+            "bound_tflop_s": b["flops_per_s"] / 1e12,
+            "x_bound": (1.0 / steps_per_s) / (b["seconds"] / len(idx)),
+            "peak_tflop_s": peak / 1e12 if peak else None,
+            "x_peak": peak / achieved if peak else None, "matmuls": b["shapes"]}
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", default=os.environ.get("OUT", "bench_out"))
@@ -107,6 +125,8 @@ def main():
                     help=f"package kinds (bilstm, mlp) or variants: {', '.join(VARIANTS)}")
     ap.add_argument("--latency", default="all",
                     help="labels whose step / rollout latency is timed too (all | none | a,b)")
+    ap.add_argument("--no-roofline", action="store_true",
+                    help="skip the training step's FLOP count and per-shape matmul timing")
     args = ap.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -141,12 +161,17 @@ def main():
         el = time.perf_counter() - t0
         rate = n_chunks * spc * tcfg.batch_size / el
         paper_epoch = 8000 * 250
-        res["train"].append({"kind": label, "model": cfg.__dict__, "batch_size": tcfg.batch_size,
-                             "compile_and_first_chunk_s": compile_s, "samples_per_s": rate,
-                             "paper_epoch_s": paper_epoch / rate,
-                             "paper_50_epochs_min": 50 * paper_epoch / rate / 60})
+        row = {"kind": label, "model": cfg.__dict__, "batch_size": tcfg.batch_size,
+               "compile_and_first_chunk_s": compile_s, "samples_per_s": rate,
+               "paper_epoch_s": paper_epoch / rate,
+               "paper_50_epochs_min": 50 * paper_epoch / rate / 60}
+        if not args.no_roofline:
+            row |= train_roofline(tr, carry, batches[:spc], rate / tcfg.batch_size,
+                                  "bfloat16" if label == "bilstm_bf16" else tcfg.compute_dtype)
+        res["train"].append(row)
         save()
-        print(json.dumps(res["train"][-1]), flush=True)
+        print(json.dumps({k: v for k, v in res["train"][-1].items() if k != "matmuls"}),
+              flush=True)
         if args.latency != "all" and label not in args.latency.split(","):
             continue
         velocity, step, rollout = make_dynamics(cfg, 10, 0.02)

@@ -84,8 +84,8 @@ if [ "$part" = perf ]; then
   timeout 150 python3 experiments/bench_mppi.py --out "$OUT" --reps 20 --dt 0.02 --H 8 \
       --K 1024,4096 --kinds bilstm,mlp --impls node_major --dtypes bfloat16,float32 2>&1 \
       | grep '^{' | cut -c1-600 | tee -a $log
-  timeout 150 python3 experiments/bench_model.py --out "$OUT" --latency none --kinds bilstm 2>&1 \
-      | grep '^{' | cut -c1-400 | tee -a $log
+  timeout 150 python3 experiments/bench_model.py --out "$OUT" --latency none \
+      --kinds bilstm,bilstm_flax 2>&1 | grep '^{' | cut -c1-500 | tee -a $log
   exit
 fi
 if [ "$part" = headline ]; then

@@ -1,0 +1,59 @@
+"""The benchmark scripts' own arithmetic: the FLOP count, the trace summary, the variants."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from dlo_jax.config import ModelConfig
+from dlo_jax.model.dynamics import ModelState, init_params, make_dynamics
+from dlo_jax.model.train import fit_normalizer
+from experiments import bench_model, profile_step, roofline
+
+
+def test_dot_counts_scan_and_batch():
+    def f(a, w, v):  # a scan of 3 matmuls [4, 5] x [5, 6], then one batched [2, 4, 6] x [2, 6, 7]
+        def body(x, _):
+            return x, x @ w
+        _, ys = jax.lax.scan(body, a, None, length=3)
+        return jnp.einsum("bmk,bkn->bmn", ys[:2], v)
+
+    counts = roofline.dot_counts(jax.make_jaxpr(f)(jnp.ones((4, 5)), jnp.ones((5, 6)),
+                                                   jnp.ones((2, 6, 7))))
+    assert counts == {roofline.MatmulShape(1, 4, 5, 6, "float32"): 3,
+                      roofline.MatmulShape(2, 4, 6, 7, "float32"): 1}
+    assert roofline.total_flops(counts) == 3 * 2 * 4 * 5 * 6 + 2 * 2 * 4 * 6 * 7
+
+
+def test_trace_summary_counts_overlap_once():
+    # two streams: [0, 10) and [5, 20) overlap, [30, 40) apart: busy 30 ns of a 2-step window
+    evs = [("gemm_a", 0, 10), ("loop_fusion", 5, 15), ("gemm_a", 30, 10)]
+    assert profile_step.busy_ns(evs) == 30
+    s = profile_step.summarize(evs, steps=2, wall_s=100e-9)
+    assert s["busy_us_per_step"] == pytest.approx(15e-3)
+    assert s["idle_fraction"] == pytest.approx(0.7)
+    assert s["kernels_per_step"] == 1.5
+    assert s["top_kernels"][0]["name"] == "gemm_a" and s["top_kernels"][0]["per_step"] == 1.0
+    assert {r["name"] for r in s["by_kind"]} == {"gemm", "fusion"}
+
+
+def test_trace_leaves_drop_enclosing_events():
+    # a while thunk [0, 100) enclosing two body thunks; a later thunk apart
+    evs = [("while.1", 0, 100), ("fusion.2", 10, 20), ("dot.3", 40, 30), ("copy.4", 120, 5)]
+    assert [e[0] for e in profile_step.leaves(evs)] == ["fusion.2", "dot.3", "copy.4"]
+
+
+@pytest.mark.parametrize("label", sorted(bench_model.VARIANTS))
+def test_bench_variants_build_the_models_shapes(label, monkeypatch):
+    """Each benchmarked variant stands in for the package's network with its signature."""
+    import dlo_jax.model.dynamics as dyn
+
+    monkeypatch.setattr(dyn, "make_network", bench_model.VARIANTS[label])
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(20, 4, 2)).astype(np.float32)
+    norm = fit_normalizer(x, x, rng.normal(size=(20, 8)).astype(np.float32))
+    cfg = ModelConfig(hidden=4, layers=1)
+    params = init_params(cfg, 4, norm, jax.random.PRNGKey(0))
+    _, step, _ = make_dynamics(cfg, 4, 0.02)
+    s = step(params, ModelState(jnp.zeros((3, 4, 2)), jnp.zeros((3, 4, 2)), jnp.zeros((3, 8))),
+             jnp.zeros((3, 8)))
+    assert s.pos.shape == (3, 4, 2) and bool(jnp.isfinite(s.pos).all())
