@@ -10,7 +10,8 @@
 #   arm    the Panda in the loop: U-shape (100) and random goals (1000), ideal TCP vs the
 #          one-way jax arm vs the arm with the fitted law (shipped bilstm_tracking)
 #   arm_model  a model trained on data through the arm, U-shape through the arm and ideal
-#   lab    the three lab scenarios with paper_exp (their datasets and models first)
+#   lab [scenario...]  the lab scenarios (default all three) with paper_exp (their datasets
+#          and models first)
 #   randomized  domain randomization: jax generation throughput off / on, the full
 #          dataset=randomized, a 500-trajectory spatial platform variant on C MuJoCo
 #   retrain  the tracking dataset with the corrected step; bilstm_tracking and mlp_tracking
@@ -156,7 +157,8 @@ if [ "$part" = lab ]; then
   # the lab scenarios (docs/lab_scenarios.md, docs/control_3d.md): each generates its own
   # dataset and fine-tunes (3D: trains) its model on the first call, then 100 trials with
   # paper_exp; lab_table.md beside each control.json
-  for s in lab_2d_cable lab_wire lab_3d_platform; do
+  shift
+  for s in ${@:-lab_2d_cable lab_wire lab_3d_platform}; do
     ( time timeout 560 python3 -m dlo_jax.main +experiment=$s dataset.cache_dir=/tmp/cache \
         eval.render=false hydra.run.dir=/tmp/lab/$s ) 2>&1 | grep -v -i warp | tail -8 | tee -a $log
     cp /tmp/lab/$s/control.json "$OUT/control_$s.json"; cp /tmp/lab/$s/lab_table.md "$OUT/lab_table_$s.md"

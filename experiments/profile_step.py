@@ -94,7 +94,7 @@ def busy_ns(evs) -> float:
     return total
 
 
-def summarize(evs, steps: int, wall_s: float, top: int = 25) -> dict:
+def summarize(evs, steps: int, wall_s: float, top: int = 400) -> dict:
     """Per-step figures of the traced events (``steps`` steps in ``wall_s`` seconds)."""
     by_name = defaultdict(lambda: [0, 0.0])
     by_kind = defaultdict(lambda: [0, 0.0])

@@ -93,12 +93,18 @@ def total_flops(counts: Counter) -> float:
     return float(sum(s.flops * v for s, v in counts.items()))
 
 
+UNROLL = 50  # repetitions per loop iteration: a GPU ``while`` iteration costs a round trip
+
+
 def matmul_seconds(shape: MatmulShape, reps: int = 5, inner: int = 0) -> float:
     """Median seconds of one [B, M, K] @ [B, K, N] on the default device, timed as ``inner``
-    dependent repetitions inside one jitted loop so that dispatch is not counted."""
+    dependent repetitions inside one jitted loop so that dispatch is not counted. The loop
+    runs ``UNROLL`` repetitions per iteration: on a GPU each iteration of a ``while`` loop
+    waits for the host, which timed the loop instead of the matmul."""
     dt = jnp.dtype(shape.dtype)
     if not inner:  # ~50 MFLOP per timed call at least, at most 2000 repetitions
         inner = int(min(2000, max(4, 5e7 / shape.flops)))
+    inner = -(-inner // UNROLL) * UNROLL if inner > UNROLL else inner
     a = jax.random.normal(jax.random.PRNGKey(0), (shape.b, shape.m, shape.k), dt)
     w = jax.random.normal(jax.random.PRNGKey(1), (shape.b, shape.k, shape.n), dt) * 1e-3
 
@@ -106,7 +112,8 @@ def matmul_seconds(shape: MatmulShape, reps: int = 5, inner: int = 0) -> float:
     def loop(a, w):
         def body(_, acc):  # acc feeds the next product: no repetition can be skipped
             return acc + jnp.einsum("bmk,bkn->bmn", a + acc[..., :1], w)
-        return lax.fori_loop(0, inner, body, jnp.zeros((shape.b, shape.m, shape.n), dt))
+        return lax.fori_loop(0, inner, body, jnp.zeros((shape.b, shape.m, shape.n), dt),
+                             unroll=min(inner, UNROLL))
 
     jax.block_until_ready(loop(a, w))
     ts = []
