@@ -51,11 +51,19 @@ def _from_dict(cls, data: Mapping[str, Any] | None, prefix: str):
             if not isinstance(v, Mapping):
                 _fail(key, v, f"expected a mapping for {t.__name__}")
             v = _from_dict(t, v, key)
+        elif typing.get_origin(t) is tuple and typing.get_args(t)[0] is str:
+            if isinstance(v, (str, bytes, Mapping)) or not hasattr(v, "__iter__"):
+                _fail(key, v, "expected a list of names")
+            v = list(v)
+            bad = [x for x in v if not isinstance(x, str)]
+            if bad:
+                _fail(key, v, f"expected a list of names ({bad[0]!r} is not one)")
+            v = tuple(v)
         elif typing.get_origin(t) is tuple:
             if isinstance(v, (str, bytes, Mapping)) or not hasattr(v, "__iter__"):
                 _fail(key, v, "expected a list")
             v = list(v)
-            # every list key holds numbers: a string item (sim.grip_solref=[a,b]) would
+            # every other list key holds numbers: a string item (sim.grip_solref=[a,b]) would
             # otherwise reach the validators' comparisons as a TypeError traceback
             bad = [x for x in v if not _is_num(x)]
             if bad:
@@ -330,6 +338,12 @@ class SimConfig:
         cfg.validate(prefix)
         return cfg
 
+    @classmethod
+    def from_content(cls, d: Mapping, prefix: str = "sim") -> "SimConfig":
+        """A dataset manifest's sim (``content_configs``' form: validated when it was
+        generated, its thread and batch counts zeroed), for its physics, unvalidated."""
+        return _from_dict(cls, d, prefix)
+
     @property
     def cable_direction(self) -> tuple:
         """Unit vector from the TCP along the straight start cable to the clamp (x, z)."""
@@ -500,6 +514,24 @@ def randomized_sim(sim: "SimConfig", values: Mapping[str, float]) -> "SimConfig"
     return dataclasses.replace(sim, cable=dataclasses.replace(c, **cable), **top)
 
 
+def cable_values(sim: "SimConfig", names=None) -> dict:
+    """The inverse of ``randomized_sim``: the ``dataset.randomize`` keys' values of the
+    cable and scene ``sim`` (``names``: those keys, default all, in ``RANDOMIZE_KEYS``
+    order): radius, EI = E pi r^4 / 4, G / E, damping, density, rest curvature, gravity,
+    clamp height. ``randomized_sim(sim, cable_values(sim2))`` is ``sim2``'s cable."""
+    c = sim.cable
+    every = {"radius": c.radius,
+             "bending_stiffness": c.youngs_modulus * math.pi * c.radius**4 / 4.0,
+             "shear_ratio": c.shear_modulus / c.youngs_modulus, "damping": c.damping,
+             "density": c.density, "rest_curvature": c.rest_curvature,
+             "gravity": sim.gravity, "clamp_height": sim.clamp_height}
+    names = list(RANDOMIZE_KEYS) if names is None else list(names)
+    unknown = [k for k in names if k not in every]
+    if unknown:
+        raise ValueError(f"cable_values: unknown keys {unknown} (known: {list(RANDOMIZE_KEYS)})")
+    return {k: float(every[k]) for k in names}
+
+
 @dataclass(frozen=True)
 class DatasetConfig:
     name: str = "paper"
@@ -619,6 +651,13 @@ class ModelConfig:
     kind: str = "bilstm"
     hidden: int = 256
     layers: int = 3
+    # the cable parameters the model is told (``dataset.randomize`` keys, docs/model.md,
+    # "Conditioned on the cable"): each becomes one more input feature of every node;
+    # empty: the paper's unconditioned model
+    condition: tuple[str, ...] = ()
+
+    def __post_init__(self):  # from JSON (config.json, a card) the names come as a list
+        object.__setattr__(self, "condition", tuple(self.condition))
 
     def validate(self, p: str = "model") -> None:
         if self.kind not in MODEL_KINDS:
@@ -626,6 +665,23 @@ class ModelConfig:
         for k in ("hidden", "layers"):
             if getattr(self, k) < 1:
                 _fail(f"{p}.{k}", getattr(self, k), "must be an integer >= 1")
+        for k in self.condition:
+            if k not in RANDOMIZE_KEYS:
+                _fail(f"{p}.condition", list(self.condition),
+                      f"{k!r} is not a cable parameter (known: {', '.join(RANDOMIZE_KEYS)})")
+        if len(set(self.condition)) != len(self.condition):
+            dup = next(k for k in self.condition if self.condition.count(k) > 1)
+            _fail(f"{p}.condition", list(self.condition), f"{dup!r} is named twice")
+
+    def check_against_sim(self, sim: "SimConfig", p: str = "model") -> None:
+        """Cross-field rule: every conditioning key acts in ``sim.model`` (the others are
+        constant for every cable of that model: a feature that tells nothing)."""
+        for k in self.condition:
+            models = RANDOMIZE_KEYS[k][2]
+            if sim.model not in models:
+                _fail(f"{p}.condition", list(self.condition),
+                      f"{k!r} acts only in sim.model={' or '.join(models)} "
+                      f"(sim.model={sim.model})")
 
     @classmethod
     def from_dict(cls, d, prefix: str = "model"):

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from pathlib import Path
 
 import jax
@@ -35,6 +36,7 @@ from dlo_jax.config import (ConfigError, ControllerConfig, DatasetConfig, SimCon
                             controller_preset)
 from dlo_jax.control.mppi import make_mppi
 from dlo_jax.eval.targets import check_target
+from dlo_jax.model import conditioning
 from dlo_jax.model.dynamics import LoadedModel, ModelState, inference_step
 from dlo_jax.model.pretrained import PRETRAINED_DIR, load_pretrained
 from dlo_jax.model.train import load_model
@@ -46,10 +48,10 @@ class InputError(ValueError):
 
 
 def _resolve_model(model, n_nodes, dt, params, model_dtype: str):
-    """-> (step, params, n_nodes, dt, description)."""
+    """-> (step, params, n_nodes, dt, description, the LoadedModel or None)."""
     if isinstance(model, LoadedModel):
         return (inference_step(model, model_dtype), model.params, model.n_nodes, model.dt,
-                str(model.meta.get("source", "a LoadedModel")))
+                str(model.meta.get("source", "a LoadedModel")), model)
     if isinstance(model, (str, Path)):
         name = str(model)
         if (PRETRAINED_DIR / f"{name}.card.json").is_file():
@@ -60,7 +62,8 @@ def _resolve_model(model, n_nodes, dt, params, model_dtype: str):
             shipped = sorted(p.name[:-len(".card.json")] for p in PRETRAINED_DIR.glob("*.card.json"))
             raise ConfigError(f"model={name!r}: neither a shipped model ({', '.join(shipped)}) "
                               "nor a checkpoint directory")
-        return inference_step(m, model_dtype), m.params, m.n_nodes, m.dt, str(m.meta.get("source", name))
+        return (inference_step(m, model_dtype), m.params, m.n_nodes, m.dt,
+                str(m.meta.get("source", name)), m)
     if callable(model):
         if n_nodes is None or dt is None:
             raise ConfigError("model: a step function needs n_nodes= and dt= (its node count "
@@ -69,7 +72,7 @@ def _resolve_model(model, n_nodes, dt, params, model_dtype: str):
             raise ConfigError(f"n_nodes={n_nodes!r}: must be an integer >= 1")
         if not (math.isfinite(dt) and dt > 0):
             raise ConfigError(f"dt={dt!r}: must be a finite number > 0 (seconds)")
-        return model, ({} if params is None else params), n_nodes, float(dt), repr(model)
+        return model, ({} if params is None else params), n_nodes, float(dt), repr(model), None
     raise ConfigError(f"model={model!r}: expected a shipped model name, a checkpoint "
                       "directory, a LoadedModel or a step(params, ModelState, tcp_next) function")
 
@@ -101,6 +104,9 @@ class ShapeController:
     ``dlo_jax/conf/controller/``) or a ``ControllerConfig``. ``sim``: the cell's geometry
     (TCP height, clamp position, reach); the default is the paper's. ``seed``: of the
     sampling noise (default ``controller.seed``); each ``reset`` starts from it again.
+    A model conditioned on the cable (``model.condition``) is told ``sim``'s cable
+    (``cond``, its raw values); one outside its training range warns
+    (``cond_warnings``) and runs.
 
     The MPPI step is compiled here, once (``compile_s`` says how long it took); ``step``
     then runs it without recompiling.
@@ -124,8 +130,14 @@ class ShapeController:
                               f"{list(cfg.z_bounds)}: ShapeController is planar (nodes "
                               "[N, 2], z held at sim.tcp_height); the spatial model runs "
                               "through the control stage")
-        step, self._params, self.n_nodes, self.model_dt, self.model_source = _resolve_model(
-            model, n_nodes, dt, params, cfg.model_dtype)
+        step, self._params, self.n_nodes, self.model_dt, self.model_source, loaded = \
+            _resolve_model(model, n_nodes, dt, params, cfg.model_dtype)
+        names = loaded.cfg.condition if loaded is not None else ()
+        self.cond = conditioning.cable_cond(names, self.sim)  # None: unconditioned
+        self.cond_warnings = ([] if self.cond is None else conditioning.out_of_range(
+            loaded.params["norm"], names, np.asarray(self.cond)))
+        for w in self.cond_warnings:
+            warnings.warn(w, stacklevel=2)
         self.dt = cfg.dt
         self.seed = cfg.seed if seed is None else int(seed)
         reach = DatasetConfig.reach_margin * self.sim.reach_xy  # as the planar control stage
@@ -134,7 +146,7 @@ class ShapeController:
         N = self.n_nodes
         st = self._mppi.init(jax.random.PRNGKey(self.seed))
         obs = ModelState(jnp.zeros((N, 2), jnp.float32), jnp.zeros((N, 2), jnp.float32),
-                         jnp.zeros((8,), jnp.float32))
+                         jnp.zeros((8,), jnp.float32), self.cond)
         t0 = time.perf_counter()
         # ahead of time: the first real step is as fast as the others, and an argument of
         # another shape or dtype is refused instead of silently compiling a second program
@@ -181,7 +193,7 @@ class ShapeController:
             tcp_vel = tcp[4:]
         s_tcp = np.concatenate([tcp[:4], tcp_vel])
         obs = ModelState(jnp.asarray(rel, jnp.float32), jnp.asarray(vel, jnp.float32),
-                         jnp.asarray(s_tcp, jnp.float32))
+                         jnp.asarray(s_tcp, jnp.float32), self.cond)
         u, self._state, info = self._command(self._state, obs, self._target, self._params,
                                              jnp.int32(self._i))
         self._i += 1

@@ -1,5 +1,6 @@
 """Bad input is rejected before any work, with an error naming the key."""
 import copy
+import dataclasses
 import json
 import math
 
@@ -72,6 +73,11 @@ BAD = [
     ({"dataset": {"representation": {"offset": 0}}}, "dataset.representation.offset"),
     ({"dataset": {"n_trajectories": "many"}}, "dataset.n_trajectories"),
     ({"train": {"compute_dtype": "float16"}}, "train.compute_dtype"),
+    # the cable parameters a model is told: known, once each, acting in this sim.model
+    ({"model": {"condition": ["stiffness"]}}, "model.condition"),
+    ({"model": {"condition": ["radius", "radius"]}}, "model.condition"),
+    ({"model": {"condition": ["gravity"]}}, "model.condition"),  # planar: no gravity
+    ({"model": {"condition": "radius"}}, "model.condition"),
     ({"stage": "fly"}, "stage"),
     ({"colour": "red"}, "colour"),
     ({"distributed": {"enabled": "yes"}}, "distributed.enabled"),
@@ -373,3 +379,32 @@ def test_unwritable_cache_is_refused(tmp_path):
         assert msg.startswith("dataset.cache_dir=") and "not writable" in msg
     finally:
         ro.chmod(0o700)
+
+
+def test_cable_values_invert_randomized_sim():
+    """``cable_values`` against hand values of the lab cable preset (EI = E pi r^4 / 4),
+    and as the inverse of ``randomized_sim`` (planar and spatial keys)."""
+    from dlo_jax.config import (RANDOMIZE_KEYS, CableConfig, cable_values, randomized_sim)
+
+    lab = SimConfig(cable=CableConfig(radius=0.003, youngs_modulus=2.0e7, shear_modulus=1.1e7,
+                                      damping=6.4e-3, density=1260.0))
+    v = cable_values(lab)
+    assert list(v) == list(RANDOMIZE_KEYS)
+    assert v["bending_stiffness"] == pytest.approx(2.0e7 * math.pi * 0.003**4 / 4, rel=1e-12)
+    assert v["bending_stiffness"] == pytest.approx(1.2723e-3, rel=1e-4)
+    assert (v["radius"], v["shear_ratio"], v["damping"], v["density"]) == (0.003, 0.55, 6.4e-3, 1260.0)
+    assert (v["rest_curvature"], v["gravity"], v["clamp_height"]) == (0.0, 0.0, 0.0)
+    assert cable_values(lab, ["damping", "radius"]) == {"damping": 6.4e-3, "radius": 0.003}
+    draws = {"radius": 0.002, "bending_stiffness": 4e-4, "damping": 0.05, "density": 1500.0,
+             "rest_curvature": -3.0}
+    back = cable_values(randomized_sim(SimConfig(), draws), draws)
+    assert back == pytest.approx(draws, rel=1e-12)
+    spatial = {"shear_ratio": 0.4, "gravity": 9.81, "clamp_height": 0.07, "radius": 0.004}
+    sim3 = SimConfig(model="spatial")
+    assert cable_values(randomized_sim(sim3, spatial), spatial) == pytest.approx(spatial, rel=1e-12)
+    # and the other way: a preset rebuilt from its own values is the preset
+    rebuilt = randomized_sim(SimConfig(), cable_values(lab))
+    assert dataclasses.asdict(rebuilt.cable) == pytest.approx(dataclasses.asdict(lab.cable),
+                                                              rel=1e-12)
+    with pytest.raises(ValueError, match="unknown keys"):
+        cable_values(lab, ["stiffness"])

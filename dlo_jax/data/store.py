@@ -24,7 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from dlo_jax import faults
-from dlo_jax.config import RepresentationConfig, config_hash
+from dlo_jax.config import (RepresentationConfig, SimConfig, cable_values, config_hash,
+                            randomized_sim)
 from dlo_jax.data.representation import model_state, node_dim
 
 FORMAT_VERSION = 1
@@ -228,6 +229,30 @@ class Dataset:
     def sample_dt(self) -> float:
         c = self.manifest["config"]
         return c["dataset"]["record_every"] * c["sim"]["timestep"]
+
+    @property
+    def sim(self) -> SimConfig:
+        """The scene the dataset was generated with (each trajectory's own cable, if
+        randomized: ``randomized_sim(ds.sim, its draws)``)."""
+        return SimConfig.from_content(self.manifest["config"]["sim"])
+
+    def cable_values(self, names) -> np.ndarray:
+        """[N, P] float64: each trajectory's values of the cable parameters ``names``
+        (``dataset.randomize`` keys; ``config.cable_values``): its stored draw where the
+        key was randomized, else the value of the cable it was simulated with (for most
+        keys the dataset's sim value; a key derived from drawn ones, EI = E pi r^4 / 4
+        with only the radius drawn, follows them). An unrandomized dataset: constant
+        columns."""
+        names = list(names)
+        base, drawn = self.sim, self.param_names
+        rows = self.params if drawn else np.zeros((len(self), 0))
+        out = np.empty((len(self), len(names)))
+        for i, row in enumerate(rows):
+            draws = dict(zip(drawn, map(float, row)))
+            sim_i = randomized_sim(base, draws) if draws else base
+            vals = cable_values(sim_i, names)
+            out[i] = [draws.get(k, vals[k]) for k in names]
+        return out
 
     def model_state(self) -> dict:
 

@@ -9,6 +9,10 @@ model intervals, the TCP following the action through the tracking law.
 * ``sim.backend=mujoco``: the controller is vmapped and jitted; the plant steps all trials
   in parallel threads; a Python loop runs the control steps.
 
+A conditioned model (``model.condition``) is told the plant's cable: ``cond [P]``, its raw
+values (``model.conditioning.cable_cond``), rides on every observation the controller gets
+(and so on every MPPI rollout state); None for an unconditioned model.
+
 The plant's ``dim`` (2: planar, 3: spatial) says whether the TCP's z moves (the tracking
 law's ``move_z``) and in which coordinates node errors are measured (success on the 3D
 node error for the spatial model).
@@ -33,22 +37,30 @@ from dlo_jax.model.dynamics import ModelState
 from dlo_jax.sim import tracking
 
 
+def _with_cond(obs, cond):
+    """The controller's observation told the cable (``ModelState.cond``) if ``cond``."""
+    return obs if cond is None else obs.replace(cond=cond)
+
+
 def make_jax_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int,
-                   observe: Callable | None = None, observer: Observer | None = None):
+                   observe: Callable | None = None, observer: Observer | None = None,
+                   cond=None):
     """-> jitted f(params, keys [B, 2], targets [B, n, D]) -> traces (one program).
 
     ``observe``: plant state -> the controller's observation (default: the model's
     ``ModelState``; ``eval.oracle`` passes the full plant state). ``observer``
     (``eval.observe``, eval.observation.kind != exact): the controller runs on its
     estimate instead; then f(params, keys, targets, obs_keys [B, 2]) and the traces add
-    ``obs_err`` [B, T, n], the estimate's node error at each control step."""
+    ``obs_err`` [B, T, n], the estimate's node error at each control step. ``cond [P]``:
+    the plant cable's values for a conditioned model (the same for every trial)."""
     if observer is not None:
         if observe is not None:
             raise ValueError("make_jax_batch: give observe (the oracle) or observer, not both")
-        return _make_jax_batch_observed(plant, mppi, ctrl_cfg, sample_dt, n_steps, observer)
+        return _make_jax_batch_observed(plant, mppi, ctrl_cfg, sample_dt, n_steps, observer,
+                                        cond)
     if observe is None:
         def observe(ps):
-            return ModelState(ps.rel, ps.vel, ps.tcp)
+            return ModelState(ps.rel, ps.vel, ps.tcp, cond)
     n_sub = round(ctrl_cfg.dt / sample_dt)
     track = tracking.law(ctrl_cfg, sample_dt, jnp, move_z=_dim(plant) == 3)
 
@@ -79,7 +91,7 @@ def make_jax_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int,
 
 
 def _make_jax_batch_observed(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int,
-                             observer: Observer):
+                             observer: Observer, cond=None):
     """``make_jax_batch`` with the controller on the observer's estimate: the camera sees
     the plant after every model interval (the frames inside it, ``observe.Observer``);
     the errors that decide success are the true cable's, as without an observer."""
@@ -92,7 +104,7 @@ def _make_jax_batch_observed(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_st
             ps, cs, os_ = carry
             true = plant.absolute_nodes(ps)
             err = jnp.linalg.norm(true - target, axis=-1)
-            obs = observer.estimate(os_, ps.tcp)
+            obs = _with_cond(observer.estimate(os_, ps.tcp), cond)
             obs_err = jnp.linalg.norm(obs.pos + obs.tcp[None, :D] - true, axis=-1)
             u, cs, info = mppi.command(cs, obs, target, params, i)
 
@@ -124,7 +136,7 @@ def _make_jax_batch_observed(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_st
 def run_mujoco_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int, params,
                      keys, targets, progress: Callable | None = None,
                      stop_tol: float | None = None, hold_steps: int = 0,
-                     observer: Observer | None = None, obs_keys=None) -> dict:
+                     observer: Observer | None = None, obs_keys=None, cond=None) -> dict:
     """The same traces with the C MuJoCo plant (threads) and a vmapped controller.
 
     ``stop_tol``: once every trial has diverged or been within stop_tol (max node error) at
@@ -135,12 +147,14 @@ def run_mujoco_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int
 
     ``observer``, ``obs_keys [B, 2]``: the controller runs on the observer's estimate
     (see ``make_jax_batch``); the traces add ``obs_err``. The trials start where the
-    plant was built to start (its ``start``)."""
+    plant was built to start (its ``start``). ``cond [P]``: as in ``make_jax_batch``."""
     n_sub = round(ctrl_cfg.dt / sample_dt)
     D = _dim(plant)
     track = tracking.law(ctrl_cfg, sample_dt, np, move_z=D == 3)
     B = len(targets)
     command = jax.jit(jax.vmap(mppi.command, in_axes=(0, 0, 0, None, None)))
+    if cond is not None:  # one row per trial: the observations are batched
+        cond = jnp.broadcast_to(jnp.asarray(cond, jnp.float32), (B, len(cond)))
     ps = plant.init(B)
     cs = jax.vmap(mppi.init)(keys, jnp.asarray(ps.tcp[:, :4], jnp.float32))
     tgt = jnp.asarray(targets)
@@ -175,9 +189,9 @@ def run_mujoco_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int
                 break
         if observer is None:
             obs = ModelState(jnp.asarray(ps.rel, jnp.float32), jnp.asarray(ps.vel, jnp.float32),
-                             jnp.asarray(ps.tcp, jnp.float32))
+                             jnp.asarray(ps.tcp, jnp.float32), cond)
         else:
-            obs = estimate(os_, jnp.asarray(ps.tcp, jnp.float32))
+            obs = _with_cond(estimate(os_, jnp.asarray(ps.tcp, jnp.float32)), cond)
             est = np.asarray(obs.pos) + np.asarray(obs.tcp)[:, None, :D]
             out["obs_err"].append(np.linalg.norm(est - plant.absolute_nodes(ps), axis=-1))
         u, cs, info = command(cs, obs, tgt, params, jnp.int32(i))

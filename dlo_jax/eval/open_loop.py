@@ -40,12 +40,15 @@ def errors(pos_true, pos_pred, vel_true, vel_pred):
 
 
 def evaluate(params, rollout, state: dict, n_rollouts: int, horizon: int, seed: int):
-    """state: val-split arrays pos/vel [N, T, n, 2], tcp [N, T, 8]. Returns (metrics, traces)."""
+    """state: val-split arrays pos/vel [N, T, n, 2], tcp [N, T, 8], and for a conditioned
+    model cond [N, P] (each trajectory's cable values: a rollout is told its own).
+    Returns (metrics, traces)."""
     N, T = state["pos"].shape[:2]
     ii, t0 = rollout_starts(N, T, n_rollouts, horizon, seed)
     idx = t0[:, None] + np.arange(1, horizon + 1)[None]  # [R, H]
+    cond = jnp.asarray(state["cond"][ii], jnp.float32) if "cond" in state else None
     s0 = ModelState(jnp.asarray(state["pos"][ii, t0]), jnp.asarray(state["vel"][ii, t0]),
-                    jnp.asarray(state["tcp"][ii, t0]))
+                    jnp.asarray(state["tcp"][ii, t0]), cond)
     tcp_traj = jnp.asarray(np.swapaxes(state["tcp"][ii[:, None], idx], 0, 1))  # [H, R, 8]
     pred = jax.jit(rollout)(params, s0, tcp_traj)
     pos_pred = np.swapaxes(np.asarray(pred.pos), 0, 1)  # [R, H, n, 2]

@@ -24,7 +24,7 @@ from dlo_jax import faults
 from dlo_jax.config import config_hash
 from dlo_jax.data.store import (check_seal, clean_stray_json, read_json, seal,
                                 write_json_atomic)
-from dlo_jax.model.networks import Normalizer
+from dlo_jax.model.networks import COND_FIELDS, Normalizer
 
 
 class CheckpointError(RuntimeError):
@@ -36,13 +36,19 @@ _META_KEY = ("model", "train", "dataset_hash", "n_nodes", "dt")
 
 
 def _norm_to_json(norm) -> dict:
-    return {k: np.asarray(getattr(norm, k)).tolist() for k in norm.__dataclass_fields__}
+    """The statistics as JSON lists; an unconditioned model's (empty) cond_* are left out,
+    so its norm.json (and a card's "norm") is what it was before they existed."""
+    return {k: np.asarray(getattr(norm, k)).tolist() for k in norm.__dataclass_fields__
+            if norm.n_cond or k not in COND_FIELDS}
 
 
 def _norm_from_json(d: dict, where="norm.json"):
     """Normalisation statistics -> Normalizer; refuses missing, non-finite or (for the
-    standard deviations) non-positive values, which would scale every prediction wrongly."""
-    fields = set(Normalizer.__dataclass_fields__)
+    standard deviations) non-positive values, which would scale every prediction wrongly.
+    The cond_* statistics are all there (a conditioned model, P each) or none (-> empty)."""
+    base = set(Normalizer.__dataclass_fields__) - set(COND_FIELDS)
+    fields = base | (set(COND_FIELDS) if isinstance(d, dict) and set(COND_FIELDS) & set(d)
+                     else set())
     if not isinstance(d, dict) or set(d) != fields:
         have = sorted(d) if isinstance(d, dict) else type(d).__name__
         raise CheckpointError(f"{where}: expected the statistics {sorted(fields)}, found {have}")
@@ -57,6 +63,12 @@ def _norm_from_json(d: dict, where="norm.json"):
         if k.endswith("_std") and not (a > 0).all():
             raise CheckpointError(f"{where}: {k} holds a standard deviation <= 0")
         out[k] = jnp.asarray(a, jnp.float32)
+    if "cond_mean" in out:
+        sizes = {k: int(out[k].shape[0]) for k in COND_FIELDS}
+        if len(set(sizes.values())) != 1:
+            raise CheckpointError(f"{where}: the cond statistics differ in length ({sizes})")
+        if not (out["cond_min"] <= out["cond_max"]).all():
+            raise CheckpointError(f"{where}: cond_min exceeds cond_max")
     return Normalizer(**out)
 
 

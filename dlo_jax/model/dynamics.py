@@ -1,6 +1,6 @@
 """Pure model dynamics: ``step`` and ``rollout`` over the paper's state.
 
-    state = ModelState(pos [n, D], vel [n, D], tcp [8])     (add leading batch dims freely)
+    state = ModelState(pos [n, D], vel [n, D], tcp [8][, cond [P]])  (add leading batch dims freely)
     step(params, state, tcp_next [8]) -> next state
     rollout(params, state0, tcp_traj [H, 8]) -> states stacked over H (leading axis H)
 
@@ -9,6 +9,9 @@ dataset's sample interval); the next TCP state is the commanded one. ``params`` 
 pytree ``{"net": network params, "norm": Normalizer}``, so vmapping over models works too.
 D = 2 (planar datasets, the paper's) or 3 (spatial ones, ``data.representation``); a
 model's D is its normalisation's (``Normalizer.dim``), so checkpoints need no new field.
+``cond``: the raw values of the cable's parameters a conditioned model is told
+(``model.condition``, ``model.conditioning``), carried unchanged from state to state; None
+(and ignored) for an unconditioned model, whose computation is the paper's.
 """
 from __future__ import annotations
 
@@ -19,6 +22,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from dlo_jax.config import ModelConfig
+from dlo_jax.model import conditioning
 from dlo_jax.model.networks import make_network
 
 
@@ -27,6 +31,7 @@ class ModelState:
     pos: jnp.ndarray  # [..., n, D]
     vel: jnp.ndarray  # [..., n, D]
     tcp: jnp.ndarray  # [..., 8]
+    cond: jnp.ndarray | None = None  # [..., P] the cable's parameters (raw values), or None
 
 
 def make_dynamics(cfg: ModelConfig, n_nodes: int, dt: float, compute_dtype: str = "float32",
@@ -38,18 +43,26 @@ def make_dynamics(cfg: ModelConfig, n_nodes: int, dt: float, compute_dtype: str 
     ``controller.model_dtype``). ``node_major``: the biLSTM's inference layout
     (``networks._node_major_layer``), same weights and outputs. ``dim``: D."""
     net = make_network(cfg, n_nodes, compute_dtype, node_major, dim)
+    names = cfg.condition
 
-    def velocity(params, pos, vel, tcp_next):
-        """Predicted node velocities at t+1, [..., n, D]."""
+    def velocity(params, pos, vel, tcp_next, cond=None):
+        """Predicted node velocities at t+1, [..., n, D]. ``cond [..., P]``: the cable's
+        raw parameter values (needed by a conditioned model, ignored by another)."""
         norm = params["norm"]
-        x = norm.inputs(pos, vel, tcp_next)
+        feat = None
+        if names:
+            if cond is None:
+                raise ValueError(f"a model conditioned on {list(names)} needs the cable's "
+                                 "values (ModelState.cond)")
+            feat = conditioning.features(cond, names)
+        x = norm.inputs(pos, vel, tcp_next, feat)
         lead = x.shape[:-2]
         z = net.apply({"params": params["net"]}, x.reshape((-1,) + x.shape[-2:]))
         return norm.decode_out(z.reshape(lead + z.shape[-2:]))
 
     def step(params, state: ModelState, tcp_next):
-        v = velocity(params, state.pos, state.vel, tcp_next)
-        return ModelState(state.pos + dt * v, v, tcp_next)
+        v = velocity(params, state.pos, state.vel, tcp_next, state.cond)
+        return ModelState(state.pos + dt * v, v, tcp_next, state.cond)
 
     def rollout(params, state0: ModelState, tcp_traj):
         """tcp_traj [H, ...batch, 8] -> ModelState with leading axis H (states 1..H)."""
@@ -64,9 +77,13 @@ def make_dynamics(cfg: ModelConfig, n_nodes: int, dt: float, compute_dtype: str 
 
 
 def init_params(cfg: ModelConfig, n_nodes: int, norm, key):
-    """Fresh weights for the normalisation's D (``norm.dim``) coordinates per node."""
+    """Fresh weights for the normalisation's D (``norm.dim``) coordinates per node and
+    its P (``norm.n_cond``) cable parameters, which must be ``cfg.condition``'s."""
+    if norm.n_cond != len(cfg.condition):
+        raise ValueError(f"model.condition={list(cfg.condition)}: the normalisation has "
+                         f"statistics of {norm.n_cond} cable parameters")
     net = make_network(cfg, n_nodes, dim=norm.dim)
-    x = jnp.zeros((1, n_nodes, 2 * norm.dim + 8))
+    x = jnp.zeros((1, n_nodes, 2 * norm.dim + 8 + norm.n_cond))
     return {"net": net.init(key, x)["params"], "norm": norm}
 
 

@@ -2,13 +2,15 @@
 
 Both map one state to the nodes' next-step velocities:
 
-    inputs  pos [..., n, D]  TCP-relative node positions at t            [m]
-            vel [..., n, D]  node velocities at t                        [m/s]
-            tcp [..., 8]     S_TCP at t+1 (the commanded next TCP state)
-    output       [..., n, D] node velocities at t+1                      [m/s]
+    inputs  pos  [..., n, D]  TCP-relative node positions at t            [m]
+            vel  [..., n, D]  node velocities at t                        [m/s]
+            tcp  [..., 8]     S_TCP at t+1 (the commanded next TCP state)
+            cond [..., P]     the cable's parameters (``model.condition``; P = 0: none)
+    output        [..., n, D] node velocities at t+1                      [m/s]
 
-D = 2 (xy, the paper's planar model) or 3 (xyz, the spatial model's): 2 D + 8 features
-per node in, D out; the parameter names are the same for both.
+D = 2 (xy, the paper's planar model) or 3 (xyz, the spatial model's): 2 D + 8 + P
+features per node in, D out; the parameter names are the same for both. ``cond`` is the
+same for every node (as the TCP state); P = 0 is the paper's network, unchanged.
 
 Features are normalised with the training split's statistics (``Normalizer``), which
 travel with the checkpoint. The biLSTM runs along the cable (node 1 .. n and back), not
@@ -24,9 +26,23 @@ from flax import struct
 from dlo_jax.config import ModelConfig
 
 
+def _no_cond():
+    return jnp.zeros((0,), jnp.float32)
+
+
+# the conditioning statistics: empty for an unconditioned model (and for every model
+# saved before they existed)
+COND_FIELDS = ("cond_mean", "cond_std", "cond_min", "cond_max")
+
+
 @struct.dataclass
 class Normalizer:
-    """Per-feature mean and std of inputs (pos, vel, tcp) and of the target velocity."""
+    """Per-feature mean and std of inputs (pos, vel, tcp, cond) and of the target velocity.
+
+    The cable parameters' (``cond_*``, [P], P = 0 unconditioned) are over the training
+    split's trajectories (one value each), of the features ``conditioning.features``
+    gives (the log of the log-uniformly drawn keys); ``cond_min``/``cond_max``: the raw
+    values' range in training (a cable outside it is an extrapolation)."""
 
     pos_mean: jnp.ndarray  # [D]
     pos_std: jnp.ndarray
@@ -36,18 +52,31 @@ class Normalizer:
     tcp_std: jnp.ndarray
     out_mean: jnp.ndarray  # [D]
     out_std: jnp.ndarray
+    cond_mean: jnp.ndarray = struct.field(default_factory=_no_cond)  # [P] features
+    cond_std: jnp.ndarray = struct.field(default_factory=_no_cond)
+    cond_min: jnp.ndarray = struct.field(default_factory=_no_cond)  # [P] raw values
+    cond_max: jnp.ndarray = struct.field(default_factory=_no_cond)
 
     @property
     def dim(self) -> int:
         """D, the coordinates per node the statistics (and so the model) are for."""
         return int(self.pos_mean.shape[-1])
 
-    def inputs(self, pos, vel, tcp):
-        """-> [..., n, 2 D + 8] normalised per-node features."""
+    @property
+    def n_cond(self) -> int:
+        """P, the cable parameters the model is conditioned on (0: none)."""
+        return int(self.cond_mean.shape[-1])
+
+    def inputs(self, pos, vel, tcp, cond=None):
+        """-> [..., n, 2 D + 8 (+ P)] normalised per-node features. ``cond [..., P]``: the
+        cable's features (``conditioning.features``), used only where P > 0."""
         t = (tcp - self.tcp_mean) / self.tcp_std
         t = jnp.broadcast_to(t[..., None, :], pos.shape[:-1] + (t.shape[-1],))
-        return jnp.concatenate([(pos - self.pos_mean) / self.pos_std,
-                                (vel - self.vel_mean) / self.vel_std, t], axis=-1)
+        parts = [(pos - self.pos_mean) / self.pos_std, (vel - self.vel_mean) / self.vel_std, t]
+        if self.n_cond:
+            c = (cond - self.cond_mean) / self.cond_std
+            parts.append(jnp.broadcast_to(c[..., None, :], pos.shape[:-1] + (c.shape[-1],)))
+        return jnp.concatenate(parts, axis=-1)
 
     def encode_out(self, v):
         return (v - self.out_mean) / self.out_std

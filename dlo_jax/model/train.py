@@ -23,6 +23,7 @@ from dlo_jax import faults
 from dlo_jax.config import ConfigError, ModelConfig, TrainConfig
 from dlo_jax.data.lock import exclusive
 from dlo_jax.data.store import read_json, write_text_atomic
+from dlo_jax.model import conditioning
 from dlo_jax.model.checkpoint import CheckpointError, Checkpoints, read_meta, read_norm
 from dlo_jax.model.dynamics import LoadedModel, init_params, make_dynamics
 from dlo_jax.model.networks import Normalizer
@@ -36,8 +37,9 @@ def split_by_trajectory(n: int, val_fraction: float, seed: int):
     return np.sort(perm[n_val:]), np.sort(perm[:n_val])
 
 
-def fit_normalizer(pos, vel, tcp) -> Normalizer:
-    """Mean and std per feature over all samples of the training split."""
+def fit_normalizer(pos, vel, tcp, cond=None, names=()) -> Normalizer:
+    """Mean and std per feature over all samples of the training split; ``cond [N, P]``:
+    the cable values of its trajectories for ``names`` (``conditioning.fit``)."""
     def ms(x):
         x = np.asarray(x, np.float64).reshape(-1, x.shape[-1])
         std = x.std(0)
@@ -45,7 +47,8 @@ def fit_normalizer(pos, vel, tcp) -> Normalizer:
                 jnp.asarray(np.where(std > 1e-8, std, 1.0), jnp.float32))  # constant -> 1
 
     (pm, ps), (vm, vs), (tm, ts) = ms(pos), ms(vel), ms(tcp)
-    return Normalizer(pm, ps, vm, vs, tm, ts, vm, vs)
+    extra = conditioning.fit(cond, names) if names else {}
+    return Normalizer(pm, ps, vm, vs, tm, ts, vm, vs, **extra)
 
 
 def _check_data(state: dict, train: TrainConfig, path) -> None:
@@ -65,16 +68,18 @@ def _check_data(state: dict, train: TrainConfig, path) -> None:
 
 
 def make_loss(velocity, k: int, dt: float):
-    """Normalised MSE of velocities over a k-step open-loop rollout from samples (i, t)."""
+    """Normalised MSE of velocities over a k-step open-loop rollout from samples (i, t).
+    ``cond [N, P]`` (or None): each trajectory's cable values, sample (i, t) gets row i."""
 
-    def loss(net, norm, pos, vel, tcp, i, t):
+    def loss(net, norm, pos, vel, tcp, i, t, cond=None):
         params = {"net": net, "norm": norm}
         p, v = pos[i, t], vel[i, t]
+        c = None if cond is None else cond[i]
 
         def body(carry, j):
             p, v = carry
             tn = tcp[i, t + j]
-            v_pred = velocity(params, p, v, tn)
+            v_pred = velocity(params, p, v, tn, c)
             err = norm.encode_out(v_pred) - norm.encode_out(vel[i, t + j])
             return (p + dt * v_pred, v_pred), jnp.mean(err * err)
 
@@ -125,7 +130,9 @@ class Trainer:
     """Holds the compiled pieces for one (model, train, data) configuration.
 
     ``init``: a LoadedModel to start from (``train.init_from``): its weights, and its
-    normalisation, which its weights were trained under, replace the fresh ones."""
+    normalisation, which its weights were trained under, replace the fresh ones.
+    ``state["cond"] [N, P]``: each trajectory's cable values for ``model.condition``
+    (``Dataset.cable_values``), needed by a conditioned model."""
 
     def __init__(self, model_cfg: ModelConfig, train_cfg: TrainConfig, state: dict,
                  dt: float, data_path=None, init=None):
@@ -134,12 +141,19 @@ class Trainer:
         n, T, self.n_nodes = state["pos"].shape[:3]
         self.tr_idx, self.va_idx = split_by_trajectory(n, train_cfg.val_fraction, train_cfg.seed)
         k = train_cfg.rollout_steps
+        names = model_cfg.condition
+        fields = ("pos", "vel", "tcp") + (("cond",) if names else ())
+        if names and np.shape(state.get("cond"))[-1:] != (len(names),):
+            raise ConfigError(f"model.condition={list(names)}: the training data carry no "
+                              f"cable values for them (state['cond'] of shape "
+                              f"{list(np.shape(state.get('cond')))})")
         self.norm = (init.params["norm"] if init is not None else
                      fit_normalizer(state["pos"][self.tr_idx], state["vel"][self.tr_idx],
-                                    state["tcp"][self.tr_idx]))
-        # the training split on the device, in full: [N_train, T, ...]
-        self.data = {f: jnp.asarray(state[f][self.tr_idx]) for f in ("pos", "vel", "tcp")}
-        self.val = {f: jnp.asarray(state[f][self.va_idx]) for f in ("pos", "vel", "tcp")}
+                                    state["tcp"][self.tr_idx],
+                                    state["cond"][self.tr_idx] if names else None, names))
+        # the training split on the device, in full: [N_train, T, ...] ([N_train, P] cond)
+        self.data = {f: jnp.asarray(state[f][self.tr_idx]) for f in fields}
+        self.val = {f: jnp.asarray(state[f][self.va_idx]) for f in fields}
         self.T, self.k = T, k
         self.n_samples = len(self.tr_idx) * (T - k)
         self.n_batches = self.n_samples // train_cfg.batch_size
@@ -165,7 +179,7 @@ class Trainer:
             def body(carry, ids):
                 net, opt = carry
                 l, g = grad(net, norm, data["pos"], data["vel"], data["tcp"],
-                            ids // per_traj, ids % per_traj)
+                            ids // per_traj, ids % per_traj, data.get("cond"))
                 upd, opt = tx.update(g, opt, net)
                 return (optax.apply_updates(net, upd), opt), l
 
@@ -180,7 +194,7 @@ class Trainer:
 
         def val_loss(net, data, norm, ids):
             return one_step(net, norm, data["pos"], data["vel"], data["tcp"],
-                            ids // vper, ids % vper)
+                            ids // vper, ids % vper, data.get("cond"))
 
         self._val_fn = jax.jit(val_loss)
 
@@ -368,6 +382,9 @@ def load_model(path):
     except (KeyError, TypeError) as e:
         raise CheckpointError(f"{root / 'config.json'}: no valid model config ({e})") from None
     n_nodes, dt = meta["n_nodes"], meta["dt"]
+    if norm.n_cond != len(cfg.condition):
+        raise CheckpointError(f"{root / 'norm.json'}: statistics of {norm.n_cond} cable "
+                              f"parameters, its model.condition={list(cfg.condition)}")
     net_like = init_params(cfg, n_nodes, norm, jax.random.PRNGKey(0))["net"]
     net = Checkpoints(root).restore_best_net(net_like)
     velocity, step, rollout = make_dynamics(cfg, n_nodes, dt, dim=norm.dim)

@@ -29,6 +29,7 @@ from dlo_jax.eval import closed_loop, observe, report, targets
 from dlo_jax.eval.plant import (ArmMujocoPlant, JaxArmPlant, JaxPlant, MujocoPlant,
                                  SpatialJaxPlant)
 from dlo_jax.eval.render import render_trials
+from dlo_jax.model import conditioning
 from dlo_jax.model.dynamics import inference_step
 from dlo_jax.model.pretrained import DEFAULT_NAME, load_pretrained, shipped_for
 from dlo_jax.model.train import load_model
@@ -59,6 +60,24 @@ def load_control_model(cfg: dict, run_dir: Path):
     figures = train_stage(cfg, run_dir)
     (run_dir / "train.json").write_text(json.dumps(figures, indent=1))
     return load_model(figures["checkpoint_dir"]), f"trained here: {figures['checkpoint_dir']}"
+
+
+def eval_cond(model, sim) -> tuple:
+    """(cond [P] or None, info for control.json): a conditioned model is told the eval's
+    cable (``sim``); a value outside the model's training range is logged as a warning
+    and listed (the trials still run: that is how a generalist is tested)."""
+    names = model.cfg.condition
+    if not names:
+        return None, None
+    cond = conditioning.cable_cond(names, sim)
+    warnings = conditioning.out_of_range(model.params["norm"], names, np.asarray(cond))
+    for w in warnings:
+        log.warning(f"control: {w}")
+    norm = model.params["norm"]
+    return cond, {"names": list(names), "values": np.asarray(cond, np.float64).tolist(),
+                  "train_min": np.asarray(norm.cond_min, np.float64).tolist(),
+                  "train_max": np.asarray(norm.cond_max, np.float64).tolist(),
+                  "warnings": warnings}
 
 
 def controller_step(model, ctrl):
@@ -111,6 +130,7 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
         raise ConfigError(f"model ({source}): {model.dim} coordinates per node; sim.model="
                           f"{sim.model} needs {dim} (a model trained on a {sim.model} dataset)")
     log.info(f"control: model = {source}")
+    cond, cond_info = eval_cond(model, sim)
     if n_trials < ev.n_trials:
         log.info(f"control: no GPU, so {n_trials} of eval.n_trials={ev.n_trials} trials "
                  "(eval.n_trials_cpu=0 runs all)")
@@ -142,7 +162,8 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
             plant = SpatialJaxPlant(sim, ds.representation, model.dt)
         else:
             plant = JaxPlant(sim, ds.representation, model.dt, start)
-        run = closed_loop.make_jax_batch(plant, mppi, ctrl, model.dt, n_steps, observer=observer)
+        run = closed_loop.make_jax_batch(plant, mppi, ctrl, model.dt, n_steps, observer=observer,
+                                         cond=cond)
     else:
 
         # with the arm: trials one after the other, mink -> servos -> mj_step per step
@@ -176,7 +197,7 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
             tr = closed_loop.run_mujoco_batch(plant, mppi, ctrl, model.dt, n_steps, model.params,
                                               k, g, tick, stop_tol=stop_tol,
                                               hold_steps=hold_steps, observer=observer,
-                                              obs_keys=k_obs)
+                                              obs_keys=k_obs, cond=cond)
         parts.append(tr)
         bar.n = sl.stop
         bar.refresh()
@@ -190,6 +211,8 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
              "control_steps_per_trial": n_steps, "n_trials_requested": ev.n_trials,
              "controller": to_dict(ctrl), "eval": to_dict(ev), "target_tcp_poses": poses[:1].tolist(),
              "paper": report.paper_figures(ev.task, ev.scenario), "scenario": ev.scenario}
+    if cond_info is not None:
+        extra["conditioning"] = cond_info
     if u_target is not None:
         extra["u_target"] = u_target.info()
     if setup is not None and ev.task != "u_shape":

@@ -25,7 +25,10 @@ def model_meta(cfg: dict, dataset_hash: str, n_nodes: int, dt: float) -> dict:
         t.pop("init_from")
     else:  # the starting weights by content, not by path
         t["init_from"] = init_meta(cfg["train"], cfg["model"], n_nodes, dt)["hash"]
-    key = {"model": to_dict(cfg["model"]), "train": t, "dataset_hash": dataset_hash,
+    m = to_dict(cfg["model"])
+    if not m["condition"]:  # unconditioned (the default): earlier hashes stay valid
+        m.pop("condition")
+    key = {"model": m, "train": t, "dataset_hash": dataset_hash,
            "n_nodes": n_nodes, "dt": dt}
     return {**key, "hash": config_hash(key)}
 
@@ -42,24 +45,36 @@ def load_data(cfg: dict):
     return gen, ds, ds.model_state()
 
 
+def with_cond(state: dict, ds, names) -> dict:
+    """``state`` with ``cond [N, P]``, each trajectory's cable values for ``names`` (a
+    conditioned model's ``model.condition``); unchanged for an unconditioned model."""
+    if not names:
+        return {k: v for k, v in state.items() if k != "cond"}
+    return {**state, "cond": ds.cable_values(names)}
+
+
 def train_stage(cfg: dict, run_dir: Path) -> dict:
     """``stage=train``: data, training (or resume / reuse), curves, open-loop metrics."""
     gen, ds, state = load_data(cfg)
     n_nodes = state["pos"].shape[2]
     meta = model_meta(cfg, gen["config_hash"], n_nodes, ds.sample_dt)
     meta["dataset_dir"] = gen["dataset_dir"]
-    figures = train(cfg["model"], cfg["train"], state, ds.sample_dt, model_dir(cfg, meta),
-                    run_dir, meta)
+    figures = train(cfg["model"], cfg["train"], with_cond(state, ds, cfg["model"].condition),
+                    ds.sample_dt, model_dir(cfg, meta), run_dir, meta)
     figures["dataset_dir"] = gen["dataset_dir"]
     figures["curves_plot"] = plots.training_curves(run_dir / "metrics.jsonl",
                                                    run_dir / "training_curves.png")
-    ev = evaluate_model(cfg, load_model(figures["checkpoint_dir"]), state, run_dir)
+    ev = evaluate_model(cfg, load_model(figures["checkpoint_dir"]), state, run_dir, ds)
     figures["eval"] = ev
     return figures
 
 
-def evaluate_model(cfg: dict, model, state: dict, run_dir: Path) -> dict:
+def evaluate_model(cfg: dict, model, state: dict, run_dir: Path, ds=None) -> dict:
+    """Open-loop metrics on the validation split; a conditioned model is told each
+    validation trajectory's own cable (``ds``: the Dataset ``state`` is of)."""
     t = cfg["train"]
+    if model.cfg.condition:
+        state = with_cond(state, ds, model.cfg.condition)
     _, va = split_by_trajectory(state["pos"].shape[0], t.val_fraction, t.seed)
     val = {k: v[va] for k, v in state.items()}
     metrics, traces = evaluate.evaluate(model.params, model.rollout, val, t.eval_rollouts,
@@ -80,4 +95,4 @@ def eval_stage(cfg: dict, run_dir: Path) -> dict:
             raise ConfigError(f"checkpoint=null: no trained model for this config at {path}; "
                               "run +experiment=train first or pass checkpoint=PATH")
     model = load_model(path)
-    return evaluate_model(cfg, model, state, run_dir) | {"checkpoint_dir": str(path)}
+    return evaluate_model(cfg, model, state, run_dir, ds) | {"checkpoint_dir": str(path)}

@@ -47,6 +47,7 @@ def parse(raw: dict, gpu: bool | None = None) -> dict:
     sim = SimConfig.from_dict(raw.get("sim"))
     ds = DatasetConfig.from_dict(raw.get("dataset"), sim)
     model = ModelConfig.from_dict(raw.get("model"))
+    model.check_against_sim(sim)
     train = TrainConfig.from_dict(raw.get("train"))
     controller = ControllerConfig.from_dict(raw.get("controller"))
     ev = EvalConfig.from_dict(raw.get("eval"), sim)

@@ -87,7 +87,7 @@ def dataset_bytes(sim: SimConfig, ds: DatasetConfig) -> float:
 
 
 def n_parameters(model: ModelConfig, n_nodes: int) -> float:
-    h, n_in = float(model.hidden), 4 * n_nodes + 8
+    h, n_in = float(model.hidden), 4 * n_nodes + 8 + len(model.condition)
     if model.kind == "bilstm":  # two directions, four gates, inputs 2h after layer 0
         return sum(2 * 4 * h * ((n_in if i == 0 else 2 * h) + h + 1)
                    for i in range(model.layers)) + 2 * h * 2
@@ -188,12 +188,16 @@ def check_cross_stage(cfg: dict, trains: bool) -> None:
 def check_checkpoint_meta(key: str, value, meta: dict, ds: DatasetConfig, sim: SimConfig) -> None:
     """A checkpoint's model must fit this dataset: node count, sample interval, architecture."""
     try:
-        ModelConfig.from_dict(meta["model"], prefix=f"{key}:model")
+        model = ModelConfig.from_dict(meta["model"], prefix=f"{key}:model")
         n_nodes, dt = meta["n_nodes"], meta["dt"]
     except (KeyError, TypeError) as e:
         raise ConfigError(f"{key}={value!r}: its config.json lacks {e}") from None
     except ConfigError as e:
         raise ConfigError(f"{key}={value!r}: its config.json holds a bad model ({e})") from None
+    try:  # a conditioned model is told this scene's cable: its keys must act here
+        model.check_against_sim(sim, f"{key}:model")
+    except ConfigError as e:
+        raise ConfigError(f"{key}={value!r}: {e}") from None
     sample_dt = ds.record_every * sim.timestep
     if n_nodes != ds.representation.n_nodes or not math.isclose(dt, sample_dt, abs_tol=1e-9):
         raise ConfigError(f"{key}={value!r}: a model of {n_nodes} nodes at {dt:g} s; this "

@@ -2,3 +2,5 @@
 kind: bilstm
 hidden: 256
 layers: 3
+# cable parameters the model is told (dataset.randomize keys, docs/model.md "Conditioned on the cable"); [] = none
+condition: []

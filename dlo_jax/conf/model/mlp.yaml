@@ -2,3 +2,5 @@
 kind: mlp
 hidden: 512
 layers: 3
+# cable parameters the model is told (dataset.randomize keys, docs/model.md "Conditioned on the cable"); [] = none
+condition: []
