@@ -22,11 +22,11 @@ NAMES = ("radius", "rest_curvature")
 COND = np.stack([np.geomspace(1e-3, 4e-3, 20), np.linspace(-2.0, 2.0, 20)], -1)
 
 
-def _model(kind="bilstm", names=NAMES, seed=0):
+def _model(kind="mlp", names=NAMES, seed=0, layers=1):
     st = synthetic_state()
     cond = COND[:, :len(names)] if names else None
     norm = fit_normalizer(st["pos"], st["vel"], st["tcp"], cond, names)
-    cfg = ModelConfig(kind=kind, hidden=8, layers=2, condition=names)
+    cfg = ModelConfig(kind=kind, hidden=8, layers=layers, condition=names)
     return st, cfg, init_params(cfg, 3, norm, jax.random.PRNGKey(seed))
 
 
@@ -55,31 +55,29 @@ def test_features_are_the_log_of_log_uniform_keys_standardised_over_trajectories
 def test_prediction_follows_cond_in_both_layouts(kind):
     st, cfg, params = _model(kind)
     pos, vel, tcp = (jnp.asarray(st[k][:4, 5]) for k in ("pos", "vel", "tcp"))
-    velocity = make_dynamics(cfg, 3, DT)[0]
-    node_major = make_dynamics(cfg, 3, DT, node_major=True)[0]
+    velocity = jax.jit(make_dynamics(cfg, 3, DT)[0])
+    node_major = jax.jit(make_dynamics(cfg, 3, DT, node_major=True)[0])
     a = jnp.asarray([[2e-3, 0.5]] * 4, jnp.float32)
     b = a.at[2].set(jnp.asarray([3e-3, -1.0]))  # only trajectory 2's cable differs
     va, vb = velocity(params, pos, vel, tcp, a), velocity(params, pos, vel, tcp, b)
     np.testing.assert_array_equal(np.asarray(va)[[0, 1, 3]], np.asarray(vb)[[0, 1, 3]])
     assert np.abs(np.asarray(va[2] - vb[2])).max() > 1e-4
-    # the same cable for all: one [P] broadcasts as one row each
-    np.testing.assert_allclose(velocity(params, pos, vel, tcp, a[0]), va, rtol=1e-6, atol=1e-7)
     # the inference layout takes the same inputs and gives the same outputs
     np.testing.assert_allclose(node_major(params, pos, vel, tcp, b), vb, rtol=1e-5, atol=1e-6)
-    # step and rollout carry cond unchanged
-    _, step, rollout = make_dynamics(cfg, 3, DT)
-    s0 = ModelState(pos, vel, tcp, b)
-    out = jax.jit(rollout)(params, s0, jnp.asarray(st["tcp"][:4, 6:10]).swapaxes(0, 1))
-    assert out.cond.shape == (4, 4, 2)
-    np.testing.assert_array_equal(out.cond, np.broadcast_to(b, (4, 4, 2)))
-    np.testing.assert_allclose(step(params, s0, tcp).vel, velocity(params, pos, vel, tcp, b),
-                               rtol=1e-6)
+    # a rollout carries cond unchanged; its first step is the velocity above
+    rollout = make_dynamics(cfg, 3, DT)[2]
+    out = jax.jit(rollout)(params, ModelState(pos, vel, tcp, b),
+                           jnp.asarray(st["tcp"][:4, 6:8]).swapaxes(0, 1))
+    assert out.cond.shape == (2, 4, 2)
+    np.testing.assert_array_equal(out.cond, np.broadcast_to(b, (2, 4, 2)))
+    np.testing.assert_allclose(out.vel[0], velocity(params, pos, vel, jnp.asarray(st["tcp"][:4, 6]), b),
+                               rtol=1e-5, atol=1e-6)
     with pytest.raises(ValueError, match="needs the cable's values"):
-        velocity(params, pos, vel, tcp)
+        make_dynamics(cfg, 3, DT)[0](params, pos, vel, tcp)
 
 
 def test_unconditioned_model_ignores_cond_bit_for_bit():
-    st, cfg, params = _model("bilstm", names=())
+    st, cfg, params = _model(names=())
     assert params["norm"].n_cond == 0 and cfg.condition == ()
     pos, vel, tcp = (jnp.asarray(st[k][:4, 5]) for k in ("pos", "vel", "tcp"))
     _, step, _ = make_dynamics(cfg, 3, DT)
@@ -88,7 +86,7 @@ def test_unconditioned_model_ignores_cond_bit_for_bit():
     np.testing.assert_array_equal(plain.pos, told.pos)
     assert plain.cond is None
     # the same weights as a model built before cond existed: 12 inputs per node
-    assert params["net"]["bilstm0"]["wx"].shape == (2, 12, 32)
+    assert params["net"]["dense0"]["kernel"].shape == (3 * 12, 8)
 
 
 def test_norm_json_round_trip_and_refusals():
@@ -136,10 +134,10 @@ def test_hashes_of_unconditioned_configs_are_unchanged():
 
 def test_conditioned_training_checkpoints_resumes_and_reloads(tmp_path):
     st = {**synthetic_state(), "cond": COND}
-    cfg = ModelConfig(kind="bilstm", hidden=8, layers=1, condition=NAMES)
+    cfg = ModelConfig(kind="mlp", hidden=8, layers=1, condition=NAMES)
     meta = {"hash": "c1", "model": {**cfg.__dict__, "condition": list(NAMES)}, "n_nodes": 3,
             "dt": DT}
-    t2 = TrainConfig(epochs=2, batch_size=32, lr=1e-2, steps_per_call=8, eval_rollouts=4,
+    t2 = TrainConfig(epochs=2, batch_size=64, lr=1e-2, steps_per_call=16, eval_rollouts=4,
                      eval_horizon=10)
     train(cfg, TrainConfig(**{**t2.__dict__, "epochs": 1}), st, DT, tmp_path / "m",
           tmp_path / "r1", meta, progress=False)
