@@ -188,3 +188,31 @@ def test_readme_snippet_runs():
     exec(compile(code, "README.md", "exec"), ns)
     assert ns["setpoints"].shape == (20, 4)
     np.testing.assert_allclose(ns["setpoints"][:, 2], 0.15, atol=1e-6)  # z: the TCP height
+
+
+def test_a_conditioned_model_is_told_the_controllers_cable():
+    """A model conditioned on the radius gets ``sim``'s (its compiled step would refuse an
+    observation without it); a cable outside its training range warns and still runs."""
+    import dlo_jax
+    from dlo_jax.config import CableConfig, ModelConfig, SimConfig
+    from dlo_jax.model.dynamics import LoadedModel, init_params, make_dynamics
+    from dlo_jax.model.train import fit_normalizer
+
+    rng = np.random.default_rng(0)
+    x = (rng.normal(size=(20, 3, 2)) * 0.01).astype(np.float32)
+    names = ("radius",)
+    norm = fit_normalizer(x, x, np.zeros((20, 8), np.float32),
+                          np.geomspace(0.002, 0.006, 20)[:, None], names)
+    cfg = ModelConfig(kind="mlp", hidden=8, layers=1, condition=names)
+    velocity, step, rollout = make_dynamics(cfg, 3, 0.02)
+    m = LoadedModel(init_params(cfg, 3, norm, jax.random.PRNGKey(0)), cfg, 3, 0.02, step,
+                    rollout, velocity, {"source": "tiny conditioned"})
+    sim = SimConfig(cable=CableConfig(radius=0.001))
+    with pytest.warns(UserWarning, match=r"radius=0\.001 lies outside the training range"):
+        ctrl = dlo_jax.ShapeController(m, small_cfg(n_samples=8, horizon=2, noise_window=4),
+                                       sim=sim)
+    np.testing.assert_allclose(np.asarray(ctrl.cond), [0.001], rtol=1e-6)
+    assert len(ctrl.cond_warnings) == 1
+    ctrl.reset(REL3 + [0.2, 0.1])
+    u = ctrl.step(REL3, np.array([0.0, 0.0, 0.15, 0.0]), 0.0)
+    assert u.shape == (4,) and np.isfinite(u).all()

@@ -301,3 +301,66 @@ def test_the_batched_loop_moves_z_for_a_3d_plant():
                                atol=2.5e-3)
     assert (tr["tcp"][:, -1, 2] - SIM3.tcp_height > 0.5 * SHIFT[2]).all()
     assert (tr["err"][:, -1] < 2.5e-3).all()
+
+
+class _RigidPlant:
+    """The jax plant's interface, nodes riding rigidly with the TCP (2 nodes)."""
+
+    def init(self):
+        from dlo_jax.eval.plant import PlantState
+
+        rel = jnp.asarray([[0.02, 0.0], [0.04, 0.0]], jnp.float32)
+        return PlantState(jnp.zeros(3), jnp.zeros(3), jnp.zeros(8).at[2].set(0.15), rel,
+                          jnp.zeros_like(rel), jnp.asarray(True))
+
+    def absolute_nodes(self, ps):
+        return ps.rel + ps.tcp[None, :2]
+
+    def advance(self, ps, tcp):
+        return ps.replace(tcp=tcp)
+
+
+def test_closed_loop_tells_a_conditioned_model_the_plant_cable():
+    """Both loops: every model step MPPI rolls out (K samples x horizon, every trial) is
+    given the eval cable's values (``cable_cond`` of the plant's sim). The spy model
+    predicts NaN unless the values it is given are ``params["expect"]``: told another
+    cable, every sample of every step is non-finite."""
+    from dlo_jax.config import ModelConfig
+    from dlo_jax.model import conditioning
+    from dlo_jax.model.dynamics import init_params, make_dynamics
+    from dlo_jax.model.train import fit_normalizer
+
+    g = closed_loop_golden
+    names = ("radius", "damping")
+    rng = np.random.default_rng(0)
+    x = (rng.normal(size=(50, 2, 2)) * 0.01).astype(np.float32)
+    vals = np.stack([np.geomspace(0.002, 0.008, 50), np.geomspace(0.1, 2.0, 50)], -1)
+    norm = fit_normalizer(x, x, (rng.normal(size=(50, 8)) * 0.01).astype(np.float32),
+                          vals, names)
+    mcfg = ModelConfig(kind="mlp", hidden=16, layers=1, condition=names)
+    params = init_params(mcfg, 2, norm, jax.random.PRNGKey(3))
+    _, step, _ = make_dynamics(mcfg, 2, g.DT)
+
+    def spy(p, s, tcp):
+        out = step(p, s, tcp)
+        told = jnp.all(jnp.abs(s.cond - p["expect"]) <= 1e-7 * jnp.abs(p["expect"]))
+        return out.replace(pos=jnp.where(told, out.pos, jnp.nan))
+
+    mp = make_mppi(g.CTRL, spy, params, 2, g.DT, g.SIM.tcp_height, (g.SIM.clamp_vertex_x, 0.0),
+                   g.SIM.reach)
+    cond = conditioning.cable_cond(names, g.SIM)
+    np.testing.assert_allclose(cond, [g.SIM.cable.radius, g.SIM.cable.damping], rtol=1e-6)
+    keys = jax.random.split(jax.random.PRNGKey(7), 2)
+    jp = _RigidPlant()  # the batched loop's observation, without compiling a cable step
+    start = np.asarray(jp.absolute_nodes(jp.init()))
+    tgt = np.stack([start + [0.004, 0.002]] * 2).astype(np.float32)
+    run = closed_loop.make_jax_batch(jp, mp, g.CTRL, g.DT, 2, cond=cond)
+    for expect, bad in ((cond, 0), (cond * 0.5, g.CTRL.n_samples)):
+        p = {**params, "expect": expect}
+        tr = jax.tree_util.tree_map(np.asarray, run(p, keys, jnp.asarray(tgt)))
+        assert (tr["n_nonfinite"] == bad).all(), tr["n_nonfinite"]
+    tr = closed_loop.run_mujoco_batch(MujocoPlant(g.SIM, g.REP, g.DT), mp, g.CTRL, g.DT, 1,
+                                      {**params, "expect": cond * 2}, keys, tgt, cond=cond * 2)
+    assert (tr["n_nonfinite"] == 0).all(), tr["n_nonfinite"]
+    with pytest.raises(ValueError, match="needs the cable's values"):  # never silently blind
+        closed_loop.make_jax_batch(jp, mp, g.CTRL, g.DT, 1)(params, keys, jnp.asarray(tgt))

@@ -1,0 +1,37 @@
+"""The control stage's conditioning: a conditioned model is told the eval's cable, and a
+cable outside its training range is said in the log and in control.json (no compile)."""
+import logging
+from types import SimpleNamespace
+
+import numpy as np
+
+from dlo_jax.config import CableConfig, ModelConfig, SimConfig
+from dlo_jax.model import conditioning
+from dlo_jax.model.networks import Normalizer
+from dlo_jax.stages.control import eval_cond
+
+
+def _model(names, lo, hi):
+    z = np.zeros(2, np.float32)
+    stats = conditioning.fit(np.asarray([lo, hi]), names)
+    norm = Normalizer(z, z + 1, z, z + 1, np.zeros(8), np.ones(8), z, z + 1, **stats)
+    return SimpleNamespace(cfg=ModelConfig(condition=names), params={"norm": norm})
+
+
+def test_eval_cond_tells_the_eval_cable_and_warns_outside_the_training_range(caplog):
+    names = ("radius", "bending_stiffness", "rest_curvature")
+    model = _model(names, [0.001, 1e-4, -6.0], [0.004, 2e-3, 6.0])
+    wire = SimConfig(cable=CableConfig(radius=0.00075, youngs_modulus=1.5e8, rest_curvature=5.0))
+    with caplog.at_level(logging.WARNING):
+        cond, info = eval_cond(model, wire)
+    ei = 1.5e8 * np.pi * 0.00075**4 / 4
+    np.testing.assert_allclose(cond, [0.00075, ei, 5.0], rtol=1e-6)
+    assert info["names"] == list(names) and info["values"] == list(np.asarray(cond, np.float64))
+    # the wire's radius and EI lie below the range; its pre-bend inside
+    assert len(info["warnings"]) == 2
+    assert info["warnings"][0].startswith("model.condition: radius=0.00075 lies outside")
+    assert "bending_stiffness" in info["warnings"][1]
+    assert sum("outside the training range" in r.message for r in caplog.records) == 2
+    inside = SimConfig(cable=CableConfig(radius=0.003, youngs_modulus=2.0e7))
+    assert eval_cond(model, inside)[1]["warnings"] == []
+    assert eval_cond(SimpleNamespace(cfg=ModelConfig()), wire) == (None, None)
