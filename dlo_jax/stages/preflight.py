@@ -194,10 +194,6 @@ def check_checkpoint_meta(key: str, value, meta: dict, ds: DatasetConfig, sim: S
         raise ConfigError(f"{key}={value!r}: its config.json lacks {e}") from None
     except ConfigError as e:
         raise ConfigError(f"{key}={value!r}: its config.json holds a bad model ({e})") from None
-    try:  # a conditioned model is told this scene's cable: its keys must act here
-        model.check_against_sim(sim, f"{key}:model")
-    except ConfigError as e:
-        raise ConfigError(f"{key}={value!r}: {e}") from None
     sample_dt = ds.record_every * sim.timestep
     if n_nodes != ds.representation.n_nodes or not math.isclose(dt, sample_dt, abs_tol=1e-9):
         raise ConfigError(f"{key}={value!r}: a model of {n_nodes} nodes at {dt:g} s; this "
@@ -214,3 +210,7 @@ def check_checkpoint_meta(key: str, value, meta: dict, ds: DatasetConfig, sim: S
     if trained is not None and trained != sim.model:
         raise ConfigError(f"{key}={value!r}: trained on the {trained} cable model, this run "
                           f"simulates sim.model={sim.model}")
+    try:  # a conditioned model is told this scene's cable: its keys must act here
+        model.check_against_sim(sim, f"{key}:model")
+    except ConfigError as e:
+        raise ConfigError(f"{key}={value!r}: {e}") from None
