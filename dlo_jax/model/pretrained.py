@@ -126,6 +126,9 @@ def load_pretrained(name: str = DEFAULT_NAME, directory=None):
     cfg = ModelConfig(**meta["model"])
     net = jax.tree_util.tree_map(jnp.asarray, _unflatten(flat))
     norm = _norm_from_json(card["norm"])
+    if norm.n_cond != len(cfg.condition):
+        raise CheckpointError(f"{c}: statistics of {norm.n_cond} cable parameters, its "
+                              f"model.condition={list(cfg.condition)}")
     velocity, step, rollout = make_dynamics(cfg, meta["n_nodes"], meta["dt"], dim=norm.dim)
     params = {"net": net, "norm": norm}
     return LoadedModel(params, cfg, meta["n_nodes"], meta["dt"], step, rollout, velocity,
