@@ -21,7 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from dlo_jax import sharding
-from dlo_jax.config import ConfigError, to_dict
+from dlo_jax.config import ConfigError, cable_values, to_dict
 from dlo_jax.control.mppi import make_mppi
 from dlo_jax.data.generate import content_configs
 from dlo_jax.data.representation import node_dim
@@ -69,12 +69,13 @@ def eval_cond(model, sim) -> tuple:
     names = model.cfg.condition
     if not names:
         return None, None
-    cond = conditioning.cable_cond(names, sim)
-    warnings = conditioning.out_of_range(model.params["norm"], names, np.asarray(cond))
+    cond = conditioning.cable_cond(names, sim)  # float32, as the model computes
+    values = [cable_values(sim, names)[k] for k in names]
+    warnings = conditioning.out_of_range(model.params["norm"], names, values)
     for w in warnings:
         log.warning(f"control: {w}")
     norm = model.params["norm"]
-    return cond, {"names": list(names), "values": np.asarray(cond, np.float64).tolist(),
+    return cond, {"names": list(names), "values": values,
                   "train_min": np.asarray(norm.cond_min, np.float64).tolist(),
                   "train_max": np.asarray(norm.cond_max, np.float64).tolist(),
                   "warnings": warnings}

@@ -4,6 +4,7 @@ import logging
 from types import SimpleNamespace
 
 import numpy as np
+import pytest
 
 from dlo_jax.config import CableConfig, ModelConfig, SimConfig
 from dlo_jax.model import conditioning
@@ -26,7 +27,8 @@ def test_eval_cond_tells_the_eval_cable_and_warns_outside_the_training_range(cap
         cond, info = eval_cond(model, wire)
     ei = 1.5e8 * np.pi * 0.00075**4 / 4
     np.testing.assert_allclose(cond, [0.00075, ei, 5.0], rtol=1e-6)
-    assert info["names"] == list(names) and info["values"] == list(np.asarray(cond, np.float64))
+    assert info["names"] == list(names) and info["values"] == pytest.approx([0.00075, ei, 5.0],
+                                                                           rel=1e-12)
     # the wire's radius and EI lie below the range; its pre-bend inside
     assert len(info["warnings"]) == 2
     assert info["warnings"][0].startswith("model.condition: radius=0.00075 lies outside")
