@@ -303,7 +303,7 @@ def test_the_batched_loop_moves_z_for_a_3d_plant():
     assert (tr["err"][:, -1] < 2.5e-3).all()
 
 
-class _RigidPlant:
+class _RigidPlant2D:
     """The jax plant's interface, nodes riding rigidly with the TCP (2 nodes)."""
 
     def init(self):
@@ -351,7 +351,7 @@ def test_closed_loop_tells_a_conditioned_model_the_plant_cable():
     cond = conditioning.cable_cond(names, g.SIM)
     np.testing.assert_allclose(cond, [g.SIM.cable.radius, g.SIM.cable.damping], rtol=1e-6)
     keys = jax.random.split(jax.random.PRNGKey(7), 2)
-    jp = _RigidPlant()  # the batched loop's observation, without compiling a cable step
+    jp = _RigidPlant2D()  # the batched loop's observation, without compiling a cable step
     start = np.asarray(jp.absolute_nodes(jp.init()))
     tgt = np.stack([start + [0.004, 0.002]] * 2).astype(np.float32)
     run = closed_loop.make_jax_batch(jp, mp, g.CTRL, g.DT, 2, cond=cond)
