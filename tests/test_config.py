@@ -78,6 +78,9 @@ BAD = [
     ({"model": {"condition": ["radius", "radius"]}}, "model.condition"),
     ({"model": {"condition": ["gravity"]}}, "model.condition"),  # planar: no gravity
     ({"model": {"condition": "radius"}}, "model.condition"),
+    # no shipped model is conditioned: the control stage would run an unconditioned one
+    ({"stage": "control", "eval": {"model": "pretrained"}, "model": {"condition": ["radius"]}},
+     "model.condition"),
     ({"stage": "fly"}, "stage"),
     ({"colour": "red"}, "colour"),
     ({"distributed": {"enabled": "yes"}}, "distributed.enabled"),

@@ -92,6 +92,12 @@ def parse(raw: dict, gpu: bool | None = None) -> dict:
         gpu = jax.default_backend() == "gpu"
     trains = stage == "train" or (stage == "control" and ckpt is None and (
         ev.model == "train" or (ev.model == "auto" and gpu)))
+    if stage == "control" and ckpt is None and not trains and model.condition:
+        # the shipped models are unconditioned: one would silently stand in for this one
+        raise ConfigError(f"model.condition={list(model.condition)}: no shipped model is "
+                          f"conditioned on the cable (eval.model={ev.model}"
+                          f"{', no GPU' if ev.model == 'auto' else ''}): pass "
+                          "checkpoint=DIR (a conditioned model's) or eval.model=train")
     n_trials = ev.n_trials if gpu or not ev.n_trials_cpu else min(ev.n_trials, ev.n_trials_cpu)
     # resolved once here; the control stage reads them instead of asking again
     cfg["gpu"], cfg["n_trials"] = gpu, n_trials
