@@ -518,7 +518,8 @@ def cable_values(sim: "SimConfig", names=None) -> dict:
     """The inverse of ``randomized_sim``: the ``dataset.randomize`` keys' values of the
     cable and scene ``sim`` (``names``: those keys, default all, in ``RANDOMIZE_KEYS``
     order): radius, EI = E pi r^4 / 4, G / E, damping, density, rest curvature, gravity,
-    clamp height. ``randomized_sim(sim, cable_values(sim2))`` is ``sim2``'s cable."""
+    clamp height. ``randomized_sim(sim, cable_values(sim2))`` carries ``sim2``'s values of
+    them onto ``sim`` (to rounding: E and G come back through EI and G / E)."""
     c = sim.cable
     every = {"radius": c.radius,
              "bending_stiffness": c.youngs_modulus * math.pi * c.radius**4 / 4.0,
