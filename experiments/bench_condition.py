@@ -8,8 +8,11 @@ trajectories are held out and so are their cables (``train.json``: e_shape / e_v
 1 / 50 / 150 steps). Both runs share one generated dataset (the first run makes it).
 
     python experiments/bench_condition.py [--n 300] [--duration 4.0] [--epochs 8]
-        [--hidden 64] [--layers 2] [--cache DIR] [--out benchmarks/raw/NAME.json]
-        [--extra OVERRIDE ...]
+        [--hidden 64] [--layers 2] [--batch-size 256] [--lr 1e-3] [--cache DIR]
+        [--out benchmarks/raw/NAME.json] [--extra OVERRIDE ...]
+
+At the paper's size on a GPU: --n 10000 --duration 5 --epochs 50 --hidden 256 --layers 3
+--batch-size 128 --lr 1e-4 --backend auto (each training resumes if the command is rerun).
 """
 from __future__ import annotations
 
@@ -37,6 +40,9 @@ def main() -> None:
     ap.add_argument("--epochs", type=int, default=8)
     ap.add_argument("--hidden", type=int, default=64)
     ap.add_argument("--layers", type=int, default=2)
+    ap.add_argument("--batch-size", type=int, default=256, help="train.batch_size")
+    ap.add_argument("--lr", type=float, default=1e-3, help="train.lr")
+    ap.add_argument("--rollouts", type=int, default=100, help="train.eval_rollouts")
     ap.add_argument("--backend", default="jax", help="sim.backend of the generation")
     ap.add_argument("--condition", default=PLANAR_KEYS)
     ap.add_argument("--cache", default="~/.cache/dlo_jax")
@@ -48,7 +54,8 @@ def main() -> None:
               f"dataset.shard_size={min(100, args.n)}", f"dataset.duration={args.duration}",
               f"sim.backend={args.backend}", f"model.hidden={args.hidden}",
               f"model.layers={args.layers}", f"train.epochs={args.epochs}",
-              "train.batch_size=256", "train.lr=1e-3", "train.eval_rollouts=100",
+              f"train.batch_size={args.batch_size}", f"train.lr={args.lr:g}",
+              f"train.eval_rollouts={args.rollouts}",
               f"dataset.cache_dir={args.cache}", *args.extra]
     out = {"host": f"{cpu_model()}, {os.cpu_count()} threads", "device": device_name(),
            "date": time.strftime("%Y-%m-%d %H:%M %Z"), "versions": versions(),
