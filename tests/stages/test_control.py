@@ -1,6 +1,5 @@
 """The control stage's conditioning: a conditioned model is told the eval's cable, and a
 cable outside its training range is said in the log and in control.json (no compile)."""
-import logging
 from types import SimpleNamespace
 
 import numpy as np
@@ -9,6 +8,7 @@ import pytest
 from dlo_jax.config import CableConfig, ModelConfig, SimConfig
 from dlo_jax.model import conditioning
 from dlo_jax.model.networks import Normalizer
+from dlo_jax.stages import control
 from dlo_jax.stages.control import eval_cond
 
 
@@ -19,19 +19,13 @@ def _model(names, lo, hi):
     return SimpleNamespace(cfg=ModelConfig(condition=names), params={"norm": norm})
 
 
-def test_eval_cond_tells_the_eval_cable_and_warns_outside_the_training_range():
+def test_eval_cond_tells_the_eval_cable_and_warns_outside_the_training_range(monkeypatch):
     names = ("radius", "bending_stiffness", "rest_curvature")
     model = _model(names, [0.001, 1e-4, -6.0], [0.004, 2e-3, 6.0])
     wire = SimConfig(cable=CableConfig(radius=0.00075, youngs_modulus=1.5e8, rest_curvature=5.0))
-    records = []
-    handler = logging.Handler(logging.WARNING)
-    handler.emit = records.append  # on the stage's own logger: Hydra's config may stop propagation
-    logger = logging.getLogger("dlo_jax.stages.control")
-    logger.addHandler(handler)
-    try:
-        cond, info = eval_cond(model, wire)
-    finally:
-        logger.removeHandler(handler)
+    warned = []  # the stage's logger itself: Hydra's logging config may disable or divert it
+    monkeypatch.setattr(control.log, "warning", warned.append)
+    cond, info = eval_cond(model, wire)
     ei = 1.5e8 * np.pi * 0.00075**4 / 4
     np.testing.assert_allclose(cond, [0.00075, ei, 5.0], rtol=1e-6)
     assert info["names"] == list(names) and info["values"] == pytest.approx([0.00075, ei, 5.0],
@@ -40,8 +34,7 @@ def test_eval_cond_tells_the_eval_cable_and_warns_outside_the_training_range():
     assert len(info["warnings"]) == 2
     assert info["warnings"][0].startswith("model.condition: radius=0.00075 lies outside")
     assert "bending_stiffness" in info["warnings"][1]
-    assert [r.levelno for r in records if "outside the training range" in r.getMessage()] == \
-        [logging.WARNING] * 2
+    assert warned == [f"control: {w}" for w in info["warnings"]]
     inside = SimConfig(cable=CableConfig(radius=0.003, youngs_modulus=2.0e7))
     assert eval_cond(model, inside)[1]["warnings"] == []
     assert eval_cond(SimpleNamespace(cfg=ModelConfig()), wire) == (None, None)
