@@ -61,9 +61,14 @@ VARIANTS = {  # label -> network built instead of the package's for that kind
     # autodiff through the node loop instead of the hand-written backward pass
     "bilstm_autodiff": lambda cfg, n, dtype="float32", node_major=False, dim=2: BiLSTM(
         cfg.hidden, cfg.layers, dtype, manual_vjp=False, dim=dim),
-    # the node-major inference layout trained through autodiff
+    # the node-major layout (the controller's) trained through autodiff, and through its
+    # hand-written backward (no transposes or reversed copies between the layers)
     "bilstm_node_major": lambda cfg, n, dtype="float32", node_major=False, dim=2: BiLSTM(
         cfg.hidden, cfg.layers, dtype, manual_vjp=False, node_major=True, dim=dim),
+    "bilstm_node_major_vjp": lambda cfg, n, dtype="float32", node_major=False, dim=2: BiLSTM(
+        cfg.hidden, cfg.layers, dtype, node_major=True, dim=dim),
+    "bilstm_bf16_node_major_vjp": lambda cfg, n, dtype="float32", node_major=False, dim=2:
+        BiLSTM(cfg.hidden, cfg.layers, "bfloat16", node_major=True, dim=dim),
     # bfloat16 arithmetic in training too (float32 weights and optimizer)
     "bilstm_bf16": lambda cfg, n, dtype="float32", node_major=False, dim=2: BiLSTM(
         cfg.hidden, cfg.layers, "bfloat16", dim=dim),
@@ -167,7 +172,7 @@ def main():
                "paper_50_epochs_min": 50 * paper_epoch / rate / 60}
         if not args.no_roofline:
             row |= train_roofline(tr, carry, batches[:spc], rate / tcfg.batch_size,
-                                  "bfloat16" if label == "bilstm_bf16" else tcfg.compute_dtype)
+                                  "bfloat16" if "bf16" in label else tcfg.compute_dtype)
         res["train"].append(row)
         save()
         print(json.dumps({k: v for k, v in res["train"][-1].items() if k != "matmuls"}),

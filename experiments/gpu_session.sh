@@ -2,9 +2,9 @@
 # Device calls; results under $OUT (at most 8 files come back: keep them few).
 #   sim    the simulator: spatial jax step vs C (speed, 3D agreement with/without gravity),
 #          planar step after the weld fix (stress paths, batch 10,000), MJX vs C f32/f64
-#   perf   device traces of a training step and an MPPI step (profile_step.py), the MPPI
-#          step's roofline (K 1024/4096, bf16/float32, biLSTM and MLP) and the
-#          paper-config training throughput
+#   perf   paper-config training throughput (batch-major vs node-major layer) and device
+#          traces (profile_step.py), the MPPI step's roofline (K 1024/4096, bf16/float32,
+#          biLSTM and MLP, horizon rolled/unrolled) and its trace
 #   headline  the main command: +experiment=u_shape (trains = the retrained bilstm_tracking,
 #          exported), then controller=tuned; headline2: random_goals, paper_sim and tuned
 #   arm    the Panda in the loop: U-shape (100) and random goals (1000), ideal TCP vs the
@@ -63,30 +63,25 @@ if [ "$part" = sim ]; then
   exit
 fi
 if [ "$part" = perf ]; then
-  # issue 19: where a step's time goes (device traces: busy vs idle, kernels per step,
-  # the largest kernels) for paper-config training in float32 and bf16 and the MPPI step
-  # K 1024 H 8 in bf16; then the rooflines: the MPPI step (biLSTM node-major, bf16 and
-  # float32; MLP) at K 1024 and 4096, H 8, with its matmul FLOPs, achieved TFLOP/s, the
-  # same matmuls timed alone (x_bound) and the card's peak (x_peak); then the paper-config
-  # training throughput
-  for d in bfloat16 float32; do
-    timeout 100 python3 experiments/profile_step.py --what train --dtype $d --out "$OUT" 2>&1 \
-        | grep -v -i warp | tail -18 | cut -c1-400 | tee -a $log
-  done
-  # training throughput with XLA's default command buffers (CUDA graphs of a loop body's
-  # kernels) and with them off: whether graphs are what keeps the launches cheap now
-  timeout 100 python3 experiments/bench_model.py --out "$OUT/graph" --latency none \
-      --kinds bilstm_bf16 2>&1 | grep '^{' | cut -c1-400 | tee -a $log
-  XLA_FLAGS="--xla_gpu_enable_command_buffer=" timeout 100 python3 experiments/bench_model.py \
-      --out "$OUT/nograph" --latency none --kinds bilstm_bf16 2>&1 | grep '^{' | cut -c1-400 \
-      | sed 's/^/no command buffers: /' | tee -a $log
+  # issue 19, most important first: training throughput of the batch-major layer (the
+  # package's) against the node-major one with its hand-written backward (no layout
+  # kernels between layers), bf16 and float32, with the FLOP rates; device traces of both
+  # in bf16 (busy vs idle, kernels per step, every kernel); the MPPI step (biLSTM
+  # node-major, bf16 and float32; MLP) at K 1024 and 4096, H 8, with the horizon scan
+  # rolled and unrolled, its FLOP rates and the per-shape bound; a trace of the bf16 step
+  timeout 200 python3 experiments/bench_model.py --out "$OUT" --latency none \
+      --kinds bilstm_bf16,bilstm_bf16_node_major_vjp,bilstm,bilstm_node_major_vjp 2>&1 \
+      | grep '^{' | cut -c1-500 | tee -a $log
+  timeout 60 python3 experiments/profile_step.py --what train --dtype bfloat16 \
+      --variant bilstm_bf16_node_major_vjp --out "$OUT" 2>&1 | grep -v -i warp | tail -18 \
+      | cut -c1-400 | tee -a $log
+  timeout 60 python3 experiments/profile_step.py --what train --dtype bfloat16 --out "$OUT" 2>&1 \
+      | grep -v -i warp | tail -18 | cut -c1-400 | tee -a $log
+  timeout 150 python3 experiments/bench_mppi.py --out "$OUT" --reps 20 --dt 0.02 --H 8 \
+      --K 1024,4096 --kinds bilstm,mlp --impls node_major --dtypes bfloat16,float32 \
+      --unroll 1,8 2>&1 | grep '^{' | cut -c1-600 | tee -a $log
   timeout 60 python3 experiments/profile_step.py --what mppi --dtype bfloat16 --K 1024 --H 8 \
       --out "$OUT" 2>&1 | grep -v -i warp | tail -18 | cut -c1-400 | tee -a $log
-  timeout 150 python3 experiments/bench_mppi.py --out "$OUT" --reps 20 --dt 0.02 --H 8 \
-      --K 1024,4096 --kinds bilstm,mlp --impls node_major --dtypes bfloat16,float32 2>&1 \
-      | grep '^{' | cut -c1-600 | tee -a $log
-  timeout 150 python3 experiments/bench_model.py --out "$OUT" --latency none \
-      --kinds bilstm,bilstm_flax 2>&1 | grep '^{' | cut -c1-500 | tee -a $log
   exit
 fi
 if [ "$part" = headline ]; then

@@ -36,7 +36,7 @@ from dlo_jax.config import ControllerConfig, ModelConfig, TrainConfig  # noqa: E
 from dlo_jax.control.mppi import make_mppi  # noqa: E402
 from dlo_jax.model.dynamics import ModelState, init_params, make_dynamics  # noqa: E402
 from dlo_jax.model.train import Trainer, fit_normalizer  # noqa: E402
-from experiments.bench_model import synthetic  # noqa: E402
+from experiments.bench_model import VARIANTS, synthetic, use_network  # noqa: E402
 from experiments.host import device_name  # noqa: E402
 
 # host-side bookkeeping events of the CPU client, not work
@@ -190,10 +190,14 @@ def main():
     ap.add_argument("--K", type=int, default=1024)
     ap.add_argument("--H", type=int, default=8)
     ap.add_argument("--calls", type=int, default=3)
+    ap.add_argument("--variant", choices=sorted(VARIANTS), default=None,
+                    help="train: an experiments/bench_model.py variant of the biLSTM")
     ap.add_argument("--quick", action="store_true", help="a tiny model (a smoke test)")
     args = ap.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    if args.variant:  # a bench_model variant's network stands in for the package's
+        use_network(args.variant)
     fn, steps_per_call = (train_step if args.what == "train" else mppi_step)(args)
     t0 = time.perf_counter()
     fn()  # compile
@@ -204,13 +208,13 @@ def main():
     evs, source = device_events(pd)
     if not evs:
         raise SystemExit("the trace holds no kernel events")
-    res = {"what": args.what, "model": args.model, "dtype": args.dtype,
+    res = {"what": args.what, "model": args.variant or args.model, "dtype": args.dtype,
            "device": device_name(), "date": time.strftime("%Y-%m-%d"), "jax": jax.__version__,
            "events_from": source, "compile_s": compile_s, "calls": args.calls,
            **({"batch_size": 128, "steps_per_call": steps_per_call} if args.what == "train"
               else {"K": args.K, "H": args.H})}
     res |= summarize(evs, args.calls * steps_per_call, wall)
-    name = f"profile_{args.what}_{args.model}_{args.dtype}.json"
+    name = f"profile_{args.what}_{args.variant or args.model}_{args.dtype}.json"
     (out / name).write_text(json.dumps(res, indent=1))
     brief = {k: v for k, v in res.items() if k not in ("top_kernels", "by_kind")}
     print(json.dumps(brief), flush=True)

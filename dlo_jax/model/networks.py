@@ -196,7 +196,7 @@ class FusedBiLSTMLayer(nn.Module):
                                                       jax.random.split(k, 2)]), (2, H, 4 * H))
         b = self.param("b", nn.initializers.zeros_init(), (2, 4 * H))
         if self.node_major:
-            return _node_major_layer(x, wx, wh, b, dt)
+            return _node_major_layer(x, wx, wh, b, dt, self.manual_vjp)
         gx = (jnp.einsum("bnf,dfg->ndbg", x.astype(dt), wx.astype(dt))
               + b[None, :, None, :].astype(dt))  # [n, 2, B, 4H]
         gx = jnp.stack([gx[:, 0], gx[::-1, 1]], 1)  # direction 1 walks the nodes backwards
@@ -207,32 +207,96 @@ class FusedBiLSTMLayer(nn.Module):
         return jnp.swapaxes(out, 0, 1)
 
 
-def _node_major_layer(x, wx, wh, b, dt):
-    """The same layer for inference, laid out for the controller's big batches.
+def _node_major_layer(x, wx, wh, b, dt, manual_vjp: bool = True):
+    """The same layer, node-major: x [n, B, F] -> [n, B, 2H].
 
-    x [n, B, F] -> [n, B, 2H]. Node-major from input to output, so that stacked layers
-    pass activations on without transposes; one projection matmul for both directions
-    ([n, B, F] x [F, 2 * 4H]); and the unrolled node loop reads direction 1's projection
-    at node n-1-t in place instead of a reversed copy of all of them. Training keeps the
-    batch-major layer and its hand-written VJP (this one through autodiff trains the
-    paper config only marginally faster, benchmarks/RESULTS.md: not worth a second path).
+    Node-major from input to output, so that stacked layers pass activations on without
+    transposes; one projection matmul for both directions ([n, B, F] x [F, 2 * 4H]); the
+    unrolled node loop reads direction 1's projection at node n-1-t in place instead of a
+    reversed copy of all of them. The controller's layout; training's layout is
+    batch-major (``FusedBiLSTMLayer``), whose transposes and reversed copies are a quarter
+    of a training step's kernel time on the GPU (benchmarks/RESULTS.md, "Where a step's
+    time goes"). ``manual_vjp``: the backward pass of ``node_major_recurrence`` (else
+    autodiff through the loop).
     """
     n, B, _ = x.shape
     G = wx.shape[-1]
     w = jnp.swapaxes(wx, 0, 1).reshape(wx.shape[1], 2 * G).astype(dt)
-    gx = (jnp.einsum("nbf,fg->nbg", x.astype(dt), w)
-          + b.reshape(2 * G).astype(dt)).reshape(n, B, 2, G)
-    wh = wh.astype(dt)
-    h = jnp.zeros((2, B, G // 4), dt)
-    c = jnp.zeros((2, B, G // 4), jnp.float32)
-    fwd, bwd = [None] * n, [None] * n
+    gx = jnp.einsum("nbf,fg->nbg", x.astype(dt), w) + b.reshape(2 * G).astype(dt)
+    rec = node_major_recurrence if manual_vjp else (lambda g, w: _nm_forward(g, w)[0])
+    return rec(gx, wh.astype(dt))
+
+
+def _nm_forward(gx, wh):
+    """gx [n, B, 2 * 4H] (direction 0's gates, then direction 1's, in node order), wh
+    [2, H, 4H] -> (out [n, B, 2H] in node order, residuals: per walking step t the h and
+    c of both directions [2, B, H] and the gates (i, f, g, o)). The first step's recurrent
+    matmul is left out: h is zero there, and so is its product."""
+    n = gx.shape[0]
+    G = wh.shape[-1]
+    h, c = None, jnp.zeros((2, gx.shape[1], G // 4), jnp.float32)
+    hs, cs, gates = [], [], []
     for t in range(n):
-        g_in = jnp.stack([gx[t, :, 0], gx[n - 1 - t, :, 1]])  # [2, B, 4H]
-        i, f, gg, o = _cell_gates(g_in + jnp.einsum("dbh,dhg->dbg", h, wh))
+        g_in = jnp.stack([gx[t, :, :G], gx[n - 1 - t, :, G:]])  # [2, B, 4H]
+        if t:
+            g_in = g_in + jnp.einsum("dbh,dhg->dbg", h, wh)
+        i, f, gg, o = _cell_gates(g_in)
         c = f * c + i * gg
-        h = (o * jnp.tanh(c)).astype(dt)
-        fwd[t], bwd[n - 1 - t] = h[0], h[1]
-    return jnp.concatenate([jnp.stack(fwd), jnp.stack(bwd)], -1)
+        h = (o * jnp.tanh(c)).astype(gx.dtype)
+        hs.append(h)
+        cs.append(c)
+        gates.append((i, f, gg, o))
+    out = jnp.concatenate([jnp.stack([hs[t][0] for t in range(n)]),
+                           jnp.stack([hs[n - 1 - t][1] for t in range(n)])], -1)
+    return out, (hs, cs, gates)
+
+
+@jax.custom_vjp
+def node_major_recurrence(gx, wh):
+    """out [n, B, 2H] = both directions' LSTM recurrences over the nodes (``_nm_forward``),
+    with a hand-written backward like ``fused_recurrence``'s: per node one
+    ``[2, B, 4H] x [2, 4H, H]`` matmul and one elementwise kernel, the recurrent weights'
+    gradient one matmul per direction over all nodes; the gate gradients are written
+    straight into gx's node-major layout."""
+    return _nm_forward(gx, wh)[0]
+
+
+def _nm_fwd(gx, wh):
+    out, res = _nm_forward(gx, wh)
+    return out, (res, wh)
+
+
+def _nm_bwd(saved, dout):
+    (hs, cs, gates), wh = saved
+    n = len(hs)
+    H = wh.shape[1]
+    whT = jnp.swapaxes(wh, 1, 2)  # [2, 4H, H]
+    dh_next = dc_next = 0.0
+    dgs = [None] * n
+    for t in reversed(range(n)):
+        dh = jnp.stack([dout[t, :, :H], dout[n - 1 - t, :, H:]]).astype(jnp.float32) + dh_next
+        i, f, gg, o = gates[t]
+        c_prev = cs[t - 1] if t else 0.0
+        tc = jnp.tanh(cs[t])
+        dc = dc_next + dh * o * (1 - tc * tc)
+        dg = jnp.concatenate([dc * gg * i * (1 - i), dc * c_prev * f * (1 - f),
+                              dc * i * (1 - gg * gg), dh * tc * o * (1 - o)], -1)
+        dgs[t] = dg
+        if t:  # node 0 has no predecessor to pass a gradient to
+            dh_next = jnp.einsum("dbg,dgh->dbh", dg.astype(whT.dtype), whT,
+                                 preferred_element_type=jnp.float32)
+            dc_next = dc * f
+    # sum over steps t >= 1 of h_{t-1}^T dg_t, per direction: one matmul over (node, batch)
+    dwh = jnp.stack([jnp.einsum("nbh,nbg->hg",
+                                jnp.stack([hs[t - 1][d] for t in range(1, n)]).astype(jnp.float32),
+                                jnp.stack([dgs[t][d] for t in range(1, n)]))
+                     for d in range(2)]).astype(wh.dtype)
+    dgx = jnp.concatenate([jnp.stack([dgs[t][0] for t in range(n)]),
+                           jnp.stack([dgs[n - 1 - t][1] for t in range(n)])], -1)
+    return dgx.astype(hs[0].dtype), dwh
+
+
+node_major_recurrence.defvjp(_nm_fwd, _nm_bwd)
 
 
 class BiLSTM(nn.Module):

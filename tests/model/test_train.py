@@ -192,12 +192,14 @@ def test_fused_bilstm_layer_equals_flax_bidirectional_lstm():
                                atol=1e-5)
 
 
-def test_hand_written_backward_equals_autodiff():
-    """The biLSTM's custom VJP gives autodiff's gradients (weights and inputs)."""
+@pytest.mark.parametrize("node_major", [False, True])
+def test_hand_written_backward_equals_autodiff(node_major):
+    """The biLSTM's custom VJPs (the batch-major layer's and the node-major one's) give
+    autodiff's gradients through the batch-major loop (weights and inputs)."""
     from dlo_jax.model.networks import BiLSTM
 
     x = jax.random.normal(jax.random.PRNGKey(0), (3, 5, 12))
-    manual, auto = BiLSTM(6, 2), BiLSTM(6, 2, manual_vjp=False)
+    manual, auto = BiLSTM(6, 2, node_major=node_major), BiLSTM(6, 2, manual_vjp=False)
     p = manual.init(jax.random.PRNGKey(1), x)
 
     def grads(m):  # a loss that weighs every output differently
