@@ -11,7 +11,7 @@
 #          one-way jax arm vs the arm with the fitted law (shipped bilstm_tracking)
 #   arm_model  a model trained on data through the arm, U-shape through the arm and ideal
 #   lab [scenario...]  the lab scenarios (default all three) with paper_exp (their datasets
-#          and models first)
+#          and models first), LAB_TRIALS trials (25) with controller.seed=LAB_SEED (0)
 #   randomized  domain randomization: jax generation throughput off / on, the full
 #          dataset=randomized, a 500-trajectory spatial platform variant on C MuJoCo
 #   retrain  the tracking dataset with the corrected step; bilstm_tracking and mlp_tracking
@@ -150,13 +150,19 @@ if [ "$part" = arm_model ]; then
 fi
 if [ "$part" = lab ]; then
   # the lab scenarios (docs/lab_scenarios.md, docs/control_3d.md): each generates its own
-  # dataset and fine-tunes (3D: trains) its model on the first call, then 100 trials with
-  # paper_exp; lab_table.md beside each control.json
+  # dataset and fine-tunes (3D: trains) its model on the first call (4 min 21 s for the lab
+  # cable on an H100), then the trials with paper_exp; lab_table.md beside each
+  # control.json. 100 trials of 90 s did not finish in one 10-minute call (RESULTS.md):
+  # LAB_TRIALS trials per call (default 25) with controller.seed=LAB_SEED (default 0),
+  # so that calls with seeds 0..3 together make 100 trials
   shift
+  n=${LAB_TRIALS:-25}; seed=${LAB_SEED:-0}
   for s in ${@:-lab_2d_cable lab_wire lab_3d_platform}; do
+    d=/tmp/lab/${s}_s$seed
     ( time timeout 560 python3 -m dlo_jax.main +experiment=$s dataset.cache_dir=/tmp/cache \
-        eval.render=false hydra.run.dir=/tmp/lab/$s ) 2>&1 | grep -v -i warp | tail -8 | tee -a $log
-    cp /tmp/lab/$s/control.json "$OUT/control_$s.json"; cp /tmp/lab/$s/lab_table.md "$OUT/lab_table_$s.md"
+        eval.n_trials=$n controller.seed=$seed eval.render=false hydra.run.dir=$d ) 2>&1 \
+        | grep -v -i warp | tail -12 | tee -a $log
+    cp $d/control.json "$OUT/control_${s}_s$seed.json"; cp $d/lab_table.md "$OUT/lab_table_${s}_s$seed.md"
   done
   exit
 fi

@@ -5,7 +5,8 @@ representation, check success, ``command``, then advance the plant ``dt / sample
 model intervals, the TCP following the action through the tracking law.
 
 * ``sim.backend=jax``: a whole batch of trials (plant + controller, vmapped over trials)
-  is one ``lax.scan`` over control steps, compiled once.
+  is a ``lax.scan`` over control steps, compiled once and run in up to ``CHUNKS`` calls
+  (the progress bar moves between them).
 * ``sim.backend=mujoco``: the controller is vmapped and jitted; the plant steps all trials
   in parallel threads; a Python loop runs the control steps.
 
@@ -42,17 +43,32 @@ def _with_cond(obs, cond):
     return obs if cond is None else obs.replace(cond=cond)
 
 
+CHUNKS = 32  # at most this many jitted calls (progress updates) per batch of trials
+
+
+def chunk_length(n_steps: int, chunks: int | None = None) -> int:
+    """Control steps per jitted call: the smallest divisor of ``n_steps`` that splits it
+    into at most ``chunks`` (default ``CHUNKS``) calls, so that every call runs one
+    compiled program (a prime number of steps: one call)."""
+    first = -(-n_steps // (chunks or CHUNKS))
+    return next(d for d in range(first, n_steps + 1) if n_steps % d == 0)
+
+
 def make_jax_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int,
                    observe: Callable | None = None, observer: Observer | None = None,
                    cond=None):
-    """-> jitted f(params, keys [B, 2], targets [B, n, D]) -> traces (one program).
+    """-> f(params, keys [B, 2], targets [B, n, D], progress=None) -> traces.
 
-    ``observe``: plant state -> the controller's observation (default: the model's
-    ``ModelState``; ``eval.oracle`` passes the full plant state). ``observer``
-    (``eval.observe``, eval.observation.kind != exact): the controller runs on its
-    estimate instead; then f(params, keys, targets, obs_keys [B, 2]) and the traces add
-    ``obs_err`` [B, T, n], the estimate's node error at each control step. ``cond [P]``:
-    the plant cable's values for a conditioned model (the same for every trial)."""
+    The trials (plant + controller, vmapped over trials) run as ``lax.scan`` over control
+    steps, in ``chunk_length(n_steps)``-step jitted calls that carry the state on, each one
+    compiled program; ``progress(fraction)`` is called after each (a long batch shows
+    its progress; the traces are those of one scan). ``observe``: plant state -> the
+    controller's observation (default: the model's ``ModelState``; ``eval.oracle`` passes
+    the full plant state). ``observer`` (``eval.observe``, eval.observation.kind != exact):
+    the controller runs on its estimate instead; then f(params, keys, targets,
+    obs_keys [B, 2]) and the traces add ``obs_err`` [B, T, n], the estimate's node error at
+    each control step. ``cond [P]``: the plant cable's values for a conditioned model (the
+    same for every trial)."""
     if observer is not None:
         if observe is not None:
             raise ValueError("make_jax_batch: give observe (the oracle) or observer, not both")
@@ -64,7 +80,11 @@ def make_jax_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int,
     n_sub = round(ctrl_cfg.dt / sample_dt)
     track = tracking.law(ctrl_cfg, sample_dt, jnp, move_z=_dim(plant) == 3)
 
-    def episode(params, key, target):
+    def init(key, target):
+        ps0 = plant.init()  # the plan starts at the trial's TCP (a failure mode's start pose)
+        return ps0, mppi.init(key, ps0.tcp[:4])
+
+    def chunk(params, carry, target, steps):
         def control(carry, i):
             ps, cs = carry
             err = jnp.linalg.norm(plant.absolute_nodes(ps) - target, axis=-1)
@@ -80,14 +100,9 @@ def make_jax_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int,
                               "all_nonfinite": info["all_nonfinite"],
                               "n_nonfinite": info["n_nonfinite"]}
 
-        ps0 = plant.init()  # the plan starts at the trial's TCP (a failure mode's start pose)
-        (ps, _), tr = jax.lax.scan(control, (ps0, mppi.init(key, ps0.tcp[:4])), jnp.arange(n_steps))
-        tr["err"] = jnp.concatenate(
-            [tr["err"], jnp.linalg.norm(plant.absolute_nodes(ps) - target, axis=-1)[None]], 0)
-        tr["final_nodes"] = plant.absolute_nodes(ps)
-        return tr
+        return jax.lax.scan(control, carry, steps)
 
-    return jax.jit(jax.vmap(episode, in_axes=(None, 0, 0)))
+    return _chunked(init, chunk, lambda carry: carry[0], plant, n_steps, 2)
 
 
 def _make_jax_batch_observed(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int,
@@ -99,7 +114,12 @@ def _make_jax_batch_observed(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_st
     D = _dim(plant)
     track = tracking.law(ctrl_cfg, sample_dt, jnp, move_z=D == 3)
 
-    def episode(params, key, target, okey):
+    def init(key, target, okey):
+        ps0 = plant.init()
+        os0 = observer.init(okey, plant.centers(ps0.theta), ps0.tcp)
+        return ps0, mppi.init(key, ps0.tcp[:4]), os0
+
+    def chunk(params, carry, target, steps):
         def control(carry, i):
             ps, cs, os_ = carry
             true = plant.absolute_nodes(ps)
@@ -121,16 +141,42 @@ def _make_jax_batch_observed(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_st
                                    "all_nonfinite": info["all_nonfinite"],
                                    "n_nonfinite": info["n_nonfinite"]}
 
-        ps0 = plant.init()
-        os0 = observer.init(okey, plant.centers(ps0.theta), ps0.tcp)
-        (ps, _, _), tr = jax.lax.scan(control, (ps0, mppi.init(key, ps0.tcp[:4]), os0),
-                                      jnp.arange(n_steps))
-        tr["err"] = jnp.concatenate(
-            [tr["err"], jnp.linalg.norm(plant.absolute_nodes(ps) - target, axis=-1)[None]], 0)
-        tr["final_nodes"] = plant.absolute_nodes(ps)
+        return jax.lax.scan(control, carry, steps)
+
+    return _chunked(init, chunk, lambda carry: carry[0], plant, n_steps, 3)
+
+
+def _chunked(init, chunk, plant_state, plant, n_steps: int, n_init_args: int):
+    """The driver of ``make_jax_batch``: ``init`` (per trial: key, target[, obs key]) ->
+    carry; ``chunk(params, carry, target, steps [L])`` -> (carry, traces [L, ...]), both
+    vmapped over trials and jitted once; the final check and nodes from the last carry."""
+    L = chunk_length(n_steps)
+    axes = (0,) * n_init_args
+    init_b = jax.jit(jax.vmap(init, in_axes=axes))
+    chunk_b = jax.jit(jax.vmap(chunk, in_axes=(None, 0, 0, None)), donate_argnums=1)
+
+    @jax.jit
+    @jax.vmap
+    def end(carry, target):
+        nodes = plant.absolute_nodes(plant_state(carry))
+        return jnp.linalg.norm(nodes - target, axis=-1), nodes
+
+    def run(params, keys, targets, *obs_keys, progress: Callable | None = None):
+        carry = init_b(keys, targets, *obs_keys)
+        parts = []
+        for i0 in range(0, n_steps, L):
+            carry, tr = chunk_b(params, carry, targets, jnp.arange(i0, i0 + L))
+            parts.append(tr)
+            if progress is not None:
+                jax.block_until_ready(tr)
+                progress((i0 + L) / n_steps)
+        tr = {k: jnp.concatenate([p[k] for p in parts], 1) for k in parts[0]}
+        err, nodes = end(carry, targets)
+        tr["err"] = jnp.concatenate([tr["err"], err[:, None]], 1)
+        tr["final_nodes"] = nodes
         return tr
 
-    return jax.jit(jax.vmap(episode, in_axes=(None, 0, 0, 0)))
+    return run
 
 
 def run_mujoco_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int, params,

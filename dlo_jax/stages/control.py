@@ -175,9 +175,23 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
     parts = []
     t1 = time.perf_counter()
     bar = tqdm(total=n_trials, unit="trial", desc=f"{ev.task} ({plant_kind} plant)", disable=None)
+    quarter = [1]  # without a terminal (no bar), the log says each quarter of the way
+
+    def show():
+        bar.refresh()
+        if bar.disable and bar.n >= quarter[0] * n_trials / 4:
+            log.info("control: %d %% of the trials simulated, %.0f s", 100 * bar.n / n_trials,
+                     time.perf_counter() - t1)
+            quarter[0] = int(4 * bar.n / n_trials) + 1
     for a in range(0, n_trials, B):
         sl = slice(a, min(a + B, n_trials))
         k, g, k_obs = keys[sl], tgt[sl], obs_keys[sl]
+        base = bar.n
+
+        def tick(frac, _base=base, _k=len(g)):
+            bar.n = _base + frac * _k
+            show()
+
         if plant_kind == "jax":
             pad = B - len(g)  # one compiled shape for every batch
             kp = jnp.concatenate([k, jnp.repeat(k[-1:], pad, 0)]) if pad else k
@@ -186,22 +200,16 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
             if observer is not None:
                 args += (jnp.concatenate([k_obs, jnp.repeat(k_obs[-1:], pad, 0)]) if pad
                          else k_obs,)
-            tr = jax.tree_util.tree_map(
-                lambda x: np.asarray(x)[:len(g)], run(params, *sharding.put_batch(args)))
+            tr = jax.tree_util.tree_map(lambda x: np.asarray(x)[:len(g)],
+                                        run(params, *sharding.put_batch(args), progress=tick))
         else:
-            base = bar.n
-
-            def tick(frac, _base=base, _k=len(g)):
-                bar.n = _base + frac * _k
-                bar.refresh()
-
             tr = closed_loop.run_mujoco_batch(plant, mppi, ctrl, model.dt, n_steps, model.params,
                                               k, g, tick, stop_tol=stop_tol,
                                               hold_steps=hold_steps, observer=observer,
                                               obs_keys=k_obs, cond=cond)
         parts.append(tr)
         bar.n = sl.stop
-        bar.refresh()
+        show()
     bar.close()
     wall = time.perf_counter() - t1
     traces = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}

@@ -115,6 +115,36 @@ def test_closed_loop_is_deterministic_for_a_seed():
     assert not np.array_equal(out[0]["action"], out[2]["action"])  # the seed matters
 
 
+def test_chunk_length_divides_the_steps_into_at_most_32_calls():
+    # 4500 control steps (a 90 s lab trial at 0.02 s): ceil(4500 / 32) = 141, the first
+    # divisor from there is 150 (30 calls); 4507 is prime: one call
+    assert [closed_loop.chunk_length(n) for n in (4500, 150, 12, 64, 7, 1, 4507)] == \
+        [150, 5, 1, 2, 1, 1, 4507]
+
+
+def test_jax_batch_in_chunks_equals_one_scan_and_reports_progress(monkeypatch):
+    """The chunked run (8 steps in 4 calls of 2) gives one scan's traces exactly, and its
+    progress goes 1/4, 2/4, 3/4, 1."""
+    from dlo_jax.eval.plant import JaxPlant
+    from tests.conftest import tiny_ds, tiny_sim
+
+    sim, ds = tiny_sim(), tiny_ds("/tmp")
+    plant = JaxPlant(sim, ds.representation, DT)
+    c = cfg(n_samples=8, horizon=2, noise_window=4)
+    mp = make_mppi(c, rigid_step, {}, 2, DT, sim.tcp_height, (sim.clamp_vertex_x, 0.0), sim.reach)
+    tgt = plant.absolute_nodes(plant.init())[None] + jnp.asarray([0.004, 0.002])
+    keys = jax.random.split(jax.random.PRNGKey(3), 1)
+    seen = []
+    monkeypatch.setattr(closed_loop, "CHUNKS", 4)
+    chunked = closed_loop.make_jax_batch(plant, mp, c, DT, 8)({}, keys, tgt, progress=seen.append)
+    monkeypatch.setattr(closed_loop, "CHUNKS", 1)
+    whole = closed_loop.make_jax_batch(plant, mp, c, DT, 8)({}, keys, tgt)
+    assert seen == [0.25, 0.5, 0.75, 1.0]
+    assert chunked["err"].shape == (1, 9, tgt.shape[1]) and chunked["action"].shape == (1, 8, 4)
+    for k in whole:
+        np.testing.assert_array_equal(np.asarray(chunked[k]), np.asarray(whole[k]), err_msg=k)
+
+
 def test_c_plant_early_stop_leaves_the_figures_unchanged():
     from dlo_jax.eval.plant import MujocoPlant
     from tests.conftest import tiny_ds, tiny_sim
