@@ -12,6 +12,8 @@
 #   arm_model  a model trained on data through the arm, U-shape through the arm and ideal
 #   lab [scenario...]  the lab scenarios (default all three) with paper_exp (their datasets
 #          and models first), LAB_TRIALS trials (25) with controller.seed=LAB_SEED (0)
+#   generalist / generalist_eval  one model for every planar cable, unconditioned and
+#          conditioned (model.condition), then both on the lab scenarios
 #   randomized  domain randomization: jax generation throughput off / on, the full
 #          dataset=randomized, a 500-trajectory spatial platform variant on C MuJoCo
 #   retrain  the tracking dataset with the corrected step; bilstm_tracking and mlp_tracking
@@ -163,6 +165,42 @@ if [ "$part" = lab ]; then
         eval.n_trials=$n controller.seed=$seed eval.render=false hydra.run.dir=$d ) 2>&1 \
         | grep -v -i warp | tail -12 | tee -a $log
     cp $d/control.json "$OUT/control_${s}_s$seed.json"; cp $d/lab_table.md "$OUT/lab_table_${s}_s$seed.md"
+  done
+  exit
+fi
+if [ "$part" = generalist ]; then
+  # one model for every planar cable (docs/model.md, "Conditioned on the cable"): the full
+  # dataset=randomized (10,000 planar cables, generated in the first run), the paper config
+  # trained GEN_EPOCHS epochs (default 10: both fit one call; the same command with more
+  # epochs resumes from the checkpoints), once
+  # unconditioned and once told the five planar cable parameters; their checkpoints
+  # under /tmp/cache/models, named in train_generalist_{uncond,cond}.json
+  e=${GEN_EPOCHS:-10}
+  for v in "uncond:[]:320" "cond:[radius,bending_stiffness,damping,density,rest_curvature]:250"; do
+    name=${v%%:*}; c=${v#*:}; t=${c##*:}; c=${c%:*}
+    ( time timeout $t python3 -m dlo_jax.main +experiment=train dataset=randomized \
+        model.condition="$c" train.epochs=$e dataset.cache_dir=/tmp/cache \
+        hydra.run.dir=/tmp/gen_$name ) 2>&1 | grep -v -i warp | tail -10 | tee -a $log
+    cp /tmp/gen_$name/train.json "$OUT/train_generalist_$name.json"
+    cp /tmp/gen_$name/eval_model.json "$OUT/eval_model_generalist_$name.json"
+  done
+  exit
+fi
+if [ "$part" = generalist_eval ]; then
+  # the two generalists of `generalist` on lab scenarios ($2..., default the planar two),
+  # LAB_TRIALS trials each (default 25) with controller.seed=LAB_SEED (default 0), beside
+  # the scenario's own model (`lab`, same trials)
+  shift
+  n=${LAB_TRIALS:-25}; seed=${LAB_SEED:-0}
+  for s in ${@:-lab_2d_cable lab_wire}; do
+    for name in uncond cond; do
+      ck=$(python3 -c "import json;print(json.load(open('/tmp/gen_$name/train.json'))['checkpoint_dir'])")
+      d=/tmp/lab/${s}_gen_${name}_s$seed
+      ( time timeout 280 python3 -m dlo_jax.main +experiment=$s checkpoint=$ck \
+          eval.n_trials=$n controller.seed=$seed dataset.cache_dir=/tmp/cache eval.render=false \
+          hydra.run.dir=$d ) 2>&1 | grep -v -i warp | tail -10 | tee -a $log
+      cp $d/control.json "$OUT/control_${s}_gen_${name}_s$seed.json"
+    done
   done
   exit
 fi
