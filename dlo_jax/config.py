@@ -675,14 +675,19 @@ class ModelConfig:
             _fail(f"{p}.condition", list(self.condition), f"{dup!r} is named twice")
 
     def check_against_sim(self, sim: "SimConfig", p: str = "model") -> None:
-        """Cross-field rule: every conditioning key acts in ``sim.model`` (the others are
-        constant for every cable of that model: a feature that tells nothing)."""
+        """Cross-field rules: every conditioning key acts in ``sim.model`` (the others are
+        constant for every cable of that model: a feature that tells nothing), and a key
+        whose feature is its log (drawn log-uniformly) is > 0 for ``sim``'s cable."""
         for k in self.condition:
-            models = RANDOMIZE_KEYS[k][2]
+            key, log, models = RANDOMIZE_KEYS[k]
             if sim.model not in models:
                 _fail(f"{p}.condition", list(self.condition),
                       f"{k!r} acts only in sim.model={' or '.join(models)} "
                       f"(sim.model={sim.model})")
+            if log and not cable_values(sim, [k])[k] > 0:
+                _fail(f"sim.{key}", cable_values(sim, [k])[k],
+                      f"{p}.condition={list(self.condition)} takes the log of {k!r}: "
+                      "it must be > 0")
 
     @classmethod
     def from_dict(cls, d, prefix: str = "model"):

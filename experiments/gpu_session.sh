@@ -68,7 +68,7 @@ if [ "$part" = perf ]; then
   # issue 19, most important first: training throughput of the batch-major layer (the
   # package's) against the node-major one with its hand-written backward (no layout
   # kernels between layers), bf16 and float32, with the FLOP rates; device traces of both
-  # in bf16 (busy vs idle, kernels per step, every kernel); the MPPI step (biLSTM
+  # in bf16 (busy vs idle, kernels per step, the 400 largest kernels); the MPPI step (biLSTM
   # node-major, bf16 and float32; MLP) at K 1024 and 4096, H 8, with the horizon scan
   # rolled and unrolled, its FLOP rates and the per-shape bound; a trace of the bf16 step
   timeout 200 python3 experiments/bench_model.py --out "$OUT" --latency none \
@@ -152,11 +152,11 @@ if [ "$part" = arm_model ]; then
 fi
 if [ "$part" = lab ]; then
   # the lab scenarios (docs/lab_scenarios.md, docs/control_3d.md): each generates its own
-  # dataset and fine-tunes (3D: trains) its model on the first call (4 min 21 s for the lab
-  # cable on an H100), then the trials with paper_exp; lab_table.md beside each
-  # control.json. 100 trials of 90 s did not finish in one 10-minute call (RESULTS.md):
-  # LAB_TRIALS trials per call (default 25) with controller.seed=LAB_SEED (default 0),
-  # so that calls with seeds 0..3 together make 100 trials
+  # dataset and fine-tunes (3D: trains) its model on the first call, then the trials with
+  # paper_exp; lab_table.md beside each control.json. 100 trials of 90 s take more than
+  # one call (RESULTS.md, "Where a step's time goes"): LAB_TRIALS trials per call
+  # (default 25) with controller.seed=LAB_SEED (default 0), so that calls with seeds 0..3
+  # together make 100 trials
   shift
   n=${LAB_TRIALS:-25}; seed=${LAB_SEED:-0}
   for s in ${@:-lab_2d_cable lab_wire lab_3d_platform}; do

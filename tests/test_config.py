@@ -78,6 +78,9 @@ BAD = [
     ({"model": {"condition": ["radius", "radius"]}}, "model.condition"),
     ({"model": {"condition": ["gravity"]}}, "model.condition"),  # planar: no gravity
     ({"model": {"condition": "radius"}}, "model.condition"),
+    # its log is the feature: a cable without damping would feed -inf to the network
+    ({"model": {"condition": ["damping"]}, "sim": {"cable": {"damping": 0.0}}},
+     "sim.cable.damping"),
     # no shipped model is conditioned: the control stage would run an unconditioned one
     ({"stage": "control", "eval": {"model": "pretrained"}, "model": {"condition": ["radius"]}},
      "model.condition"),

@@ -4,6 +4,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import dlo_jax.model.dynamics as dyn
 from dlo_jax.config import ModelConfig
 from dlo_jax.model.dynamics import ModelState, init_params, make_dynamics
 from dlo_jax.model.train import fit_normalizer
@@ -45,8 +46,6 @@ def test_trace_leaves_drop_enclosing_events():
 @pytest.mark.parametrize("label", sorted(bench_model.VARIANTS))
 def test_bench_variants_build_the_models_shapes(label, monkeypatch):
     """Each benchmarked variant stands in for the package's network with its signature."""
-    import dlo_jax.model.dynamics as dyn
-
     monkeypatch.setattr(dyn, "make_network", bench_model.VARIANTS[label])
     rng = np.random.default_rng(0)
     x = rng.normal(size=(20, 4, 2)).astype(np.float32)

@@ -40,6 +40,10 @@ def fit(values: np.ndarray, names) -> dict:
     if v.ndim != 2 or v.shape[1] != len(names):
         raise ValueError(f"conditioning.fit: values of shape {list(v.shape)}, expected "
                          f"[N, {len(names)}] for {list(names)}")
+    for j, k in enumerate(names):
+        if is_log(k) and not (v[:, j] > 0).all():
+            raise ValueError(f"model.condition: {k} takes its log, but the training data "
+                             f"hold {k}={v[:, j].min():g}")
     f = features(v, names, np)
     std = f.std(0)
     as32 = (lambda a: jnp.asarray(a, jnp.float32))  # noqa: E731

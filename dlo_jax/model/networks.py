@@ -287,10 +287,10 @@ def _nm_bwd(saved, dout):
                                  preferred_element_type=jnp.float32)
             dc_next = dc * f
     # sum over steps t >= 1 of h_{t-1}^T dg_t, per direction: one matmul over (node, batch)
-    dwh = jnp.stack([jnp.einsum("nbh,nbg->hg",
-                                jnp.stack([hs[t - 1][d] for t in range(1, n)]).astype(jnp.float32),
-                                jnp.stack([dgs[t][d] for t in range(1, n)]))
-                     for d in range(2)]).astype(wh.dtype)
+    dwh = jnp.zeros_like(wh) if n == 1 else jnp.stack([
+        jnp.einsum("nbh,nbg->hg", jnp.stack([hs[t - 1][d] for t in range(1, n)]).astype(
+            jnp.float32), jnp.stack([dgs[t][d] for t in range(1, n)]))
+        for d in range(2)]).astype(wh.dtype)
     dgx = jnp.concatenate([jnp.stack([dgs[t][0] for t in range(n)]),
                            jnp.stack([dgs[n - 1 - t][1] for t in range(n)])], -1)
     return dgx.astype(hs[0].dtype), dwh

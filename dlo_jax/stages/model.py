@@ -69,7 +69,7 @@ def train_stage(cfg: dict, run_dir: Path) -> dict:
     return figures
 
 
-def evaluate_model(cfg: dict, model, state: dict, run_dir: Path, ds=None) -> dict:
+def evaluate_model(cfg: dict, model, state: dict, run_dir: Path, ds) -> dict:
     """Open-loop metrics on the validation split; a conditioned model is told each
     validation trajectory's own cable (``ds``: the Dataset ``state`` is of)."""
     t = cfg["train"]

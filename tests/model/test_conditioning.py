@@ -9,12 +9,16 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from dlo_jax.config import ModelConfig, TrainConfig, config_hash
+from dlo_jax.config import CableConfig, ConfigError, ModelConfig, SimConfig, TrainConfig
+from dlo_jax.eval.open_loop import evaluate, rollout_starts
 from dlo_jax.model import conditioning
+from dlo_jax.model import train as train_mod
 from dlo_jax.model.checkpoint import CheckpointError, _norm_from_json, _norm_to_json, read_norm
 from dlo_jax.model.dynamics import ModelState, init_params, make_dynamics
 from dlo_jax.model.pretrained import PRETRAINED_DIR, load_pretrained
-from dlo_jax.model.train import fit_normalizer, load_model, train
+from dlo_jax.model.train import fit_normalizer, load_model, split_by_trajectory, train
+from dlo_jax.stages.model import model_meta
+from dlo_jax.stages.pipeline import parse
 from tests.toys import DT, synthetic_state
 
 NAMES = ("radius", "rest_curvature")
@@ -119,15 +123,11 @@ def test_shipped_models_load_unconditioned_and_their_cards_unchanged():
 
 
 def test_hashes_of_unconditioned_configs_are_unchanged():
-    from dlo_jax.stages.model import model_meta
-    from dlo_jax.stages.pipeline import parse
-
     cfg = parse({})
     meta = model_meta(cfg, "d" * 16, 10, 0.02)
     # what the code before model.condition hashed: the model without the key
     assert meta["model"] == {"kind": "bilstm", "hidden": 256, "layers": 3}
-    assert meta["hash"] == config_hash({k: meta[k] for k in
-                                        ("model", "train", "dataset_hash", "n_nodes", "dt")})
+    assert meta["hash"] == "3275380c642eab45"  # model_meta's hash at 557cf2b, before the key
     cond = model_meta(parse({"model": {"condition": list(NAMES)}}), "d" * 16, 10, 0.02)
     assert cond["model"]["condition"] == list(NAMES) and cond["hash"] != meta["hash"]
 
@@ -146,7 +146,6 @@ def test_conditioned_training_checkpoints_resumes_and_reloads(tmp_path):
     m = load_model(tmp_path / "m")
     assert m.cfg.condition == NAMES
     norm = read_norm(tmp_path / "m")
-    from dlo_jax.model.train import split_by_trajectory
     tr, _ = split_by_trajectory(20, t2.val_fraction, t2.seed)
     np.testing.assert_allclose(norm.cond_min, COND[tr].min(0), rtol=1e-6)
     np.testing.assert_allclose(norm.cond_mean[1], COND[tr, 1].mean(), rtol=1e-5, atol=1e-6)
@@ -154,14 +153,12 @@ def test_conditioned_training_checkpoints_resumes_and_reloads(tmp_path):
     v = m.velocity(m.params, pos, vel, tcp, jnp.asarray(COND[:2], jnp.float32))
     assert v.shape == (2, 3, 2) and np.isfinite(v).all()
     # a conditioned model without the values is refused before any step
-    from dlo_jax.config import ConfigError
     with pytest.raises(ConfigError, match=r"^model\.condition="):
         train(cfg, t2, synthetic_state(), DT, tmp_path / "m2", tmp_path / "r3",
               {**meta, "hash": "c2"}, progress=False)
 
 
 def test_cable_cond_and_out_of_range_warnings():
-    from dlo_jax.config import CableConfig, SimConfig
 
     _, _, params = _model()
     sim = SimConfig(cable=CableConfig(radius=0.003, rest_curvature=2.5))
@@ -171,3 +168,51 @@ def test_cable_cond_and_out_of_range_warnings():
     w = conditioning.out_of_range(params["norm"], NAMES, np.asarray(c))
     assert len(w) == 1 and "rest_curvature=2.5" in w[0] and "[-2, 2]" in w[0]
     assert conditioning.out_of_range(params["norm"], NAMES, np.asarray([0.004, 2.0])) == []
+
+
+def _told_its_cable():
+    """Data whose every velocity is its trajectory's radius, and a spy velocity model that
+    predicts the radius it is told: the loss is 0 (to round-off) only when each sample is
+    told its own trajectory's cable."""
+    st = dict(synthetic_state())
+    st["cond"] = COND[:, :1]
+    st["vel"] = np.broadcast_to(COND[:, None, None, :1], st["vel"].shape).astype(np.float32)
+
+    def velocity(params, pos, vel, tcp, cond=None):
+        return jnp.broadcast_to(cond[..., None, :1], pos.shape)
+
+    def rollout(params, s0, tcp_traj):  # [H, R, ...]: the told radius at every step
+        v = jnp.broadcast_to(s0.cond[None, :, None, :1], (tcp_traj.shape[0],) + s0.pos.shape)
+        return ModelState(v, v, tcp_traj, s0.cond)
+
+    return st, velocity, rollout
+
+
+def test_each_training_and_validation_sample_is_told_its_own_trajectorys_cable(monkeypatch):
+    st, velocity, _ = _told_its_cable()
+    monkeypatch.setattr(train_mod, "make_dynamics", lambda *a, **k: (velocity, None, None))
+    tr = train_mod.Trainer(ModelConfig(kind="mlp", hidden=4, layers=1, condition=NAMES[:1]),
+                           TrainConfig(batch_size=16, steps_per_call=8), st, DT)
+    carry, losses = tr._chunk(tr.init(), tr.epoch_batches(0)[:8])
+    # float32 round-off of the normalisation only (the loss is of normalised velocities)
+    assert float(jnp.max(losses)) < 1e-10
+    assert tr.val_loss(carry[0]) < 1e-10
+    # the same data told another trajectory's cable is not a zero loss
+    st["cond"] = np.roll(COND[:, :1], 1, 0)
+    tr = train_mod.Trainer(ModelConfig(kind="mlp", hidden=4, layers=1, condition=NAMES[:1]),
+                           TrainConfig(batch_size=16, steps_per_call=8), st, DT)
+    assert float(jnp.min(tr._chunk(tr.init(), tr.epoch_batches(0)[:8])[1])) > 1e-3
+
+
+def test_each_open_loop_rollout_is_told_its_own_trajectorys_cable():
+    st, _, rollout = _told_its_cable()
+    _, traces = evaluate({}, rollout, st, n_rollouts=12, horizon=5, seed=0)
+    ii, _ = rollout_starts(20, st["pos"].shape[1], 12, 5, 0)
+    np.testing.assert_array_equal(traces["pos_pred"],
+                                  np.broadcast_to(COND[ii, None, None, :1],
+                                                  traces["pos_pred"].shape).astype(np.float32))
+
+
+def test_fit_refuses_a_log_key_at_or_below_zero():
+    with pytest.raises(ValueError, match="damping"):  # its log would be -inf
+        conditioning.fit(np.zeros((3, 1)), ("damping",))
