@@ -70,11 +70,12 @@ def eval_cond(model, sim) -> tuple:
     if not names:
         return None, None
     cond = conditioning.cable_cond(names, sim)  # float32, as the model computes
-    values = [cable_values(sim, names)[k] for k in names]
-    warnings = conditioning.out_of_range(model.params["norm"], names, values)
+    vals = cable_values(sim, names)
+    values = [vals[k] for k in names]  # float64, as control.json reports them
+    norm = model.params["norm"]
+    warnings = conditioning.out_of_range(norm, names, values)
     for w in warnings:
         log.warning(f"control: {w}")
-    norm = model.params["norm"]
     return cond, {"names": list(names), "values": values,
                   "train_min": np.asarray(norm.cond_min, np.float64).tolist(),
                   "train_max": np.asarray(norm.cond_max, np.float64).tolist(),
