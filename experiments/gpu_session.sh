@@ -74,16 +74,16 @@ if [ "$part" = perf ]; then
   timeout 200 python3 experiments/bench_model.py --out "$OUT" --latency none \
       --kinds bilstm_bf16,bilstm_bf16_node_major_vjp,bilstm,bilstm_node_major_vjp 2>&1 \
       | grep '^{' | cut -c1-500 | tee -a $log
-  timeout 60 python3 experiments/profile_step.py --what train --dtype bfloat16 \
+  timeout 90 python3 experiments/profile_step.py --what train --dtype bfloat16 --hlo \
       --variant bilstm_bf16_node_major_vjp --out "$OUT" 2>&1 | grep -v -i warp | tail -18 \
       | cut -c1-400 | tee -a $log
-  timeout 60 python3 experiments/profile_step.py --what train --dtype bfloat16 --out "$OUT" 2>&1 \
+  timeout 90 python3 experiments/profile_step.py --what train --dtype bfloat16 --hlo --out "$OUT" 2>&1 \
       | grep -v -i warp | tail -18 | cut -c1-400 | tee -a $log
   timeout 150 python3 experiments/bench_mppi.py --out "$OUT" --reps 20 --dt 0.02 --H 8 \
       --K 1024,4096 --kinds bilstm,mlp --impls node_major --dtypes bfloat16,float32 \
       --unroll 1,8 2>&1 | grep '^{' | cut -c1-600 | tee -a $log
-  timeout 60 python3 experiments/profile_step.py --what mppi --dtype bfloat16 --K 1024 --H 8 \
-      --out "$OUT" 2>&1 | grep -v -i warp | tail -18 | cut -c1-400 | tee -a $log
+  timeout 90 python3 experiments/profile_step.py --what mppi --dtype bfloat16 --K 1024 --H 8 \
+      --hlo --out "$OUT" 2>&1 | grep -v -i warp | tail -18 | cut -c1-400 | tee -a $log
   exit
 fi
 if [ "$part" = headline ]; then

@@ -17,6 +17,7 @@ thunks stand in for kernels (indicative only).
 from __future__ import annotations
 
 import argparse
+import gzip
 import json
 import os
 import sys
@@ -151,7 +152,10 @@ def train_step(args):
         state["carry"], loss = tr._chunk(state["carry"], batches[:spc])
         jax.block_until_ready(loss)
 
-    return fn, spc
+    def hlo():
+        return tr._chunk_fn.lower(state["carry"], tr.data, tr.norm, batches[:spc]).compile()
+
+    return fn, spc, hlo
 
 
 def mppi_step(args):
@@ -177,7 +181,10 @@ def mppi_step(args):
         u, state["st"], _ = cmd(state["st"], obs, obs.pos + 0.05, params)
         jax.block_until_ready(u)
 
-    return fn, 1
+    def hlo():
+        return cmd.lower(state["st"], obs, obs.pos + 0.05, params).compile()
+
+    return fn, 1, hlo
 
 
 def main():
@@ -192,13 +199,15 @@ def main():
     ap.add_argument("--calls", type=int, default=3)
     ap.add_argument("--variant", choices=sorted(VARIANTS), default=None,
                     help="train: an experiments/bench_model.py variant of the biLSTM")
+    ap.add_argument("--hlo", action="store_true",
+                    help="also write the optimized HLO (gzip): the kernels' names are its fusions")
     ap.add_argument("--quick", action="store_true", help="a tiny model (a smoke test)")
     args = ap.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     if args.variant:  # a bench_model variant's network stands in for the package's
         use_network(args.variant)
-    fn, steps_per_call = (train_step if args.what == "train" else mppi_step)(args)
+    fn, steps_per_call, hlo = (train_step if args.what == "train" else mppi_step)(args)
     t0 = time.perf_counter()
     fn()  # compile
     compile_s = time.perf_counter() - t0
@@ -216,6 +225,9 @@ def main():
     res |= summarize(evs, args.calls * steps_per_call, wall)
     name = f"profile_{args.what}_{args.variant or args.model}_{args.dtype}.json"
     (out / name).write_text(json.dumps(res, indent=1))
+    if args.hlo:  # the optimized program: which ops each kernel name of the trace fused
+        with gzip.open(out / name.replace(".json", "_hlo.txt.gz"), "wt") as f:
+            f.write(hlo().as_text())
     brief = {k: v for k, v in res.items() if k not in ("top_kernels", "by_kind")}
     print(json.dumps(brief), flush=True)
     for r in res["by_kind"]:
