@@ -69,9 +69,9 @@ if [ "$part" = perf ]; then
   # package's) against the node-major one with its hand-written backward (no layout
   # kernels between layers), bf16 and float32, with the FLOP rates; device traces of both
   # in bf16 (busy vs idle, kernels per step, the 400 largest kernels); the MPPI step (biLSTM
-  # node-major, bf16 and float32; MLP) at K 1024 and 4096, H 8, with the horizon scan
+  # node-major, bf16 and float32) at K 1024 and 4096, H 8, with the horizon scan
   # rolled and unrolled, its FLOP rates and the per-shape bound; a trace of the bf16 step
-  timeout 200 python3 experiments/bench_model.py --out "$OUT" --latency none \
+  timeout 220 python3 experiments/bench_model.py --out "$OUT" --latency none \
       --kinds bilstm_bf16,bilstm_bf16_node_major_vjp,bilstm,bilstm_node_major_vjp 2>&1 \
       | grep '^{' | cut -c1-500 | tee -a $log
   timeout 90 python3 experiments/profile_step.py --what train --dtype bfloat16 --hlo \
@@ -79,8 +79,8 @@ if [ "$part" = perf ]; then
       | cut -c1-400 | tee -a $log
   timeout 90 python3 experiments/profile_step.py --what train --dtype bfloat16 --hlo --out "$OUT" 2>&1 \
       | grep -v -i warp | tail -18 | cut -c1-400 | tee -a $log
-  timeout 150 python3 experiments/bench_mppi.py --out "$OUT" --reps 20 --dt 0.02 --H 8 \
-      --K 1024,4096 --kinds bilstm,mlp --impls node_major --dtypes bfloat16,float32 \
+  timeout 130 python3 experiments/bench_mppi.py --out "$OUT" --reps 20 --dt 0.02 --H 8 \
+      --K 1024,4096 --kinds bilstm --impls node_major --dtypes bfloat16,float32 \
       --unroll 1,8 2>&1 | grep '^{' | cut -c1-600 | tee -a $log
   timeout 90 python3 experiments/profile_step.py --what mppi --dtype bfloat16 --K 1024 --H 8 \
       --hlo --out "$OUT" 2>&1 | grep -v -i warp | tail -18 | cut -c1-400 | tee -a $log
