@@ -3,8 +3,8 @@
 #   sim    the simulator: spatial jax step vs C (speed, 3D agreement with/without gravity),
 #          planar step after the weld fix (stress paths, batch 10,000), MJX vs C f32/f64
 #   perf   paper-config training throughput (batch-major vs node-major layer) and device
-#          traces (profile_step.py), the MPPI step's roofline (K 1024/4096, bf16/float32,
-#          biLSTM and MLP, horizon rolled/unrolled) and its trace
+#          traces (profile_step.py), the biLSTM MPPI step's roofline (K 1024/4096, bf16/f32,
+#          horizon rolled/unrolled) and its trace
 #   headline  the main command: +experiment=u_shape (trains = the retrained bilstm_tracking,
 #          exported), then controller=tuned; headline2: random_goals, paper_sim and tuned
 #   arm    the Panda in the loop: U-shape (100) and random goals (1000), ideal TCP vs the
