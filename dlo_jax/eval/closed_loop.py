@@ -102,7 +102,7 @@ def make_jax_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int,
 
         return jax.lax.scan(control, carry, steps)
 
-    return _chunked(init, chunk, lambda carry: carry[0], plant, n_steps, 2)
+    return _chunked(init, chunk, plant, n_steps, 2)
 
 
 def _make_jax_batch_observed(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int,
@@ -143,13 +143,14 @@ def _make_jax_batch_observed(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_st
 
         return jax.lax.scan(control, carry, steps)
 
-    return _chunked(init, chunk, lambda carry: carry[0], plant, n_steps, 3)
+    return _chunked(init, chunk, plant, n_steps, 3)
 
 
-def _chunked(init, chunk, plant_state, plant, n_steps: int, n_init_args: int):
+def _chunked(init, chunk, plant, n_steps: int, n_init_args: int):
     """The driver of ``make_jax_batch``: ``init`` (per trial: key, target[, obs key]) ->
-    carry; ``chunk(params, carry, target, steps [L])`` -> (carry, traces [L, ...]), both
-    vmapped over trials and jitted once; the final check and nodes from the last carry."""
+    carry, the plant state first; ``chunk(params, carry, target, steps [L])`` -> (carry,
+    traces [L, ...]), both vmapped over trials and jitted once; the final check and nodes
+    from the last carry's plant state."""
     L = chunk_length(n_steps)
     axes = (0,) * n_init_args
     init_b = jax.jit(jax.vmap(init, in_axes=axes))
@@ -158,7 +159,7 @@ def _chunked(init, chunk, plant_state, plant, n_steps: int, n_init_args: int):
     @jax.jit
     @jax.vmap
     def end(carry, target):
-        nodes = plant.absolute_nodes(plant_state(carry))
+        nodes = plant.absolute_nodes(carry[0])
         return jnp.linalg.norm(nodes - target, axis=-1), nodes
 
     def run(params, keys, targets, *obs_keys, progress: Callable | None = None):
