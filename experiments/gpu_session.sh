@@ -4,7 +4,7 @@
 #          planar step after the weld fix (stress paths, batch 10,000), MJX vs C f32/f64
 #   perf   paper-config training throughput (batch-major vs node-major layer) and device
 #          traces (profile_step.py), the biLSTM MPPI step's roofline (K 1024/4096, bf16/f32,
-#          horizon rolled/unrolled) and its trace
+#          with the per-shape bound) and its trace
 #   headline  the main command: +experiment=u_shape (trains = the retrained bilstm_tracking,
 #          exported), then controller=tuned; headline2: random_goals, paper_sim and tuned
 #   arm    the Panda in the loop: U-shape (100) and random goals (1000), ideal TCP vs the
@@ -69,8 +69,9 @@ if [ "$part" = perf ]; then
   # package's) against the node-major one with its hand-written backward (no layout
   # kernels between layers), bf16 and float32, with the FLOP rates; device traces of both
   # in bf16 (busy vs idle, kernels per step, the 400 largest kernels); the MPPI step (biLSTM
-  # node-major, bf16 and float32) at K 1024 and 4096, H 8, with the horizon scan
-  # rolled and unrolled, its FLOP rates and the per-shape bound; a trace of the bf16 step
+  # node-major, bf16 and float32) at K 1024 and 4096, H 8, its FLOP rates and the
+  # per-shape bound (unrolling the horizon was slower: RESULTS.md, session 6); a trace of
+  # the bf16 step with its optimized HLO (where the step's idle 23 % goes)
   timeout 220 python3 experiments/bench_model.py --out "$OUT" --latency none \
       --kinds bilstm_bf16,bilstm_bf16_node_major_vjp,bilstm,bilstm_node_major_vjp 2>&1 \
       | grep '^{' | cut -c1-500 | tee -a $log
@@ -80,8 +81,8 @@ if [ "$part" = perf ]; then
   timeout 90 python3 experiments/profile_step.py --what train --dtype bfloat16 --hlo --out "$OUT" 2>&1 \
       | grep -v -i warp | tail -18 | cut -c1-400 | tee -a $log
   timeout 130 python3 experiments/bench_mppi.py --out "$OUT" --reps 20 --dt 0.02 --H 8 \
-      --K 1024,4096 --kinds bilstm --impls node_major --dtypes bfloat16,float32 \
-      --unroll 1,8 2>&1 | grep '^{' | cut -c1-600 | tee -a $log
+      --K 1024,4096 --kinds bilstm --impls node_major --dtypes bfloat16,float32 2>&1 \
+      | grep '^{' | cut -c1-600 | tee -a $log
   timeout 90 python3 experiments/profile_step.py --what mppi --dtype bfloat16 --K 1024 --H 8 \
       --hlo --out "$OUT" 2>&1 | grep -v -i warp | tail -18 | cut -c1-400 | tee -a $log
   exit
