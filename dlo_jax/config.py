@@ -684,10 +684,10 @@ class ModelConfig:
                 _fail(f"{p}.condition", list(self.condition),
                       f"{k!r} acts only in sim.model={' or '.join(models)} "
                       f"(sim.model={sim.model})")
-            if log and not cable_values(sim, [k])[k] > 0:
-                _fail(f"sim.{key}", cable_values(sim, [k])[k],
-                      f"{p}.condition={list(self.condition)} takes the log of {k!r}: "
-                      "it must be > 0")
+            v = cable_values(sim, [k])[k]
+            if log and not v > 0:
+                _fail(f"sim.{key}", v, f"{p}.condition={list(self.condition)} takes the log "
+                      f"of {k!r}: it must be > 0")
 
     @classmethod
     def from_dict(cls, d, prefix: str = "model"):
