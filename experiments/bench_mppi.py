@@ -30,9 +30,10 @@ import jax.numpy as jnp  # noqa: E402
 
 from dlo_jax.config import ControllerConfig, ModelConfig  # noqa: E402
 from dlo_jax.control.mppi import make_mppi  # noqa: E402
+import dlo_jax.model.dynamics as dyn  # noqa: E402
 from dlo_jax.model.dynamics import ModelState, init_params, make_dynamics  # noqa: E402
 from dlo_jax.model.train import fit_normalizer  # noqa: E402
-from experiments import roofline  # noqa: E402
+from experiments import pallas_cell, roofline  # noqa: E402
 from experiments.host import device_name  # noqa: E402
 
 
@@ -45,7 +46,8 @@ def main():
     ap.add_argument("--kinds", default="bilstm")
     ap.add_argument("--dtypes", default="float32", help="controller.model_dtype values")
     ap.add_argument("--impls", default="batch_major",
-                    help="biLSTM layouts: batch_major (training's), node_major (inference)")
+                    help="biLSTM layouts: batch_major (training's), node_major (inference), "
+                    "pallas (node_major with fused Pallas cells: experiments/pallas_cell.py)")
     ap.add_argument("--unroll", default="1", help="make_mppi unroll values of the horizon scan")
     ap.add_argument("--reps", type=int, default=20)
     ap.add_argument("--no-roofline", action="store_true",
@@ -61,6 +63,7 @@ def main():
     norm = fit_normalizer(x, x, rng.normal(size=(100, 8)).astype(np.float32))
     n = 10
     bounds = {}  # the per-shape timings, shared by rows with the same matmuls
+    package_network = dyn.make_network
     for kind in args.kinds.split(","):
         mcfg = ModelConfig(kind=kind) if kind == "bilstm" else ModelConfig(kind="mlp", hidden=512)
         params = init_params(mcfg, n, norm, jax.random.PRNGKey(0))
@@ -72,7 +75,10 @@ def main():
                 impls, (int(v) for v in args.unroll.split(",")),
                 args.dtypes.split(","), (float(v) for v in args.dt.split(",")),
                 (int(v) for v in args.H.split(",")), (int(v) for v in args.K.split(","))):
+            if impl == "pallas":  # the node-major layer with fused Pallas cells
+                dyn.make_network = pallas_cell.make_network(jax.default_backend() == "cpu")
             _, step, _ = make_dynamics(mcfg, n, 0.02, dtype, node_major=impl == "node_major")
+            dyn.make_network = package_network
             c = ControllerConfig(n_samples=K, horizon=H, dt=dt, model_dtype=dtype)
             mp = make_mppi(c, step, params, n, 0.02, 0.15, unroll=unroll)
             cmd = jax.jit(mp.command)

@@ -4,7 +4,7 @@
 #          planar step after the weld fix (stress paths, batch 10,000), MJX vs C f32/f64
 #   perf   paper-config training throughput (batch-major vs node-major layer) and device
 #          traces (profile_step.py), the biLSTM MPPI step's roofline (K 1024/4096, bf16/f32,
-#          with the per-shape bound) and its trace
+#          with the per-shape bound) and its trace, the fused Pallas cell's step
 #   headline  the main command: +experiment=u_shape (trains = the retrained bilstm_tracking,
 #          exported), then controller=tuned; headline2: random_goals, paper_sim and tuned
 #   arm    the Panda in the loop: U-shape (100) and random goals (1000), ideal TCP vs the
@@ -85,6 +85,11 @@ if [ "$part" = perf ]; then
       | grep '^{' | cut -c1-600 | tee -a $log
   timeout 90 python3 experiments/profile_step.py --what mppi --dtype bfloat16 --K 1024 --H 8 \
       --hlo --out "$OUT" 2>&1 | grep -v -i warp | tail -18 | cut -c1-400 | tee -a $log
+  # the fused Pallas cell (experiments/pallas_cell.py; first time on a GPU: its own call,
+  # so that a Triton compile error stops nothing else)
+  timeout 90 python3 experiments/bench_mppi.py --out "$OUT/pallas" --reps 20 --dt 0.02 --H 8 \
+      --K 1024,4096 --kinds bilstm --impls pallas --dtypes bfloat16 --no-roofline 2>&1 \
+      | grep '^{\|Error' | cut -c1-600 | tee -a $log
   exit
 fi
 if [ "$part" = headline ]; then

@@ -7,8 +7,9 @@ import pytest
 import dlo_jax.model.dynamics as dyn
 from dlo_jax.config import ModelConfig
 from dlo_jax.model.dynamics import ModelState, init_params, make_dynamics
+from dlo_jax.model.networks import BiLSTM
 from dlo_jax.model.train import fit_normalizer
-from experiments import bench_model, profile_step, roofline
+from experiments import bench_model, pallas_cell, profile_step, roofline
 
 
 def test_dot_counts_scan_and_batch():
@@ -56,3 +57,22 @@ def test_bench_variants_build_the_models_shapes(label, monkeypatch):
     s = step(params, ModelState(jnp.zeros((3, 4, 2)), jnp.zeros((3, 4, 2)), jnp.zeros((3, 8))),
              jnp.zeros((3, 8)))
     assert s.pos.shape == (3, 4, 2) and bool(jnp.isfinite(s.pos).all())
+
+
+@pytest.mark.parametrize("rows", [4, 32])
+def test_pallas_cells_equal_the_node_major_layer_under_vmap(rows):
+    """The fused Pallas cell (interpreted on the CPU) gives the package's node-major biLSTM
+    when the model is vmapped over samples and trials, as MPPI and the closed loop call it:
+    the vmaps fold into the kernel's rows (32 rows: the kernel runs; 4: fewer than a
+    Triton dot takes, the plain cell stands in)."""
+    x = jax.random.normal(jax.random.PRNGKey(0), (2, rows // 2, 4, 12))  # [trials, K, n, F]
+    ref = BiLSTM(16, 1, node_major=True)
+    p = ref.init(jax.random.PRNGKey(1), x[0, :1])
+    fused = pallas_cell.PallasBiLSTM(16, 1, interpret=True, block_h=8)
+
+    def per_sample(m):
+        return jax.vmap(jax.vmap(lambda xi: m.apply(p, xi[None])[0]))
+
+    jaxpr = str(jax.make_jaxpr(per_sample(fused))(x))
+    assert jaxpr.count("pallas_call") == (3 if rows >= pallas_cell.MIN_ROWS else 0)  # n - 1
+    np.testing.assert_allclose(jax.jit(per_sample(fused))(x), per_sample(ref)(x), atol=1e-6)
