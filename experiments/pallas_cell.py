@@ -26,6 +26,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 from jax.experimental import pallas as pl
+from jax.experimental.pallas import triton as pl_triton
 
 from dlo_jax.model import networks
 from dlo_jax.model.networks import _cell_gates
@@ -85,6 +86,8 @@ def _pallas_cell(gx, h, c, wh, t, block_h, interpret):
         out_shape=[jax.ShapeDtypeStruct(h.shape, h.dtype),
                    jax.ShapeDtypeStruct(c.shape, jnp.float32)],
         interpret=interpret,
+        # Triton, not the default Mosaic GPU, which lowers no dot of this kind
+        compiler_params=pl_triton.CompilerParams(num_warps=4, num_stages=1),
     )(gx, gx, gx, gx, wh, wh, wh, wh, h, c)
 
 
