@@ -3,6 +3,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from jax import export
 
 import dlo_jax.model.dynamics as dyn
 from dlo_jax.config import ModelConfig
@@ -76,3 +77,20 @@ def test_pallas_cells_equal_the_node_major_layer_under_vmap(rows):
     jaxpr = str(jax.make_jaxpr(per_sample(fused))(x))
     assert jaxpr.count("pallas_call") == (3 if rows >= pallas_cell.MIN_ROWS else 0)  # n - 1
     np.testing.assert_allclose(jax.jit(per_sample(fused))(x), per_sample(ref)(x), atol=1e-6)
+
+
+def test_pallas_cell_lowers_to_one_triton_kernel_for_cuda():
+    """Lowered for a GPU on this CPU (no GPU needed): one Triton kernel over (direction,
+    row block, hidden slice), Triton's and not Mosaic GPU's lowering (which has no such dot)."""
+    R, n, H = 128, 4, 64
+    args = (jax.ShapeDtypeStruct((R, n, 8 * H), jnp.bfloat16),
+            jax.ShapeDtypeStruct((R, 2, H), jnp.bfloat16),
+            jax.ShapeDtypeStruct((R, 2, H), jnp.float32),
+            jax.ShapeDtypeStruct((2, H, 4 * H), jnp.bfloat16))
+    triton = "__gpu$xla.gpu.triton"
+    exp = export.export(jax.jit(pallas_cell.make_cell(1)), platforms=["cuda"],
+                        disabled_checks=[export.DisabledSafetyCheck.custom_call(triton)])(*args)
+    txt = exp.mlir_module()
+    assert txt.count("@" + triton) == 1
+    bk, bh = pallas_cell.BLOCK_K, pallas_cell.BLOCK_H
+    assert f"grid_x = 2 : i32, grid_y = {R // bk} : i32, grid_z = {H // bh} : i32" in txt
