@@ -15,17 +15,25 @@ from dlo_jax.sim import tcp_path
 from tests.conftest import tiny_ds, tiny_sim
 
 
-def test_representation_values():
-    rep = RepresentationConfig(n_nodes=2, stride=2, offset=1)  # capsules 1 and 3
-    T, N = 3, 5
+# capsules 1 and 3 of 5 as the model's nodes; 3 samples 0.02 s apart
+REP, T, N = RepresentationConfig(n_nodes=2, stride=2, offset=1), 3, 5
+
+
+def _recording():
+    """(sample times [T], capsule positions [T, N, 3] spaced 1 cm in x, TCP pose [T, 4]),
+    all else zero: each test sets the motion it checks."""
     t = np.arange(T) * 0.02
     pos = np.zeros((T, N, 3))
     pos[:, :, 0] = 0.01 * np.arange(N)
+    return t, pos, np.zeros((T, 4))
+
+
+def test_representation_values():
+    t, pos, tcp = _recording()
     pos[:, :, 1] = 0.5 * t[:, None] * np.arange(N)  # node i moves at 0.5 i m/s in y
-    tcp = np.zeros((T, 4))
     tcp[:, 0] = 0.1 * t  # TCP moves at 0.1 m/s in x
     tcp_vel = np.tile([0.1, 0, 0, 0], (T, 1))
-    st = model_state(pos, tcp, tcp_vel, rep, 0.02)
+    st = model_state(pos, tcp, tcp_vel, REP, 0.02)
     assert st["pos"].shape == (T, 2, 2) and st["vel"].shape == (T, 2, 2) and st["tcp"].shape == (T, 8)
     np.testing.assert_allclose(st["pos"][2, 1], [0.03 - 0.004, 0.5 * 0.04 * 3], atol=1e-7)
     np.testing.assert_allclose(st["vel"][0], 0.0)
@@ -64,24 +72,19 @@ def test_waypoints_depend_on_seed_and_id_only():
 
 
 def test_spatial_state_is_xyz_relative_to_the_tcp():
-    rep = RepresentationConfig(n_nodes=2, stride=2, offset=1)  # capsules 1 and 3
-    T, N = 3, 5
-    t = np.arange(T) * 0.02
-    pos = np.zeros((T, N, 3))
-    pos[:, :, 0] = 0.01 * np.arange(N)
+    t, pos, tcp = _recording()
     pos[:, :, 2] = 0.2 - 0.5 * t[:, None] * np.arange(N)  # node i sinks at 0.5 i m/s
-    tcp = np.zeros((T, 4))
     tcp[:, 2] = 0.15 + 0.1 * t  # the TCP rises at 0.1 m/s
     tcp_vel = np.tile([0, 0, 0.1, 0], (T, 1))
     assert node_dim("planar") == 2 and node_dim("spatial") == 3
-    st = model_state(pos, tcp, tcp_vel, rep, 0.02, dim=node_dim("spatial"))
+    st = model_state(pos, tcp, tcp_vel, REP, 0.02, dim=node_dim("spatial"))
     assert st["pos"].shape == (T, 2, 3) and st["vel"].shape == (T, 2, 3)
     # node 1 (capsule 3) at t = 0.04: x 0.03, z 0.2 - 0.06 - (0.15 + 0.004)
     np.testing.assert_allclose(st["pos"][2, 1], [0.03, 0.0, 0.2 - 0.06 - 0.154], atol=1e-7)
     np.testing.assert_allclose(st["vel"][1:, 0], [[0, 0, -0.5 - 0.1]] * 2, atol=1e-5)
     np.testing.assert_allclose(st["vel"][1:, 1], [[0, 0, -1.5 - 0.1]] * 2, atol=1e-5)
     # the planar state of the same recording is its xy columns
-    planar = model_state(pos, tcp, tcp_vel, rep, 0.02)
+    planar = model_state(pos, tcp, tcp_vel, REP, 0.02)
     np.testing.assert_array_equal(planar["pos"], st["pos"][..., :2])
 
 
