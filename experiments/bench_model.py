@@ -107,19 +107,10 @@ def median_time(f, reps):
 
 def train_roofline(tr: Trainer, carry, idx, steps_per_s: float, dtype: str) -> dict:
     """The training step's matmul FLOPs (forward and backward, counted from the chunk's
-    jaxpr), the FLOP/s achieved at ``steps_per_s``, the time the same matmuls take timed
-    one shape at a time on this device (``x_bound`` = step / that), and the card's peak."""
+    jaxpr) against the measured ``steps_per_s`` (``roofline.figures``, per step)."""
     counts = roofline.dot_counts(jax.make_jaxpr(tr._chunk_fn)(carry, tr.data, tr.norm, idx))
-    b = roofline.matmul_bound(counts)
-    per_step = b["flops"] / len(idx)
-    achieved = per_step * steps_per_s
-    peak = roofline.peak_flops(jax.devices()[0], dtype)
-    return {"gflop_per_step": per_step / 1e9, "achieved_tflop_s": achieved / 1e12,
-            "bound_ms_per_step": 1e3 * b["seconds"] / len(idx),
-            "bound_tflop_s": b["flops_per_s"] / 1e12,
-            "x_bound": (1.0 / steps_per_s) / (b["seconds"] / len(idx)),
-            "peak_tflop_s": peak / 1e12 if peak else None,
-            "x_peak": peak / achieved if peak else None, "matmuls": b["shapes"]}
+    return roofline.figures(roofline.matmul_bound(counts), len(idx) / steps_per_s, dtype,
+                            per=len(idx), unit="step")
 
 
 def main():

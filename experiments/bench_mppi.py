@@ -55,7 +55,6 @@ def main():
     args = ap.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    d = jax.devices()[0]
     res = {"device": device_name(), "date": time.strftime("%Y-%m-%d"),
            "jax": jax.__version__, "rows": []}
     rng = np.random.default_rng(0)
@@ -104,16 +103,7 @@ def main():
                 key = frozenset(counts.items())
                 if key not in bounds:  # setdefault would time the matmuls again every row
                     bounds[key] = roofline.matmul_bound(counts)
-                b = bounds[key]
-                achieved = b["flops"] / (row["step_ms_median"] * 1e-3)
-                peak = roofline.peak_flops(d, dtype)
-                row |= {"gflop_per_call": b["flops"] / 1e9, "achieved_tflop_s": achieved / 1e12,
-                        "bound_ms": 1e3 * b["seconds"],
-                        "bound_tflop_s": b["flops_per_s"] / 1e12,
-                        "x_bound": row["step_ms_median"] / (1e3 * b["seconds"]),
-                        "peak_tflop_s": peak / 1e12 if peak else None,
-                        "x_peak": peak / achieved if peak else None,
-                        "matmuls": b["shapes"]}
+                row |= roofline.figures(bounds[key], row["step_ms_median"] * 1e-3, dtype)
             res["rows"].append(row)
             (out / "bench_mppi.json").write_text(json.dumps(res, indent=1))
             print(json.dumps({k: v for k, v in row.items() if k != "matmuls"}), flush=True)

@@ -146,3 +146,17 @@ def peak_flops(device, dtype: str):
     if dtype == "float32" and jax.config.jax_default_matmul_precision in (None, "tensorfloat32"):
         return table.get("tf32")
     return table.get(dtype)
+
+
+def figures(bound: dict, seconds: float, dtype: str, per: int = 1, unit: str = "call") -> dict:
+    """A row's FLOP side: ``bound`` (``matmul_bound`` of one call) against the measured
+    ``seconds`` of one call of ``per`` ``unit``s: FLOPs per unit, the FLOP/s achieved, the
+    matmuls-alone time and ``x_bound`` = measured / that, the card's peak and ``x_peak``."""
+    flops, t, tb = bound["flops"] / per, seconds / per, bound["seconds"] / per
+    achieved = flops / t
+    peak = peak_flops(jax.devices()[0], dtype)
+    return {f"gflop_per_{unit}": flops / 1e9, "achieved_tflop_s": achieved / 1e12,
+            ("bound_ms" if unit == "call" else f"bound_ms_per_{unit}"): 1e3 * tb,
+            "bound_tflop_s": bound["flops_per_s"] / 1e12, "x_bound": t / tb,
+            "peak_tflop_s": peak / 1e12 if peak else None,
+            "x_peak": peak / achieved if peak else None, "matmuls": bound["shapes"]}
