@@ -116,11 +116,9 @@ def make_cell(t: int, block_h: int = BLOCK_H, interpret: bool = False):
 
 def pallas_layer(x, wx, wh, b, dt, interpret: bool = False, block_h: int = BLOCK_H):
     """``networks._node_major_layer``'s forward with fused cells: x [n, B, F] -> [n, B, 2H]."""
-    n, B, _ = x.shape
-    G = wx.shape[-1]
-    w = jnp.swapaxes(wx, 0, 1).reshape(wx.shape[1], 2 * G).astype(dt)
-    gx = jnp.einsum("nbf,fg->nbg", x.astype(dt), w) + b.reshape(2 * G).astype(dt)
-    gxr = jnp.swapaxes(gx, 0, 1)  # rows first: [B, n, 2G] (a bitcast for B = 1, MPPI's)
+    n, G = x.shape[0], wx.shape[-1]
+    # rows first: [B, n, 2G] (a bitcast for B = 1, MPPI's)
+    gxr = jnp.swapaxes(networks.node_major_projection(x, wx, b, dt), 0, 1)
     wh = wh.astype(dt)
     # node 0: h is zero, so the gates are the projections alone
     i, f, gg, o = _cell_gates(jnp.stack([gxr[:, 0, :G], gxr[:, n - 1, G:]], 1))
@@ -134,7 +132,7 @@ def pallas_layer(x, wx, wh, b, dt, interpret: bool = False, block_h: int = BLOCK
 
 
 class _Layer(nn.Module):
-    """The parameters of ``networks.FusedBiLSTMLayer`` (names and shapes)."""
+    """``networks.FusedBiLSTMLayer``'s parameters (``networks.layer_params``), fused cells."""
     hidden: int
     dtype: str
     interpret: bool
@@ -142,11 +140,7 @@ class _Layer(nn.Module):
 
     @nn.compact
     def __call__(self, x):  # [n, B, F] -> [n, B, 2H]
-        H, F = self.hidden, x.shape[-1]
-        wx = self.param("wx", nn.initializers.lecun_normal(in_axis=-2, out_axis=-1,
-                                                            batch_axis=(0,)), (2, F, 4 * H))
-        wh = self.param("wh", nn.initializers.orthogonal(column_axis=-1), (2, H, 4 * H))
-        b = self.param("b", nn.initializers.zeros_init(), (2, 4 * H))
+        wx, wh, b = networks.layer_params(self, x.shape[-1], self.hidden)
         return pallas_layer(x, wx, wh, b, jnp.dtype(self.dtype), self.interpret, self.block_h)
 
 

@@ -166,6 +166,26 @@ def _fused_bwd(saved, dhs):
 fused_recurrence.defvjp(_fused_fwd, _fused_bwd)
 
 
+def layer_params(module: nn.Module, F: int, H: int):
+    """A biLSTM layer's parameters, declared on ``module``: wx [2, F, 4H], wh [2, H, 4H]
+    (orthogonal per direction), b [2, 4H]."""
+    init_x = nn.initializers.lecun_normal(in_axis=-2, out_axis=-1, batch_axis=(0,))
+    init_h = nn.initializers.orthogonal(column_axis=-1)
+    wx = module.param("wx", init_x, (2, F, 4 * H))
+    wh = module.param("wh", lambda k, s: jnp.stack([init_h(k1, s[1:]) for k1 in
+                                                    jax.random.split(k, 2)]), (2, H, 4 * H))
+    b = module.param("b", nn.initializers.zeros_init(), (2, 4 * H))
+    return wx, wh, b
+
+
+def node_major_projection(x, wx, b, dt):
+    """x [n, B, F] -> gx [n, B, 2 * 4H]: both directions' input projections in one matmul
+    (direction 0's gates, then direction 1's), in node order."""
+    G = wx.shape[-1]
+    w = jnp.swapaxes(wx, 0, 1).reshape(wx.shape[1], 2 * G).astype(dt)
+    return jnp.einsum("nbf,fg->nbg", x.astype(dt), w) + b.reshape(2 * G).astype(dt)
+
+
 class FusedBiLSTMLayer(nn.Module):
     """One bidirectional LSTM layer, both directions in a single recurrence.
 
@@ -188,13 +208,8 @@ class FusedBiLSTMLayer(nn.Module):
 
     @nn.compact
     def __call__(self, x):  # [B, n, F] -> [B, n, 2H]  (node_major: [n, B, F] -> [n, B, 2H])
-        H, F, dt = self.hidden, x.shape[-1], jnp.dtype(self.dtype)
-        init_x = nn.initializers.lecun_normal(in_axis=-2, out_axis=-1, batch_axis=(0,))
-        init_h = nn.initializers.orthogonal(column_axis=-1)
-        wx = self.param("wx", init_x, (2, F, 4 * H))
-        wh = self.param("wh", lambda k, s: jnp.stack([init_h(k1, s[1:]) for k1 in
-                                                      jax.random.split(k, 2)]), (2, H, 4 * H))
-        b = self.param("b", nn.initializers.zeros_init(), (2, 4 * H))
+        dt = jnp.dtype(self.dtype)
+        wx, wh, b = layer_params(self, x.shape[-1], self.hidden)
         if self.node_major:
             return _node_major_layer(x, wx, wh, b, dt, self.manual_vjp)
         gx = (jnp.einsum("bnf,dfg->ndbg", x.astype(dt), wx.astype(dt))
@@ -219,12 +234,8 @@ def _node_major_layer(x, wx, wh, b, dt, manual_vjp: bool = True):
     time goes"). ``manual_vjp``: the backward pass of ``node_major_recurrence`` (else
     autodiff through the loop).
     """
-    n, B, _ = x.shape
-    G = wx.shape[-1]
-    w = jnp.swapaxes(wx, 0, 1).reshape(wx.shape[1], 2 * G).astype(dt)
-    gx = jnp.einsum("nbf,fg->nbg", x.astype(dt), w) + b.reshape(2 * G).astype(dt)
     rec = node_major_recurrence if manual_vjp else (lambda g, w: _nm_forward(g, w)[0])
-    return rec(gx, wh.astype(dt))
+    return rec(node_major_projection(x, wx, b, dt), wh.astype(dt))
 
 
 def _nm_forward(gx, wh):
