@@ -134,37 +134,35 @@ def trace(fn, calls: int, log_dir: Path):
     return ProfileData.from_file(str(files[-1])), wall
 
 
-def train_step(args):
-    """-> (fn running one call of ``steps_per_call`` minibatches, minibatches per call)."""
-    q = args.quick
-    cfg = ModelConfig(hidden=16, layers=1) if q else ModelConfig()
+def model_config(args) -> ModelConfig:
+    """The paper's biLSTM or the 3 x 512 MLP (``--quick``: 16 units, one biLSTM layer)."""
     if args.model == "mlp":
-        cfg = ModelConfig(kind="mlp", hidden=16 if q else 512, layers=3)
+        return ModelConfig(kind="mlp", hidden=16 if args.quick else 512, layers=3)
+    return ModelConfig(hidden=16, layers=1) if args.quick else ModelConfig()
+
+
+def train_step(args):
+    """-> (fn running one call of ``steps_per_call`` minibatches, minibatches per call,
+    the compiled call)."""
     spc = args.steps_per_call
     tcfg = TrainConfig(steps_per_call=spc, compute_dtype=args.dtype)
-    tr = Trainer(cfg, tcfg, synthetic(40 if q else 2000), 0.02)
+    tr = Trainer(model_config(args), tcfg, synthetic(40 if args.quick else 2000), 0.02)
     state = {"carry": tr.init()}
-    batches = tr.epoch_batches(0)
+    batches = tr.epoch_batches(0)[:spc]
     if len(batches) < spc:
         raise SystemExit(f"--steps-per-call {spc}: the synthetic data hold {len(batches)}")
+    compiled = tr._chunk_fn.lower(state["carry"], tr.data, tr.norm, batches).compile()
 
     def fn():
-        state["carry"], loss = tr._chunk(state["carry"], batches[:spc])
+        state["carry"], loss = compiled(state["carry"], tr.data, tr.norm, batches)
         jax.block_until_ready(loss)
 
-    def hlo():
-        return tr._chunk_fn.lower(state["carry"], tr.data, tr.norm, batches[:spc]).compile()
-
-    return fn, spc, hlo
+    return fn, spc, compiled
 
 
 def mppi_step(args):
-    """-> (fn running one MPPI command, 1)."""
-    q = args.quick
-    n = 10
-    cfg = ModelConfig(hidden=16, layers=1) if q else ModelConfig()
-    if args.model == "mlp":
-        cfg = ModelConfig(kind="mlp", hidden=16 if q else 512, layers=3)
+    """-> (fn running one MPPI command, 1, the compiled command)."""
+    n, cfg = 10, model_config(args)
     rng = np.random.default_rng(0)
     x = rng.normal(size=(100, n, 2)).astype(np.float32)
     norm = fit_normalizer(x, x, rng.normal(size=(100, 8)).astype(np.float32))
@@ -172,19 +170,17 @@ def mppi_step(args):
     _, step, _ = make_dynamics(cfg, n, 0.02, args.dtype, node_major=True)
     c = ControllerConfig(n_samples=args.K, horizon=args.H, dt=0.02, model_dtype=args.dtype)
     mp = make_mppi(c, step, params, n, 0.02, 0.15)
-    cmd = jax.jit(mp.command)
     obs = ModelState(jnp.zeros((n, 2)) + jnp.arange(n)[:, None] * 0.05, jnp.zeros((n, 2)),
                      jnp.zeros((8,)).at[2].set(0.15))
     state = {"st": mp.init(jax.random.PRNGKey(1))}
+    target = obs.pos + 0.05
+    compiled = jax.jit(mp.command).lower(state["st"], obs, target, params).compile()
 
     def fn():
-        u, state["st"], _ = cmd(state["st"], obs, obs.pos + 0.05, params)
+        u, state["st"], _ = compiled(state["st"], obs, target, params)
         jax.block_until_ready(u)
 
-    def hlo():
-        return cmd.lower(state["st"], obs, obs.pos + 0.05, params).compile()
-
-    return fn, 1, hlo
+    return fn, 1, compiled
 
 
 def main():
@@ -207,11 +203,10 @@ def main():
     out.mkdir(parents=True, exist_ok=True)
     if args.variant:  # a bench_model variant's network stands in for the package's
         use_network(args.variant)
-    fn, steps_per_call, hlo = (train_step if args.what == "train" else mppi_step)(args)
     t0 = time.perf_counter()
-    fn()  # compile
-    compile_s = time.perf_counter() - t0
-    fn()
+    fn, steps_per_call, compiled = (train_step if args.what == "train" else mppi_step)(args)
+    compile_s = time.perf_counter() - t0  # with the setup (synthetic data, weights)
+    fn()  # warm-up
     with tempfile.TemporaryDirectory() as tmp:
         pd, wall = trace(fn, args.calls, Path(tmp))
     evs, source = device_events(pd)
@@ -227,7 +222,7 @@ def main():
     (out / name).write_text(json.dumps(res, indent=1))
     if args.hlo:  # the optimized program: which ops each kernel name of the trace fused
         with gzip.open(out / name.replace(".json", "_hlo.txt.gz"), "wt") as f:
-            f.write(hlo().as_text())
+            f.write(compiled.as_text())
     brief = {k: v for k, v in res.items() if k not in ("top_kernels", "by_kind")}
     print(json.dumps(brief), flush=True)
     for r in res["by_kind"]:
