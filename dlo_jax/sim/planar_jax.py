@@ -30,6 +30,7 @@ import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
+import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
@@ -183,6 +184,23 @@ def make_step(p: PlanarParams):
     return step
 
 
+def sweep(f, carry, xs, reverse: bool = False):
+    """``lax.scan(f, carry, xs, reverse)`` along a chain, written out on an accelerator.
+
+    On a GPU the sweep is unrolled (a Python loop over the m links): every operation is
+    then elementwise over the batch of chains and XLA fuses them into few kernels, where
+    a loop would launch its body per link. On the CPU it is a ``lax.scan``: the unrolled
+    50-link step takes several times longer to compile, and runs no faster
+    (benchmarks/RESULTS.md, "Chain sweeps on the CPU"). Same arithmetic either way."""
+    if jax.default_backend() == "cpu":
+        return jax.lax.scan(f, carry, xs, reverse=reverse)
+    m = jax.tree_util.tree_leaves(xs)[0].shape[0]
+    ys = [None] * m
+    for i in (range(m - 1, -1, -1) if reverse else range(m)):
+        carry, ys[i] = f(carry, jax.tree_util.tree_map(lambda x: x[i], xs))
+    return carry, jax.tree_util.tree_map(lambda *y: jnp.stack(y), *ys)
+
+
 def chain_solve(S, Ib, d, rhs):
     """x = (M + diag d)^-1 rhs for a serial chain, in O(m): the articulated-body recursion.
 
@@ -191,28 +209,26 @@ def chain_solve(S, Ib, d, rhs):
     ``Ib [m, 3, 3]``, all in one frame); ``d [m]`` adds to its diagonal (armature, h *
     damping); ``rhs [m, r]``. The backward sweep (tip to root) folds each body's
     articulated inertia into its parent's; the forward sweep (root to tip) passes the
-    accelerations out. Both sweeps are unrolled: for a batch of chains every operation is
-    elementwise over the batch, so XLA fuses them into few kernels, where a batched dense
-    Cholesky of the [m, m] matrix is a solver call per step.
+    accelerations out (``sweep``: unrolled on a GPU, where a batched dense Cholesky of the
+    [m, m] matrix would be a solver call per step).
     """
-    m = S.shape[0]
-    IA = jnp.zeros_like(Ib[0])  # articulated inertia handed to the parent [3, 3]
-    pA = jnp.zeros((3, rhs.shape[1]), rhs.dtype)  # and its bias force [3, r]
-    Us, Ds, us = [None] * m, [None] * m, [None] * m
-    for i in range(m - 1, -1, -1):
-        Ii = Ib[i] + IA
-        U = Ii @ S[i]  # [3]
-        D = S[i] @ U + d[i]
-        u = rhs[i] - S[i] @ pA  # [r]
-        IA = Ii - jnp.outer(U, U) / D
-        pA = pA + jnp.outer(U, u) / D
-        Us[i], Ds[i], us[i] = U, D, u
-    a = jnp.zeros_like(pA)  # spatial acceleration of the parent (the clamp: 0) [3, r]
-    x = [None] * m
-    for i in range(m):
-        x[i] = (us[i] - Us[i] @ a) / Ds[i]
-        a = a + jnp.outer(S[i], x[i])
-    return jnp.stack(x)
+    def back(c, x):  # c: articulated inertia [3, 3] and bias force [3, r] for the parent
+        IA, pA = c
+        Si, Ibi, di, ri = x
+        Ii = Ibi + IA
+        U = Ii @ Si  # [3]
+        D = Si @ U + di
+        u = ri - Si @ pA  # [r]
+        return (Ii - jnp.outer(U, U) / D, pA + jnp.outer(U, u) / D), (U, D, u)
+
+    def forward(a, x):  # a: spatial acceleration of the parent (the clamp: 0) [3, r]
+        U, D, u, Si = x
+        xi = (u - U @ a) / D
+        return a + jnp.outer(Si, xi), xi
+
+    pA = jnp.zeros((3, rhs.shape[1]), rhs.dtype)
+    _, (Us, Ds, us) = sweep(back, (jnp.zeros_like(Ib[0]), pA), (S, Ib, d, rhs), reverse=True)
+    return sweep(forward, jnp.zeros_like(pA), (Us, Ds, us, S))[1]
 
 
 class JaxPlanarSimulator:

@@ -39,7 +39,7 @@ from dlo_jax.sim import cable_xml, tcp_path
 from dlo_jax.sim.batching import make_rollout, run_batched
 from dlo_jax.sim.elasticity import cable_qfrc, stiffness
 from dlo_jax.sim.model import _quat_conj, _quat_mul, build_model, grip_body_name
-from dlo_jax.sim.planar_jax import impedance, weld_constants
+from dlo_jax.sim.planar_jax import impedance, sweep, weld_constants
 
 
 @dataclass(frozen=True)
@@ -157,27 +157,26 @@ def ball_chain_solve(S, Ib, d, rhs):
     ``S [m, 6, 3]`` motion subspaces and ``Ib [m, 6, 6]`` body inertias, all at the world
     origin; joint i carries bodies i .. m-1; ``d [m, 3]`` adds to M's diagonal; ``rhs
     [m, 3, r]``. The articulated-body recursion of ``planar_jax.chain_solve`` with 3x3
-    pivots, unrolled so that a batch of chains runs as elementwise kernels.
+    pivots (``planar_jax.sweep``: unrolled on a GPU, a scan on the CPU).
     """
-    m = S.shape[0]
-    IA = jnp.zeros_like(Ib[0])
-    pA = jnp.zeros((6, rhs.shape[-1]), rhs.dtype)
-    Us, Dis, us = [None] * m, [None] * m, [None] * m
-    for i in range(m - 1, -1, -1):
-        Ii = Ib[i] + IA
-        U = Ii @ S[i]  # [6, 3]
-        Di = _inv3(S[i].T @ U + jnp.diag(d[i]))
-        u = rhs[i] - S[i].T @ pA  # [3, r]
+    def back(c, x):
+        IA, pA = c
+        Si, Ibi, di, ri = x
+        Ii = Ibi + IA
+        U = Ii @ Si  # [6, 3]
+        Di = _inv3(Si.T @ U + jnp.diag(di))
+        u = ri - Si.T @ pA  # [3, r]
         UD = U @ Di
-        IA = Ii - UD @ U.T
-        pA = pA + UD @ u
-        Us[i], Dis[i], us[i] = U, Di, u
-    a = jnp.zeros_like(pA)
-    x = [None] * m
-    for i in range(m):
-        x[i] = Dis[i] @ (us[i] - Us[i].T @ a)
-        a = a + S[i] @ x[i]
-    return jnp.stack(x)
+        return (Ii - UD @ U.T, pA + UD @ u), (U, Di, u)
+
+    def forward(a, x):
+        U, Di, u, Si = x
+        xi = Di @ (u - U.T @ a)
+        return a + Si @ xi, xi
+
+    pA = jnp.zeros((6, rhs.shape[-1]), rhs.dtype)
+    _, (Us, Dis, us) = sweep(back, (jnp.zeros_like(Ib[0]), pA), (S, Ib, d, rhs), reverse=True)
+    return sweep(forward, jnp.zeros_like(pA), (Us, Dis, us, S))[1]
 
 
 def make_step(p: SpatialParams):
