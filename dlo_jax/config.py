@@ -1000,8 +1000,9 @@ class EvalConfig:
     n_trials_cpu: int = 2  # trials when JAX has no GPU (0 = n_trials); the output says so
     max_time: float = 30.0  # [s] a trial fails if not within tolerance by then
     success_tol: float = 0.02  # [m] every tracked node within this of its target
-    # C MuJoCo plant (the CPU): a batch stops once every trial has been within tolerance
-    # this long or diverged (held success is judged up to there); >= max_time: never
+    # a trial within tolerance this long (or diverged) is not simulated further (held
+    # success is judged up to there): the C plant stops a batch once all have; the jax
+    # plant stops each trial and shrinks its batch (closed_loop._chunked); >= max_time: never
     early_stop_hold_s: float = 2.0
     # U target = the equilibrium the cable settles in when the TCP moves (as in the data)
     # to this pose (x, y, psi) and holds; see dlo_jax/eval/targets.py. sim.model=spatial:

@@ -2,6 +2,7 @@
 # Device calls; results under $OUT (at most 8 files come back: keep them few).
 #   sim    the simulator: spatial jax step vs C (speed, 3D agreement with/without gravity),
 #          planar step after the weld fix (stress paths, batch 10,000), MJX vs C f32/f64
+#   quick  the Pallas cell's MPPI step and the two training layers (bf16), ~3 min
 #   perf   paper-config training throughput (batch-major vs node-major layer) and device
 #          traces (profile_step.py), the biLSTM MPPI step's roofline (K 1024/4096, bf16/f32,
 #          with the per-shape bound) and its trace, the fused Pallas cell's step
@@ -62,6 +63,18 @@ if [ "$part" = sim ]; then
       | grep '^agreement' | cut -c1-1500 | tee -a $log
   [ $SECONDS -lt 300 ] && timeout 100 python3 experiments/diag_mjx.py --variant f64 --n 16 --duration 5.0 2>&1 \
       | grep '^{' | tee "$OUT/diag_mjx_f64.json" | cut -c1-2500 | tee -a $log
+  exit
+fi
+if [ "$part" = quick ]; then
+  # issue 19 in under three minutes (a session with little device time left): the fused
+  # Pallas cell's MPPI step (first time on a GPU) at K 1024, then paper-config training
+  # throughput of the batch-major layer against the node-major one with its hand-written
+  # backward, both bf16 (FLOPs per step as in RESULTS.md, not re-counted here)
+  timeout 60 python3 experiments/bench_mppi.py --out "$OUT/pallas" --reps 20 --dt 0.02 --H 8 \
+      --K 1024 --kinds bilstm --impls pallas,node_major --dtypes bfloat16 --no-roofline 2>&1 \
+      | grep '^{\|Error' | cut -c1-600 | tee -a $log
+  timeout 150 python3 experiments/bench_model.py --out "$OUT" --latency none --no-roofline \
+      --kinds bilstm_bf16_node_major_vjp,bilstm_bf16 2>&1 | grep '^{' | cut -c1-500 | tee -a $log
   exit
 fi
 if [ "$part" = perf ]; then

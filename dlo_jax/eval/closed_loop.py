@@ -31,6 +31,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from dlo_jax import sharding
 from dlo_jax.control.mppi import MPPI
 from dlo_jax.eval.observe import Observer
 from dlo_jax.eval.plant import law_state
@@ -149,8 +150,16 @@ def _make_jax_batch_observed(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_st
 def _chunked(init, chunk, plant, n_steps: int, n_init_args: int):
     """The driver of ``make_jax_batch``: ``init`` (per trial: key, target[, obs key]) ->
     carry, the plant state first; ``chunk(params, carry, target, steps [L])`` -> (carry,
-    traces [L, ...]), both vmapped over trials and jitted once; the final check and nodes
-    from the last carry's plant state."""
+    traces [L, ...]), both vmapped over trials and jitted once per batch size; the check
+    after each call and the final nodes from its carry's plant state.
+
+    ``run(..., stop_tol, hold_steps)``: a trial that has been within ``stop_tol`` (max node
+    error, plant healthy) at its last ``hold_steps`` + 1 checks, or whose plant diverged,
+    stops at the end of that call, as ``run_mujoco_batch`` stops (its traces repeat their
+    last entry, ``simulated_steps`` says where); once at most half the batch is still
+    running, the rest go on in a batch of half the size (pads repeat a running trial and
+    are not recorded), so that finished trials stop costing work. The traces come back as
+    numpy arrays, with ``chunk_rows`` [calls]: the batch size of each call."""
     L = chunk_length(n_steps)
     axes = (0,) * n_init_args
     init_b = jax.jit(jax.vmap(init, in_axes=axes))
@@ -162,20 +171,61 @@ def _chunked(init, chunk, plant, n_steps: int, n_init_args: int):
         nodes = plant.absolute_nodes(carry[0])
         return jnp.linalg.norm(nodes - target, axis=-1), nodes
 
-    def run(params, keys, targets, *obs_keys, progress: Callable | None = None):
-        carry = init_b(keys, targets, *obs_keys)
-        parts = []
+    def run(params, keys, targets, *obs_keys, progress: Callable | None = None,
+            stop_tol: float | None = None, hold_steps: int = 0):
+        B = len(targets)
+        carry, tgt = init_b(keys, targets, *obs_keys), targets
+        trial = np.arange(B)  # the trial each batch row simulates
+        live = np.ones(B, bool)  # rows whose trial is still running (pads: False)
+        stop = np.full(B, n_steps)
+        out, rows = {}, []
         for i0 in range(0, n_steps, L):
-            carry, tr = chunk_b(params, carry, targets, jnp.arange(i0, i0 + L))
-            parts.append(tr)
+            i1 = i0 + L
+            carry, tr = chunk_b(params, carry, tgt, jnp.arange(i0, i1))
+            tr |= dict(zip(("check", "nodes"), end(carry, tgt)))
+            tr = {k: np.asarray(v)[live] for k, v in jax.device_get(tr).items()}
+            rows.append(len(live))
+            t = trial[live]
+            if not out:
+                out = {k: np.empty((B, n_steps + (k == "err")) + v.shape[2:], v.dtype)
+                       for k, v in tr.items() if k not in ("check", "nodes")}
+                out["final_nodes"] = np.empty((B,) + tr["nodes"].shape[1:], tr["nodes"].dtype)
+            for k in out:
+                if k != "final_nodes":
+                    out[k][t, i0:i1] = tr[k]
+            out["err"][t, i1] = tr["check"]
+            out["final_nodes"][t] = tr["nodes"]
+            if stop_tol is None or i1 == n_steps:
+                done = np.zeros(len(t), bool)
+            else:  # checks i1 - hold_steps .. i1 within, the plant healthy before each
+                c0 = i1 - hold_steps
+                within = ((out["err"][t, max(c0, 0):i1 + 1].max(-1) <= stop_tol).all(1)
+                          & out["ok"][t, max(c0 - 1, 0):i1].all(1))
+                done = (within & (c0 >= 0)) | ~out["ok"][t, i1 - 1]
+            if done.any():
+                d = t[done]
+                stop[d] = i1
+                out["err"][d, i1 + 1:] = out["err"][d, i1, None]
+                for k in out:
+                    if k not in ("err", "final_nodes"):
+                        out[k][d, i1:] = out[k][d, i1 - 1, None]
+                live[np.flatnonzero(live)[done]] = False
             if progress is not None:
-                jax.block_until_ready(tr)
-                progress((i0 + L) / n_steps)
-        tr = {k: jnp.concatenate([p[k] for p in parts], 1) for k in parts[0]}
-        err, nodes = end(carry, targets)
-        tr["err"] = jnp.concatenate([tr["err"], err[:, None]], 1)
-        tr["final_nodes"] = nodes
-        return tr
+                progress(1.0 if not live.any() else i1 / n_steps)
+            if not live.any():
+                break
+            size = len(live)
+            while live.sum() <= size // 2 and sharding.round_up(size // 2) < size:
+                size = sharding.round_up(size // 2)
+            if size < len(live):  # the running trials, padded with the first of them
+                keep = np.flatnonzero(live)
+                keep = np.concatenate([keep, np.repeat(keep[:1], size - len(keep))])
+                carry, tgt = sharding.put_batch(jax.tree_util.tree_map(
+                    lambda x: x[keep], (carry, tgt)))
+                trial, live = trial[keep], np.arange(size) < live.sum()
+        out["simulated_steps"] = stop
+        out["chunk_rows"] = np.asarray(rows)
+        return out
 
     return run
 

@@ -173,7 +173,7 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
                  else MujocoPlant(sim, ds.representation, model.dt, start))
     hold_steps = int(round(ev.early_stop_hold_s / ctrl.dt))
     stop_tol = ev.success_tol if ev.early_stop_hold_s < ev.max_time else None
-    parts = []
+    parts, rows_per_call = [], []
     t1 = time.perf_counter()
     bar = tqdm(total=n_trials, unit="trial", desc=f"{ev.task} ({plant_kind} plant)", disable=None)
     quarter = [1]  # without a terminal (no bar), the log says each quarter of the way
@@ -201,8 +201,10 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
             if observer is not None:
                 args += (jnp.concatenate([k_obs, jnp.repeat(k_obs[-1:], pad, 0)]) if pad
                          else k_obs,)
-            tr = jax.tree_util.tree_map(lambda x: np.asarray(x)[:len(g)],
-                                        run(params, *sharding.put_batch(args), progress=tick))
+            tr = run(params, *sharding.put_batch(args), progress=tick, stop_tol=stop_tol,
+                     hold_steps=hold_steps)
+            rows_per_call.append(tr.pop("chunk_rows").tolist())
+            tr = {key: v[:len(g)] for key, v in tr.items()}
         else:
             tr = closed_loop.run_mujoco_batch(plant, mppi, ctrl, model.dt, n_steps, model.params,
                                               k, g, tick, stop_tol=stop_tol,
@@ -221,6 +223,13 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
              "control_steps_per_trial": n_steps, "n_trials_requested": ev.n_trials,
              "controller": to_dict(ctrl), "eval": to_dict(ev), "target_tcp_poses": poses[:1].tolist(),
              "paper": report.paper_figures(ev.task, ev.scenario), "scenario": ev.scenario}
+    # what the early stop (eval.early_stop_hold_s) saved: trial steps simulated, and with
+    # the jax plant the batch size of each call (it halves as trials finish)
+    extra["early_stop"] = {
+        "hold_s": ev.early_stop_hold_s if stop_tol is not None else None,
+        "simulated_fraction": float(traces["simulated_steps"].mean() / n_steps)}
+    if rows_per_call:
+        extra["early_stop"]["rows_per_call"] = rows_per_call
     if cond_info is not None:
         extra["conditioning"] = cond_info
     if u_target is not None:

@@ -141,8 +141,63 @@ def test_jax_batch_in_chunks_equals_one_scan_and_reports_progress(monkeypatch):
     whole = closed_loop.make_jax_batch(plant, mp, c, DT, 8)({}, keys, tgt)
     assert seen == [0.25, 0.5, 0.75, 1.0]
     assert chunked["err"].shape == (1, 9, tgt.shape[1]) and chunked["action"].shape == (1, 8, 4)
+    assert list(chunked.pop("chunk_rows")) == [1] * 4 and list(whole.pop("chunk_rows")) == [1]
     for k in whole:
         np.testing.assert_array_equal(np.asarray(chunked[k]), np.asarray(whole[k]), err_msg=k)
+
+
+def test_jax_batch_early_stop_drops_finished_trials_and_halves_the_batch(monkeypatch):
+    """Four trials, three with targets near their start (within tolerance from the first
+    check), one 3 cm off: a trial stops at the first call end where its last hold_steps + 1
+    checks were within (found by hand from the run without the stop), the batch goes on
+    with half the rows once at most half run, and every trace equals the full run's up to
+    the stop and repeats its last entry after it; the summary's successes and times are
+    unchanged."""
+    from dlo_jax.eval.plant import JaxPlant
+    from tests.conftest import tiny_ds, tiny_sim
+
+    sim, ds = tiny_sim(), tiny_ds("/tmp")
+    plant = JaxPlant(sim, ds.representation, DT)
+    c = cfg(n_samples=8, horizon=2, noise_window=4)
+    mp = make_mppi(c, rigid_step, {}, 2, DT, sim.tcp_height, (sim.clamp_vertex_x, 0.0), sim.reach)
+    start = plant.absolute_nodes(plant.init())
+    tgt = jnp.stack([start + 0.001, start + 0.002, start - 0.001, start + jnp.asarray([0.0, 0.03])])
+    keys = jax.random.split(jax.random.PRNGKey(3), 4)
+    monkeypatch.setattr(closed_loop, "CHUNKS", 4)
+    run = closed_loop.make_jax_batch(plant, mp, c, DT, 8)
+    tol, hold = 0.01, 2
+    full = run({}, keys, tgt)
+    short = run({}, keys, tgt, stop_tol=tol, hold_steps=hold)
+    # by hand: call ends at 2, 4, 6; within at checks i1-2..i1 and healthy (ok) before them
+    within = full["err"].max(-1) <= tol
+    expect = []
+    for j in range(4):
+        ends = [i1 for i1 in (2, 4, 6) if within[j, i1 - hold:i1 + 1].all()
+                and full["ok"][j, max(i1 - hold - 1, 0):i1].all() or not full["ok"][j, i1 - 1]]
+        expect.append(ends[0] if ends else 8)
+    assert expect[0] == 2 and sum(e < 8 for e in expect) >= 2 and expect[3] == 8  # premise
+    np.testing.assert_array_equal(short["simulated_steps"], expect)
+    rows = [4]  # by hand: after each call, halve while at most half the rows still run
+    for i1 in (2, 4, 6):
+        running, size = sum(e > i1 for e in expect), rows[-1]
+        while running <= size // 2:
+            size //= 2
+        rows.append(size)
+    assert list(short["chunk_rows"]) == rows and rows[-1] < 4
+    assert list(full["chunk_rows"]) == [4] * 4
+    for j, s in enumerate(expect):
+        for k in ("err", "action", "ok", "tcp", "qpos"):
+            n = s + 1 if k == "err" else s
+            np.testing.assert_allclose(short[k][j, :n], full[k][j, :n], rtol=1e-6, atol=1e-7,
+                                       err_msg=f"{k} of trial {j}")
+            assert (short[k][j, n:] == short[k][j, n - 1]).all(), (k, j)
+        # the final nodes are those of the stop's check
+        np.testing.assert_allclose(np.linalg.norm(short["final_nodes"][j] - tgt[j], axis=-1),
+                                   short["err"][j, s], rtol=1e-6)
+    np.testing.assert_allclose(short["final_nodes"][3], full["final_nodes"][3], atol=1e-7)
+    a, b = (closed_loop.summarize(t, c.dt, tol) for t in (full, short))
+    assert a["n_success"] == b["n_success"] >= 3
+    np.testing.assert_array_equal(a["per_trial"]["time_s"], b["per_trial"]["time_s"])
 
 
 def test_c_plant_early_stop_leaves_the_figures_unchanged():
@@ -245,12 +300,20 @@ def test_controller_seed_seeds_the_trials_mppi_noise():
 def test_closed_loop_traces_are_those_recorded_before_the_layout_moved():
     """The traces of ``closed_loop_golden.py`` (both plants, MPPI over a small MLP)
     recorded at commit 870d8a8, before the plants and trials moved to ``dlo_jax/eval``,
-    replayed through today's code: every array equal bit for bit, on commands that move."""
+    replayed through today's code, on commands that move: flags and counts equal, floats
+    to float32 rounding (the recording's bits are those of its CPU's instruction set and
+    of the chain sweeps then unrolled: an AMD host differs in the last bit of 61 % of the
+    actions). The jax plant's traces have since gained where each trial stopped and the
+    batch size of each call."""
     want = np.load(closed_loop_golden.GOLDEN)
     got = closed_loop_golden.flat(closed_loop_golden.scenarios())
-    assert sorted(got) == sorted(want.files)
+    assert sorted(set(got) - set(want.files)) == ["jax_mlp/chunk_rows", "jax_mlp/simulated_steps"]
     for k in want.files:
-        np.testing.assert_array_equal(got[k], want[k], err_msg=k)
+        if np.issubdtype(want[k].dtype, np.floating):
+            np.testing.assert_allclose(got[k], want[k], rtol=1e-5, atol=1e-6, err_msg=k)
+        else:
+            np.testing.assert_array_equal(got[k], want[k], err_msg=k)
+    np.testing.assert_array_equal(got["jax_mlp/simulated_steps"], closed_loop_golden.STEPS)
     assert np.abs(want["jax_mlp/action"][..., :2]).max() > 0.01  # the TCP is moved
 
 
