@@ -38,6 +38,7 @@ def dataset_content(fig):
     return ids[order], {k: np.asarray(getattr(ds, k))[order] for k in fields}
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(900)
 def test_generation_killed_repeatedly_completes_without_loss_or_duplicates(tmp_path):
     ref = cli(GEN + [f"dataset.cache_dir={tmp_path / 'ref'}"], tmp_path, "ref")

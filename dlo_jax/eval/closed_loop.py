@@ -5,8 +5,9 @@ representation, check success, ``command``, then advance the plant ``dt / sample
 model intervals, the TCP following the action through the tracking law.
 
 * ``sim.backend=jax``: a whole batch of trials (plant + controller, vmapped over trials)
-  is a ``lax.scan`` over control steps, compiled once and run in up to ``CHUNKS`` calls
-  (the progress bar moves between them).
+  is a ``lax.scan`` over control steps, compiled once per batch size and run in up to
+  ``CHUNKS`` calls (the progress bar moves between them; with the early stop, finished
+  trials leave the batch between calls).
 * ``sim.backend=mujoco``: the controller is vmapped and jitted; the plant steps all trials
   in parallel threads; a Python loop runs the control steps.
 
@@ -58,7 +59,8 @@ def chunk_length(n_steps: int, chunks: int | None = None) -> int:
 def make_jax_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int,
                    observe: Callable | None = None, observer: Observer | None = None,
                    cond=None):
-    """-> f(params, keys [B, 2], targets [B, n, D], progress=None) -> traces.
+    """-> f(params, keys [B, 2], targets [B, n, D], progress=None, stop_tol=None,
+    hold_steps=0) -> traces (numpy; the early stop with ``stop_tol``: ``_chunked``).
 
     The trials (plant + controller, vmapped over trials) run as ``lax.scan`` over control
     steps, in ``chunk_length(n_steps)``-step jitted calls that carry the state on, each one
@@ -88,7 +90,8 @@ def make_jax_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int,
     def chunk(params, carry, target, steps):
         def control(carry, i):
             ps, cs = carry
-            err = jnp.linalg.norm(plant.absolute_nodes(ps) - target, axis=-1)
+            nodes = plant.absolute_nodes(ps)
+            err = jnp.linalg.norm(nodes - target, axis=-1)
             # i is the scan's own counter, not batched by the vmap over trials
             u, cs, info = mppi.command(cs, observe(ps), target, params, i)
 
@@ -96,7 +99,8 @@ def make_jax_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int,
                 return plant.advance(ps, track(law_state(ps), u)), None
 
             ps, _ = jax.lax.scan(interval, ps, None, length=n_sub)
-            return (ps, cs), {"err": err, "action": u, "ok": ps.ok, "tcp": ps.tcp[:4],
+            return (ps, cs), {"err": err, "nodes": nodes, "action": u, "ok": ps.ok,
+                              "tcp": ps.tcp[:4],
                               "qpos": ps.theta,
                               "all_nonfinite": info["all_nonfinite"],
                               "n_nonfinite": info["n_nonfinite"]}
@@ -137,7 +141,8 @@ def _make_jax_batch_observed(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_st
                 return (ps, os_), None
 
             (ps, os_), _ = jax.lax.scan(interval, (ps, os_), jnp.arange(n_sub))
-            return (ps, cs, os_), {"err": err, "action": u, "ok": ps.ok, "tcp": ps.tcp[:4],
+            return (ps, cs, os_), {"err": err, "nodes": true, "action": u, "ok": ps.ok,
+                                   "tcp": ps.tcp[:4],
                                    "qpos": ps.theta, "obs_err": obs_err,
                                    "all_nonfinite": info["all_nonfinite"],
                                    "n_nonfinite": info["n_nonfinite"]}
@@ -153,13 +158,15 @@ def _chunked(init, chunk, plant, n_steps: int, n_init_args: int):
     traces [L, ...]), both vmapped over trials and jitted once per batch size; the check
     after each call and the final nodes from its carry's plant state.
 
-    ``run(..., stop_tol, hold_steps)``: a trial that has been within ``stop_tol`` (max node
-    error, plant healthy) at its last ``hold_steps`` + 1 checks, or whose plant diverged,
-    stops at the end of that call, as ``run_mujoco_batch`` stops (its traces repeat their
-    last entry, ``simulated_steps`` says where); once at most half the batch is still
-    running, the rest go on in a batch of half the size (pads repeat a running trial and
-    are not recorded), so that finished trials stop costing work. The traces come back as
-    numpy arrays, with ``chunk_rows`` [calls]: the batch size of each call."""
+    ``run(..., stop_tol, hold_steps)``: the early stop of ``run_mujoco_batch``, per trial.
+    A trial stops at the first check where it has been within ``stop_tol`` (max node
+    error, plant healthy) at its last ``hold_steps`` + 1 checks, or its plant diverged: its
+    traces from there repeat that check's entries (what the call simulated past it is
+    dropped) and ``simulated_steps`` says where. Between calls, once at most half the
+    batch is still running, the rest go on in a batch of half the size, down to an eighth
+    of B (pads repeat a running trial and are not recorded), so that stopped trials stop
+    costing work. The
+    traces come back as numpy arrays, with ``chunk_rows`` [calls]: each call's batch size."""
     L = chunk_length(n_steps)
     axes = (0,) * n_init_args
     init_b = jax.jit(jax.vmap(init, in_axes=axes))
@@ -178,44 +185,53 @@ def _chunked(init, chunk, plant, n_steps: int, n_init_args: int):
         trial = np.arange(B)  # the trial each batch row simulates
         live = np.ones(B, bool)  # rows whose trial is still running (pads: False)
         stop = np.full(B, n_steps)
+        held = np.zeros(B, int)  # consecutive checks within stop_tol, plant healthy
         out, rows = {}, []
         for i0 in range(0, n_steps, L):
             i1 = i0 + L
             carry, tr = chunk_b(params, carry, tgt, jnp.arange(i0, i1))
-            tr |= dict(zip(("check", "nodes"), end(carry, tgt)))
+            e1, n1 = end(carry, tgt)  # the check at i1
+            tr |= {"err": jnp.concatenate([tr["err"], e1[:, None]], 1),
+                   "nodes": jnp.concatenate([tr["nodes"], n1[:, None]], 1)}
             tr = {k: np.asarray(v)[live] for k, v in jax.device_get(tr).items()}
             rows.append(len(live))
             t = trial[live]
             if not out:
                 out = {k: np.empty((B, n_steps + (k == "err")) + v.shape[2:], v.dtype)
-                       for k, v in tr.items() if k not in ("check", "nodes")}
-                out["final_nodes"] = np.empty((B,) + tr["nodes"].shape[1:], tr["nodes"].dtype)
-            for k in out:
-                if k != "final_nodes":
-                    out[k][t, i0:i1] = tr[k]
-            out["err"][t, i1] = tr["check"]
-            out["final_nodes"][t] = tr["nodes"]
-            if stop_tol is None or i1 == n_steps:
-                done = np.zeros(len(t), bool)
-            else:  # checks i1 - hold_steps .. i1 within, the plant healthy before each
-                c0 = i1 - hold_steps
-                within = ((out["err"][t, max(c0, 0):i1 + 1].max(-1) <= stop_tol).all(1)
-                          & out["ok"][t, max(c0 - 1, 0):i1].all(1))
-                done = (within & (c0 >= 0)) | ~out["ok"][t, i1 - 1]
-            if done.any():
-                d = t[done]
-                stop[d] = i1
-                out["err"][d, i1 + 1:] = out["err"][d, i1, None]
+                       for k, v in tr.items() if k != "nodes"}
+                out["final_nodes"] = np.empty((B,) + tr["nodes"].shape[2:], tr["nodes"].dtype)
+            for k, v in tr.items():
+                if k != "nodes":
+                    out[k][t, i0:i0 + v.shape[1]] = v
+            out["final_nodes"][t] = tr["nodes"][:, -1]
+            at = np.full(len(t), -1)  # the check each trial stops at, as run_mujoco_batch
+            if stop_tol is not None:
+                ok = out["ok"][t]
+                # the checks of this call (check i0 was the last call's final one), held
+                # counted on from there; no stop at check 0 or at the end
+                for c in range(i0 + (i0 > 0), i1 + 1):
+                    healthy = ok[:, c - 1] if c > 0 else np.ones(len(t), bool)
+                    within = (tr["err"][:, c - i0].max(-1) <= stop_tol) & healthy
+                    held[t] = np.where(within, held[t] + 1, 0)
+                    if 0 < c < n_steps:
+                        at[(at < 0) & ((held[t] > hold_steps) | ~healthy)] = c
+            done = at >= 0
+            for j in np.flatnonzero(done):
+                d, c = t[j], at[j]
+                stop[d] = c
+                out["err"][d, c + 1:] = out["err"][d, c]
                 for k in out:
                     if k not in ("err", "final_nodes"):
-                        out[k][d, i1:] = out[k][d, i1 - 1, None]
-                live[np.flatnonzero(live)[done]] = False
+                        out[k][d, c:] = out[k][d, c - 1]
+                out["final_nodes"][d] = tr["nodes"][j, c - i0]
+            live[np.flatnonzero(live)[done]] = False
             if progress is not None:
                 progress(1.0 if not live.any() else i1 / n_steps)
             if not live.any():
                 break
-            size = len(live)
-            while live.sum() <= size // 2 and sharding.round_up(size // 2) < size:
+            size = len(live)  # halved at most three times: each size is one more compile
+            while (live.sum() <= size // 2 and size // 2 >= B // 8
+                   and sharding.round_up(size // 2) < size):
                 size = sharding.round_up(size // 2)
             if size < len(live):  # the running trials, padded with the first of them
                 keep = np.flatnonzero(live)

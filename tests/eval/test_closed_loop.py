@@ -148,11 +148,11 @@ def test_jax_batch_in_chunks_equals_one_scan_and_reports_progress(monkeypatch):
 
 def test_jax_batch_early_stop_drops_finished_trials_and_halves_the_batch(monkeypatch):
     """Four trials, three with targets near their start (within tolerance from the first
-    check), one 3 cm off: a trial stops at the first call end where its last hold_steps + 1
-    checks were within (found by hand from the run without the stop), the batch goes on
-    with half the rows once at most half run, and every trace equals the full run's up to
-    the stop and repeats its last entry after it; the summary's successes and times are
-    unchanged."""
+    check), one 3 cm off: a trial stops at the first check where its last hold_steps + 1
+    checks were within, as the C plant's batch stops (found by hand from the run without
+    the stop), the batch goes on with half the rows once at most half run, and every trace
+    equals the full run's up to the stop and repeats its last entry after it; the
+    summary's successes and times are unchanged."""
     from dlo_jax.eval.plant import JaxPlant
     from tests.conftest import tiny_ds, tiny_sim
 
@@ -165,22 +165,23 @@ def test_jax_batch_early_stop_drops_finished_trials_and_halves_the_batch(monkeyp
     keys = jax.random.split(jax.random.PRNGKey(3), 4)
     monkeypatch.setattr(closed_loop, "CHUNKS", 4)
     run = closed_loop.make_jax_batch(plant, mp, c, DT, 8)
-    tol, hold = 0.01, 2
+    tol, hold = 0.01, 1  # trial 0 stops at check 1, inside the first call (of 2 steps)
     full = run({}, keys, tgt)
     short = run({}, keys, tgt, stop_tol=tol, hold_steps=hold)
-    # by hand: call ends at 2, 4, 6; within at checks i1-2..i1 and healthy (ok) before them
-    within = full["err"].max(-1) <= tol
+    # by hand, as run_mujoco_batch checks: the first check i in 1..7 where the last hold + 1
+    # checks were within tol (the plant healthy before each) or the plant diverged
     expect = []
     for j in range(4):
-        ends = [i1 for i1 in (2, 4, 6) if within[j, i1 - hold:i1 + 1].all()
-                and full["ok"][j, max(i1 - hold - 1, 0):i1].all() or not full["ok"][j, i1 - 1]]
-        expect.append(ends[0] if ends else 8)
-    assert expect[0] == 2 and sum(e < 8 for e in expect) >= 2 and expect[3] == 8  # premise
+        ok = np.concatenate([[True], full["ok"][j]])  # healthy before each check
+        good = (full["err"][j].max(-1) <= tol) & ok
+        hits = [i for i in range(1, 8) if (i >= hold and good[i - hold:i + 1].all()) or not ok[i]]
+        expect.append(hits[0] if hits else 8)
+    assert expect[0] == 1 and sum(e < 8 for e in expect) >= 2 and expect[3] == 8  # premise
     np.testing.assert_array_equal(short["simulated_steps"], expect)
     rows = [4]  # by hand: after each call, halve while at most half the rows still run
-    for i1 in (2, 4, 6):
+    for i1 in (2, 4, 6):  # (down to 4 // 8 = 0 rows: no floor at this size)
         running, size = sum(e > i1 for e in expect), rows[-1]
-        while running <= size // 2:
+        while running <= size // 2 and size // 2 >= 4 // 8:
             size //= 2
         rows.append(size)
     assert list(short["chunk_rows"]) == rows and rows[-1] < 4
