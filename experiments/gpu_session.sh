@@ -2,8 +2,8 @@
 # Device calls; results under $OUT (at most 8 files come back: keep them few).
 #   sim    the simulator: spatial jax step vs C (speed, 3D agreement with/without gravity),
 #          planar step after the weld fix (stress paths, batch 10,000), MJX vs C f32/f64
-#   early_stop  1000 random goals / 100 U-shapes (shipped model, tuned) with and without
-#          the jax plant's early stop
+#   early_stop  1000 random goals / 100 U-shapes (shipped model, tuned), the jax plant's
+#          early stop at the first crossing, after 2 s held, and off
 #   quick  the Pallas cell's MPPI step and the two training layers (bf16), ~3 min
 #   perf   paper-config training throughput (batch-major vs node-major layer) and device
 #          traces (profile_step.py), the biLSTM MPPI step's roofline (K 1024/4096, bf16/f32,
@@ -81,16 +81,15 @@ if [ "$part" = quick ]; then
 fi
 if [ "$part" = early_stop ]; then
   # issue 19: the main command with the shipped bilstm_tracking (no training), 1000 random
-  # goals and 100 U-shapes (controller=tuned), with the jax plant's early stop
-  # (eval.early_stop_hold_s=2, the default: finished trials leave, the batch halves) and
-  # without it (=30: every trial to its end); wall times include the compiles
+  # goals and 100 U-shapes (controller=tuned), the jax plant's early stop at the first
+  # crossing (eval.early_stop_hold_s=0: the paper's figures), after a 2 s hold (the
+  # default) and off (=30: every trial to its end); wall times include the compiles
   C="eval.model=pretrained controller=tuned dataset.cache_dir=/tmp/cache eval.render=false"
-  for task in random_goals u_shape; do
-    for h in 2.0 30.0; do
-      ( time timeout 200 python3 -m dlo_jax.main +experiment=$task $C eval.early_stop_hold_s=$h \
-          hydra.run.dir=/tmp/es_${task}_$h ) 2>&1 | grep -v -i warp | tail -9 | tee -a $log
-      cp /tmp/es_${task}_$h/control.json "$OUT/control_${task}_tuned_hold$h.json"
-    done
+  for v in random_goals:0.0 random_goals:30.0 u_shape:0.0 u_shape:30.0 random_goals:2.0; do
+    task=${v%%:*} h=${v#*:}
+    ( time timeout 200 python3 -m dlo_jax.main +experiment=$task $C eval.early_stop_hold_s=$h \
+        hydra.run.dir=/tmp/es_${task}_$h ) 2>&1 | grep -v -i warp | tail -9 | tee -a $log
+    cp /tmp/es_${task}_$h/control.json "$OUT/control_${task}_tuned_hold$h.json"
   done
   exit
 fi

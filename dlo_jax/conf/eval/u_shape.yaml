@@ -3,7 +3,7 @@ n_trials: 100
 n_trials_cpu: 2        # without a GPU (0 = n_trials): the biLSTM takes seconds a control step on a CPU
 max_time: 30.0         # [s]
 success_tol: 0.02      # [m] every node within this of its target
-early_stop_hold_s: 2.0 # [s] a trial that held the tolerance this long (or diverged) stops; both plants (>= max_time: never, held judged to the end)
+early_stop_hold_s: 2.0 # [s] a trial that held the tolerance this long (or diverged) stops, both plants; 0: at the first crossing; >= max_time: never (held judged to the end)
 u_shape_pose: [0.3, 0.0, 1.0]   # TCP (x, y, psi) held: its settled equilibrium is the U target
 # the paper's failure modes (eval.task, docs/lab_scenarios.md): against_prebend (the U
 # mirrored against a pre-bent cable's bend), wrong_start, large_deformation
