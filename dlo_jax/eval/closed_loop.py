@@ -45,6 +45,15 @@ def _with_cond(obs, cond):
     return obs if cond is None else obs.replace(cond=cond)
 
 
+def _hold(held, err, healthy, tol: float, hold_steps: int):
+    """The early stop's rule at one check, for both plants: ``held [B]`` (consecutive
+    checks within ``tol``, the plant healthy) counted on with this check's node errors
+    ``err [B, n]`` and health ``healthy [B]`` -> (held, stops [B]): within for hold_steps + 1
+    checks running, or diverged."""
+    held = np.where((err.max(-1) <= tol) & healthy, held + 1, 0)
+    return held, (held > hold_steps) | ~healthy
+
+
 CHUNKS = 32  # at most this many jitted calls (progress updates) per batch of trials
 
 
@@ -165,8 +174,8 @@ def _chunked(init, chunk, plant, n_steps: int, n_init_args: int):
     dropped) and ``simulated_steps`` says where. Between calls, once at most half the
     batch is still running, the rest go on in a batch of half the size, down to an eighth
     of B (pads repeat a running trial and are not recorded), so that stopped trials stop
-    costing work. The
-    traces come back as numpy arrays, with ``chunk_rows`` [calls]: each call's batch size."""
+    costing work. The traces come back as numpy arrays, with ``chunk_rows`` [calls]: each
+    call's batch size."""
     L = chunk_length(n_steps)
     axes = (0,) * n_init_args
     init_b = jax.jit(jax.vmap(init, in_axes=axes))
@@ -193,7 +202,7 @@ def _chunked(init, chunk, plant, n_steps: int, n_init_args: int):
             e1, n1 = end(carry, tgt)  # the check at i1
             tr |= {"err": jnp.concatenate([tr["err"], e1[:, None]], 1),
                    "nodes": jnp.concatenate([tr["nodes"], n1[:, None]], 1)}
-            tr = {k: np.asarray(v)[live] for k, v in jax.device_get(tr).items()}
+            tr = {k: v[live] for k, v in jax.device_get(tr).items()}
             rows.append(len(live))
             t = trial[live]
             if not out:
@@ -211,10 +220,10 @@ def _chunked(init, chunk, plant, n_steps: int, n_init_args: int):
                 # counted on from there; no stop at check 0 or at the end
                 for c in range(i0 + (i0 > 0), i1 + 1):
                     healthy = ok[:, c - 1] if c > 0 else np.ones(len(t), bool)
-                    within = (tr["err"][:, c - i0].max(-1) <= stop_tol) & healthy
-                    held[t] = np.where(within, held[t] + 1, 0)
+                    held[t], stops = _hold(held[t], tr["err"][:, c - i0], healthy, stop_tol,
+                                           hold_steps)
                     if 0 < c < n_steps:
-                        at[(at < 0) & ((held[t] > hold_steps) | ~healthy)] = c
+                        at[(at < 0) & stops] = c
             done = at >= 0
             for j in np.flatnonzero(done):
                 d, c = t[j], at[j]
@@ -292,9 +301,8 @@ def run_mujoco_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int
     for i in range(n_steps):
         out["err"].append(np.linalg.norm(plant.absolute_nodes(ps) - targets, axis=-1))
         if stop_tol is not None:
-            within = (out["err"][-1].max(-1) <= stop_tol) & ps.ok
-            held = np.where(within, held + 1, 0)
-            if ((held > hold_steps) | ~ps.ok).all() and i > 0:
+            held, stops = _hold(held, out["err"][-1], ps.ok, stop_tol, hold_steps)
+            if stops.all() and i > 0:
                 simulated = i
                 for k in out:
                     out[k].extend([out[k][-1]] * (n_steps - i))

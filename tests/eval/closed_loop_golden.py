@@ -3,8 +3,8 @@ plants, trials and MPPI under ``dlo_jax/control/``; jax 0.10.2, this 2-core CPU)
 ``tests/eval/closed_loop_golden.npz``. ``test_closed_loop.py`` replays them through today's
 ``dlo_jax.eval`` and asserts the same traces (bit for bit on the recording's CPU then;
 to float32 rounding since, on other CPUs and with the chain sweeps as scans), so the
-restructure changed no closed-loop result. Both plants (the batched jax plant and C MuJoCo) with a small MLP as
-MPPI's model. ``python -m tests.eval.closed_loop_golden [OUT.npz]`` records them from the
+restructure changed no closed-loop result. Both plants (the batched jax plant and C
+MuJoCo) with a small MLP as MPPI's model. ``python -m tests.eval.closed_loop_golden [OUT.npz]`` records them from the
 checkout it runs in (only meaningful from a code path you trust)."""
 from __future__ import annotations
 
