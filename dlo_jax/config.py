@@ -775,6 +775,32 @@ class ControllerConfig:
     terminal_weight: float = 1.0  # the last horizon step's shape cost counts this often
     warm_start: str = "zero"  # last entry after the shift: zero (paper) or hold
     nominal_sample: bool = False  # sample 0 is the current plan without noise (the paper: no)
+    # Regulation (docs/mppi.md, "Arrive and hold"; all off in the paper's presets):
+    n_iterations: int = 1  # MPPI updates per control step, each sampling afresh
+    # sigma times clip(e / noise_anneal_err, noise_min_scale, 1), e the observed max node
+    # error [m]; 0: off
+    noise_anneal_err: float = 0.0
+    noise_min_scale: float = 0.1
+    # hold mode: latched once e <= hold_enter [m] until e > hold_exit [m], sigma times
+    # hold_noise_scale while latched; hold_enter 0: off
+    hold_enter: float = 0.0
+    hold_exit: float = 0.0
+    hold_noise_scale: float = 0.1
+    hold_max_speed: float = 0.0  # [m/s] enter hold mode only with every node slower; 0: any
+    # [s] the horizon's last state costs its node and TCP velocities as the shape error
+    # they would make in this time (an arrival at rest); 0: off
+    terminal_velocity_time: float = 0.0
+    # the quasi-static look-ahead: each sample's last state is rolled on settle_steps model
+    # steps with the TCP held at its last action, and that settled shape's C_S counts
+    # settle_weight times (a plan is judged by the shape it leaves, not only the one it
+    # passes); 0: off
+    settle_steps: int = 0
+    settle_weight: float = 1.0
+    # the quasi-static outer loop (control/equilibrium.py): each plan's last pose costs
+    # 1/2 w (|dxy|^2 + (lever dpsi)^2) from the pose whose equilibrium is the target, as
+    # the learned model finds it once per episode (planar only); 0: off
+    pose_prior_weight: float = 0.0
+    pose_prior_lever: float = 0.1  # [m]
     # Workspace of the paper's data, in our frame (paper: x in [-0.2, 0.2] and
     # y in [0, 0.35] with its axes swapped).
     x_bounds: tuple[float, ...] = (0.0, 0.35)
@@ -797,9 +823,24 @@ class ControllerConfig:
     seed: int = 0  # the MPPI noise: trial i draws from split(PRNGKey(seed), n_trials)[i]
 
     def validate(self, p: str = "controller") -> None:
-        for k in ("n_samples", "horizon", "noise_window"):
+        for k in ("n_samples", "horizon", "noise_window", "n_iterations"):
             if getattr(self, k) < 1:
                 _fail(f"{p}.{k}", getattr(self, k), "must be an integer >= 1")
+        if not (isinstance(self.settle_steps, int) and 0 <= self.settle_steps <= 10_000):
+            _fail(f"{p}.settle_steps", self.settle_steps, "must be an integer in [0, 10000]")
+        for k in ("noise_anneal_err", "hold_enter", "hold_exit", "hold_max_speed",
+                  "terminal_velocity_time", "settle_weight", "pose_prior_weight",
+                  "pose_prior_lever"):
+            v = getattr(self, k)
+            if not (_is_num(v) and math.isfinite(v) and v >= 0):
+                _fail(f"{p}.{k}", v, "must be a finite number >= 0 (0: off)")
+        for k in ("noise_min_scale", "hold_noise_scale"):
+            v = getattr(self, k)
+            if not (_is_num(v) and math.isfinite(v) and 0 < v <= 1):
+                _fail(f"{p}.{k}", v, "must be a factor in (0, 1]")
+        if self.hold_enter > 0 and self.hold_exit < self.hold_enter:
+            _fail(f"{p}.hold_exit", self.hold_exit,
+                  f"must be >= controller.hold_enter={self.hold_enter} (the hysteresis)")
         for k in ("dt", "temperature", "adaptive_scale", "time_constant", "max_speed",
                   "max_angular_speed", "terminal_weight"):
             _positive(f"{p}.{k}", getattr(self, k))

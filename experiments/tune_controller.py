@@ -30,6 +30,10 @@ from dlo_jax.eval import closed_loop, targets  # noqa: E402
 from dlo_jax.control.mppi import make_mppi  # noqa: E402
 from dlo_jax.stages.control import controller_step  # noqa: E402
 from dlo_jax.eval.plant import JaxPlant  # noqa: E402
+from dlo_jax.eval.oracle import make_oracle  # noqa: E402
+from dlo_jax.model.dynamics import inference_step  # noqa: E402
+from dlo_jax.model.pretrained import DEFAULT_NAME, load_pretrained  # noqa: E402
+from dlo_jax.model.train import load_model  # noqa: E402
 
 
 def main():
@@ -44,6 +48,12 @@ def main():
     ap.add_argument("--variants", default='[{"name": "preset"}]',
                     help="JSON list of controller overrides, or @file.json")
     ap.add_argument("--seed", type=int, default=0, help="the MPPI noise (controller.seed)")
+    ap.add_argument("--pose-model", default="mlp_tracking",
+                    help="with --model oracle: the shipped model whose equilibrium condition "
+                    "gives controller.pose_prior_weight its pose (the oracle has none)")
+    ap.add_argument("--start", default="straight", choices=("straight", "target"),
+                    help="target: every trial starts at rest in the U target, the TCP on "
+                    "eval.u_shape_pose (u_shape only): does the controller keep it?")
     args = ap.parse_args()
     variants = json.loads(Path(args.variants[1:]).read_text() if args.variants.startswith("@")
                           else args.variants)
@@ -53,57 +63,75 @@ def main():
     sim, ds = SimConfig(), DatasetConfig()
     ev = EvalConfig(task=args.task, n_trials=args.trials, max_time=args.max_time)
     n, sample_dt = ds.representation.n_nodes, ds.record_every * sim.timestep
-    plant = JaxPlant(sim, ds.representation, sample_dt)
+    start = None
     if args.task == "u_shape":
         targets.check_u_pose(ev, controller_preset(args.preset), sim)
-        tgt, _ = targets.u_shape(sim, ds, ev)
-        tgt = np.repeat(tgt, args.trials, 0)
+        u = targets.u_shape_equilibrium(sim, ev, ds.representation)
+        tgt = np.repeat(u.nodes, args.trials, 0)
+        if args.start == "target":
+            start = (u.qpos, u.pose[0])
+    elif args.start == "target":
+        raise SystemExit("--start target: only with --task u_shape")
     else:
         tgt, _ = targets.random_goals(sim, ds, ev, args.trials)
+    plant = JaxPlant(sim, ds.representation, sample_dt, start)
     observe, m = None, None
     if args.model == "oracle":
-        from dlo_jax.eval.oracle import make_oracle
-
         step, observe = make_oracle(plant)
         params = jnp.zeros(())
     else:
         if args.model.split(":")[0] == "pretrained":
-            from dlo_jax.model.pretrained import DEFAULT_NAME, load_pretrained
-
             m = load_pretrained(args.model.partition(":")[2] or DEFAULT_NAME)
         else:
-            from dlo_jax.model.train import load_model
-
             m = load_model(args.model)
         step, params = m.step, m.params
+    grip_arc = ds.representation.offset * sim.cable.length / sim.cable.n_capsules
+    pose_model = None
+    if m is None:
+        pm = load_pretrained(args.pose_model)
+        pose_model = (inference_step(pm, "float32"), pm.params)
     d = jax.devices()[0]
     res = {"device": getattr(d, "device_kind", str(d)), "date": time.strftime("%Y-%m-%d"),
            "jax": jax.__version__, "model": args.model, "task": args.task,
-           "trials": args.trials, "preset": args.preset, "rows": []}
+           "trials": args.trials, "preset": args.preset, "start": args.start, "rows": []}
     base = to_dict(controller_preset(args.preset))  # its defaults resolved as Hydra does
     keys = jax.random.split(jax.random.PRNGKey(args.seed), args.trials)
-    print(f"{'variant':28s} {'success':>8s} {'mean t':>7s} {'final max err':>13s} {'wall':>7s}")
+    print(f"{'variant':28s} {'held':>6s} {'reached':>8s} {'mean t':>7s} {'end max err':>12s} "
+          f"{'max err after':>13s} {'wall':>7s}")
     for v in variants:
         v = dict(v)
         name = v.pop("name", json.dumps(v))
         cfg = ControllerConfig.from_dict({**base, **v})
         vstep = step if m is None else controller_step(m, cfg)  # in controller.model_dtype
+        # the equilibrium pose's search asks a learned model (with the oracle: --pose-model)
         mppi = make_mppi(cfg, vstep, params, n, sample_dt, sim.tcp_height,
-                         (sim.clamp_vertex_x, 0.0), ds.reach_margin * sim.reach)
+                         (sim.clamp_vertex_x, 0.0), ds.reach_margin * sim.reach,
+                         grip_arc=grip_arc, pose_model=pose_model)
         n_steps = int(round(args.max_time / cfg.dt))
         run = closed_loop.make_jax_batch(plant, mppi, cfg, sample_dt, n_steps, observe)
         t0 = time.perf_counter()
         tr = jax.tree_util.tree_map(np.asarray, run(params, keys, jnp.asarray(tgt)))
         wall = time.perf_counter() - t0
         s = closed_loop.summarize(tr, cfg.dt, ev.success_tol)
+        pt = s["per_trial"]
+        # the worst node error from each trial's first success on (the whole trial when
+        # started at the target): what "held" is judged on
+        err = tr["err"].max(-1)
+        after = np.where(np.arange(err.shape[1])[None] >= np.nan_to_num(
+            pt["time_s"] / cfg.dt, nan=err.shape[1])[:, None], err, 0.0).max(1)
         row = {"name": name, "controller": to_dict(cfg), "wall_s_incl_compile": wall,
                **{k: s[k] for k in s if k != "per_trial"},
-               "final_max_err_cm": (100 * s["per_trial"]["final_max_err_m"]).round(2).tolist()}
+               "final_max_err_cm": (100 * pt["final_max_err_m"]).round(2).tolist(),
+               "end_max_err_cm_per_trial": (100 * pt["end_max_err_m"]).round(2).tolist(),
+               "max_err_after_first_success_cm": (100 * after).round(2).tolist(),
+               "held_per_trial": pt["held"].tolist()}
         res["rows"].append(row)
         mt = f"{s['mean_time_s']:.2f}" if s["mean_time_s"] is not None else "-"
-        print(f"{name:28s} {100 * s['success_rate']:7.1f}% {mt:>7s} "
-              f"{s['final_max_err_cm_mean']:10.1f} cm {wall:6.1f}s", flush=True)
-        (out / f"tune_{args.task}_{Path(args.model).name.replace(':', '_')}.json").write_text(json.dumps(res, indent=1))
+        print(f"{name:28s} {s['n_held_success']:3d}/{s['n_trials']:<2d} {s['n_success']:4d}/"
+              f"{s['n_trials']:<3d} {mt:>7s} {s['end_max_err_cm']['mean']:9.2f} cm "
+              f"{100 * after.max():10.2f} cm {wall:6.1f}s", flush=True)
+        tag = "_from_target" if args.start == "target" else ""
+        (out / f"tune_{args.task}{tag}_{Path(args.model).name.replace(':', '_')}.json").write_text(json.dumps(res, indent=1))
 
 
 if __name__ == "__main__":

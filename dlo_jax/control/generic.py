@@ -24,7 +24,10 @@ over L steps, not over H); every V_k is rolled out (vmap over K, lax.scan over H
 w_k = exp(-(s_k - min s) / lambda), normalised, zero for non-finite costs;
 U <- clip(U + sum_k w_k (V_k - U)); u_0 is returned; U shifts one step, its last entry
 ``u_rest`` (warm_start="zero") or held. All samples non-finite: U is kept and
-``info["all_nonfinite"]`` is set.
+``info["all_nonfinite"]`` is set. ``n_iterations`` > 1 repeats the update around the new
+U with fresh noise before u_0 is taken; ``command(..., scale, nominal)`` lets an instance
+scale sigma and make the plan a sample on a given call (the cable's hold mode); the state
+carries ``latched`` and ``ref`` for such an instance.
 """
 from __future__ import annotations
 
@@ -57,11 +60,14 @@ class MPPIConfig:
     # sample 0 is the current plan itself, without noise: a plan no sample beats is kept
     # (with K noisy samples only, the update moves even when the plan is already optimal)
     nominal_sample: bool = False
+    # MPPI updates per call, each sampling afresh around the plan the previous one left
+    # (the later ones draw their own 1/f^beta windows of H steps)
+    n_iterations: int = 1
 
     def validate(self, p: str = "mppi") -> None:
-        for k in ("n_samples", "horizon", "noise_window"):
+        for k in ("n_samples", "horizon", "noise_window", "n_iterations"):
             v = getattr(self, k)
-            if not isinstance(v, int) or v < 1:
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
                 raise ConfigError(f"{p}.{k}={v!r}: must be an integer >= 1")
         if self.noise_window < self.horizon:
             raise ConfigError(f"{p}.noise_window={self.noise_window}: must be >= "
@@ -90,7 +96,7 @@ class MPPIConfig:
                    noise_beta=c.noise_beta, noise_window=c.noise_window,
                    temperature=c.temperature, temperature_mode=c.temperature_mode,
                    adaptive_scale=c.adaptive_scale, warm_start=c.warm_start,
-                   nominal_sample=c.nominal_sample)
+                   nominal_sample=c.nominal_sample, n_iterations=c.n_iterations)
 
 
 @struct.dataclass
@@ -99,6 +105,11 @@ class MPPIState:
     noise: jnp.ndarray  # [K, L, nu] unit-variance colored noise
     t: jnp.ndarray  # int32 index of the next unused noise step
     key: jnp.ndarray
+    # what an instance may keep across calls, the sampler only carries them: a latch
+    # (bool; the cable's hold mode) and a reference action [nu] (the cable's
+    # equilibrium pose; u_rest unless the instance sets it)
+    latched: jnp.ndarray
+    ref: jnp.ndarray
 
 
 class GenericMPPI(NamedTuple):
@@ -142,7 +153,8 @@ def make_generic_mppi(dynamics: Callable, running_cost: Callable,
         start = u_rest if u0 is None else clip(jnp.asarray(u0, jnp.float32))
         return MPPIState(U=jnp.tile(start, (H, 1)),
                          noise=colored_noise(k_noise, cfg.noise_beta, (K, L, nu)),
-                         t=jnp.zeros((), jnp.int32), key=key)
+                         t=jnp.zeros((), jnp.int32), key=key,
+                         latched=jnp.zeros((), bool), ref=u_rest)
 
     def sequence_cost(x0, args, v):  # v [H, nu] -> scalar
         def body(x, hu):
@@ -161,11 +173,43 @@ def make_generic_mppi(dynamics: Callable, running_cost: Callable,
     def costs(x0, args, V):
         return jax.vmap(sequence_cost, in_axes=(None, None, 0))(x0, args, V)
 
-    def command(state: MPPIState, x0, args, i=None):
+    def update(U, eps, x0, args, nominal=None):
+        """One MPPI update of the plan ``U [H, nu]`` from the perturbations ``eps [K, H, nu]``
+        -> (U', info); ``nominal``: a traced bool, sample 0 the plan itself where it is true
+        (besides where ``nominal_sample`` makes it so on every call)."""
+        if cfg.nominal_sample:
+            eps = eps.at[0].set(0.0)
+        elif nominal is not None:
+            eps = eps.at[0].set(jnp.where(nominal, 0.0, eps[0]))
+        V = clip(U[None] + eps)
+        s = costs(x0, args, V)
+        finite = jnp.isfinite(s)
+        any_finite = finite.any()
+        s_min = jnp.min(jnp.where(finite, s, jnp.inf))
+        n_ok = jnp.maximum(finite.sum(), 1)
+        s_mean = jnp.sum(jnp.where(finite, s, 0.0)) / n_ok
+        if cfg.temperature_mode == "adaptive":
+            lam = jnp.maximum(cfg.adaptive_scale * (s_mean - s_min), 1e-12)
+        else:
+            lam = jnp.asarray(cfg.temperature, jnp.float32)
+        w = jnp.where(finite, jnp.exp(-(jnp.where(finite, s, s_min) - s_min) / lam), 0.0)
+        w = w / jnp.maximum(w.sum(), 1e-30)
+        U_new = clip(U + jnp.einsum("k,khd->hd", w, V - U[None]))
+        U_new = jnp.where(any_finite, U_new, U)
+        info = {"cost_min": jnp.where(any_finite, s_min, jnp.nan), "cost_mean": s_mean,
+                "n_nonfinite": K - finite.sum(), "all_nonfinite": ~any_finite,
+                "temperature": lam}
+        return U_new, info
+
+    def command(state: MPPIState, x0, args, i=None, scale=None, nominal=None):
         """``i``: this call's index in the episode (0, 1, ...), the same for every trial:
         pass it unbatched (vmap axis None) and the noise buffer is redrawn only when a
         window is used up. The per-trial ``state.t`` gives the same schedule, but vmapped
-        over trials its cond becomes a select that draws a fresh window on every call."""
+        over trials its cond becomes a select that draws a fresh window on every call.
+        ``scale``: a factor on sigma for this call (scalar or [nu]; None = 1), e.g. the
+        cable's noise annealing and hold mode. ``nominal``: a traced bool, the plan itself
+        is sample 0 this call where true (the cable's hold mode). With ``n_iterations`` > 1
+        the info is the last update's (``all_nonfinite``: every update's samples were)."""
         key, k_noise = jax.random.split(state.key)
         if i is None:
             fresh = state.t + H > L
@@ -176,31 +220,24 @@ def make_generic_mppi(dynamics: Callable, running_cost: Callable,
             t = j * H
         noise = jax.lax.cond(fresh, lambda: colored_noise(k_noise, cfg.noise_beta, (K, L, nu)),
                              lambda: state.noise)
-        eps = jax.lax.dynamic_slice_in_dim(noise, t, H, axis=1) * sigma  # [K, H, nu]
-        if cfg.nominal_sample:
-            eps = eps.at[0].set(0.0)
-        V = clip(state.U[None] + eps)
-        s = costs(x0, args, V)
-        finite = jnp.isfinite(s)
-        any_finite = finite.any()
-        s_ok = jnp.where(finite, s, jnp.inf)
-        s_min = jnp.min(s_ok)
-        n_ok = jnp.maximum(finite.sum(), 1)
-        s_mean = jnp.sum(jnp.where(finite, s, 0.0)) / n_ok
-        if cfg.temperature_mode == "adaptive":
-            lam = jnp.maximum(cfg.adaptive_scale * (s_mean - s_min), 1e-12)
-        else:
-            lam = jnp.asarray(cfg.temperature, jnp.float32)
-        w = jnp.where(finite, jnp.exp(-(jnp.where(finite, s, s_min) - s_min) / lam), 0.0)
-        w = w / jnp.maximum(w.sum(), 1e-30)
-        U_new = clip(state.U + jnp.einsum("k,khd->hd", w, V - state.U[None]))
-        U_new = jnp.where(any_finite, U_new, state.U)
+        sig = sigma if scale is None else sigma * jnp.asarray(scale, jnp.float32)
+        eps = jax.lax.dynamic_slice_in_dim(noise, t, H, axis=1) * sig  # [K, H, nu]
+        U_new, info = update(state.U, eps, x0, args, nominal)
+        if cfg.n_iterations > 1:
+            key, k_iter = jax.random.split(key)
+
+            def again(U, k):
+                e = colored_noise(k, cfg.noise_beta, (K, H, nu)) * sig
+                U, inf = update(U, e, x0, args, nominal)
+                return U, inf
+
+            U_new, infos = jax.lax.scan(again, U_new,
+                                        jax.random.split(k_iter, cfg.n_iterations - 1))
+            info = jax.tree_util.tree_map(lambda x: x[-1], infos)
+            info["all_nonfinite"] = infos["all_nonfinite"].all()
         fill = u_rest if cfg.warm_start == "zero" else U_new[-1]
         U_next = jnp.concatenate([U_new[1:], fill[None]], 0)
-        info = {"cost_min": jnp.where(any_finite, s_min, jnp.nan), "cost_mean": s_mean,
-                "n_nonfinite": K - finite.sum(), "all_nonfinite": ~any_finite,
-                "temperature": lam}
-        return U_new[0], MPPIState(U_next, noise, t + H, key), info
+        return U_new[0], MPPIState(U_next, noise, t + H, key, state.latched, state.ref), info
 
     return GenericMPPI(init, command, costs, clip)
 

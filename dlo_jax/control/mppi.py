@@ -37,6 +37,7 @@ import jax
 import jax.numpy as jnp
 
 from dlo_jax.config import ControllerConfig
+from dlo_jax.control.equilibrium import make_pose_estimator
 from dlo_jax.control.generic import MPPIConfig, MPPIState, make_generic_mppi
 from dlo_jax.sim import tracking
 
@@ -52,13 +53,18 @@ class MPPI(NamedTuple):
 
 def make_mppi(cfg: ControllerConfig, step: Callable, params, n_nodes: int, sample_dt: float,
               tcp_height: float, clamp_xy=(0.485, 0.0), reach: float = 0.485 * 0.99,
-              unroll: int = 1, dim: int = 2, clamp_z: float | None = None) -> MPPI:
+              unroll: int = 1, dim: int = 2, clamp_z: float | None = None,
+              grip_arc: float | None = None, pose_model: tuple | None = None) -> MPPI:
     """``step(params, ModelState, tcp_next [8]) -> ModelState``: the model.
     ``clamp_xy``, ``reach``: targets farther than ``reach`` from the clamp's vertex are
     pulled onto that circle (the box corners would overstretch the cable); with ``dim``
     3 onto the sphere around (``clamp_xy``, ``clamp_z``), ``reach`` then the 3D one.
     ``unroll``: of the scan over the horizon (1: unrolling makes the step slower,
-    benchmarks/RESULTS.md, the node-major layout)."""
+    benchmarks/RESULTS.md, the node-major layout). ``grip_arc``: the cable length from the
+    gripped capsule to node 0 [m] (``controller.pose_prior_weight`` > 0 needs it: the
+    equilibrium pose's search, ``control.equilibrium``); ``pose_model``: (step, params) of
+    the model that search asks (default: ``step`` and the params given to ``init``; the
+    oracle, whose state is the simulator's, passes a learned one)."""
     cfg.check_against(sample_dt, n_nodes)
     if dim not in (2, 3):
         raise ValueError(f"make_mppi: dim={dim}: 2 (xy) or 3 (xyz)")
@@ -91,7 +97,7 @@ def make_mppi(cfg: ControllerConfig, step: Callable, params, n_nodes: int, sampl
         return jnp.concatenate([xy, u[..., 2:]], -1)
 
     def dynamics(s, u, args):  # one control step: n_sub model steps towards the pose u
-        net, _ = args
+        net = args[0]
 
         def model_step(s, _):
             return step(net, s, track(s.tcp, u)), None
@@ -99,27 +105,128 @@ def make_mppi(cfg: ControllerConfig, step: Callable, params, n_nodes: int, sampl
         s, _ = jax.lax.scan(model_step, s, None, length=n_sub)
         return s
 
+    def c_s(s, target):
+        e = s.pos + s.tcp[None, :dim] - target
+        return 0.5 * jnp.sum(q * jnp.sum(e * e, -1))
+
     def shape_cost(s, u, h, args):  # C_S after step h; the last one weighted terminal_weight
-        e = s.pos + s.tcp[None, :dim] - args[1]
-        return hw[h] * (0.5 * jnp.sum(q * jnp.sum(e * e, -1)))
+        return hw[h] * c_s(s, args[1])
+
+    n_settle = cfg.settle_steps
+
+    def settled(s, u, args):
+        """The state ``settle_steps`` model steps on with the TCP held at ``u``: where the
+        cable goes once the plan stops (the shape the last action leaves it in)."""
+        def model_step(s, _):
+            return step(args[0], s, track(s.tcp, u)), None
+
+        return jax.lax.scan(model_step, s, None, length=n_settle)[0]
+
+    def shape_and_settle_cost(s, u, h, args):  # + the settled shape's C_S after the last step
+        # h is the scan's counter, unbatched by the vmap over samples: a real branch
+        tail = jax.lax.cond(h == H - 1, lambda: c_s(settled(s, u, args), args[1]),
+                            lambda: jnp.zeros((), jnp.float32))
+        return shape_cost(s, u, h, args) + cfg.settle_weight * tail
+
+    tv = jnp.asarray(cfg.terminal_velocity_time, jnp.float32)
+
+    def settle_cost(s, args):  # C_S of the nodes' and TCP's motion at the horizon's end
+        # the absolute velocities, as a shape error: how far they would move in tv seconds
+        v = s.vel + s.tcp[None, 4:4 + dim]
+        return 0.5 * tv * tv * (jnp.sum(q * jnp.sum(v * v, -1))
+                                + jnp.sum(q) * jnp.sum(s.tcp[4:4 + dim] ** 2))
+
+    prior = cfg.pose_prior_weight > 0
+    if prior and (spatial or grip_arc is None):
+        raise ValueError("make_mppi: controller.pose_prior_weight > 0 needs the planar model "
+                         "(dim 2) and grip_arc")
+    # psi's error counts as the displacement of a point this far along the gripped end
+    lever = jnp.asarray([1.0, 1.0, 0.0, cfg.pose_prior_lever], jnp.float32)
 
     def displacement_cost(v, obs, args):  # C_R on V_h - V_{h-1}, V_{-1} = the current pose
         du = v - jnp.concatenate([obs.tcp[None, :4], v[:-1]], 0)
-        return 0.5 * jnp.sum(r * du * du)
+        c = 0.5 * jnp.sum(r * du * du)
+        if prior:  # the plan's last pose near the target's equilibrium pose (args[2])
+            d = (v[-1] - args[2]) * lever
+            c = c + 0.5 * cfg.pose_prior_weight * jnp.sum(d * d)
+        return c
 
     # the rest action: the TCP's start pose (its z the TCP height: a spatial z_bounds must
     # not pull the rest plan to its lower bound; planar, the box sets z there anyway)
     u_rest = jnp.asarray([0.0, 0.0, tcp_height, 0.0], jnp.float32)
-    core = make_generic_mppi(dynamics, shape_cost, None, MPPIConfig.from_controller(cfg),
-                             u_rest, clip, displacement_cost, unroll)
+    core = make_generic_mppi(dynamics, shape_and_settle_cost if n_settle else shape_cost,
+                             settle_cost if cfg.terminal_velocity_time > 0 else None,
+                             MPPIConfig.from_controller(cfg), u_rest, clip, displacement_cost,
+                             unroll)
 
-    def costs(obs, target, V, net=None):
-        return core.costs(obs, (params if net is None else net, target), V)
+    estimate = (make_pose_estimator(step if pose_model is None else pose_model[0], tcp_height,
+                                    cfg.psi_bounds, grip_arc) if prior else None)
+
+    def init(key, u0=None, target=None, net=None) -> MPPIState:
+        """``u0 [4]``: the plan's start (the TCP's pose; default the rest pose);
+        ``target [n, D]``: the episode's target (needed with pose_prior_weight > 0: the
+        state keeps its equilibrium pose as ``ref``); ``net``: the model params."""
+        st = core.init(key, u0)
+        if prior:
+            if target is None:
+                raise ValueError("mppi.init: controller.pose_prior_weight > 0 needs the target")
+            net = pose_model[1] if pose_model is not None else params if net is None else net
+            pose, _ = estimate(net, target)
+            st = st.replace(ref=clip(pose))
+        return st
+
+    def _args(state, target, net):
+        net = params if net is None else net
+        return (net, target, state.ref) if prior else (net, target)
+
+    def costs(obs, target, V, net=None, state=None):
+        """``state``: with pose_prior_weight > 0, the one holding the equilibrium pose."""
+        if prior and state is None:
+            raise ValueError("mppi.costs: controller.pose_prior_weight > 0 needs state")
+        return core.costs(obs, _args(state, target, net), V)
+
+    anneal = cfg.noise_anneal_err > 0
+    hold = cfg.hold_enter > 0
+
+    def noise_scale(state: MPPIState, obs, target):
+        """-> (latched, sigma's factor) from the observed max node error e: annealed
+        ``clip(e / noise_anneal_err, noise_min_scale, 1)``; latched (hold mode) from
+        e <= hold_enter (and the max node speed <= hold_max_speed, if > 0) until
+        e > hold_exit, with sigma times hold_noise_scale."""
+        e = jnp.sqrt(jnp.max(jnp.sum((obs.pos + obs.tcp[None, :dim] - target) ** 2, -1)))
+        scale = jnp.ones((), jnp.float32)
+        if anneal:
+            scale = jnp.clip(e / cfg.noise_anneal_err, cfg.noise_min_scale, 1.0)
+        latched = state.latched
+        if hold:
+            enter = e <= cfg.hold_enter
+            if cfg.hold_max_speed > 0:  # and the cable nearly at rest (its nodes' speed)
+                v = obs.vel + obs.tcp[None, 4:4 + dim]
+                enter = enter & (jnp.sqrt(jnp.max(jnp.sum(v * v, -1))) <= cfg.hold_max_speed)
+            latched = jnp.where(state.latched, e <= cfg.hold_exit, enter)
+            scale = scale * jnp.where(latched, cfg.hold_noise_scale, 1.0)
+        return latched, scale
 
     def command(state: MPPIState, obs, target, net=None, i=None):
         """``net``: the model params; pass them (jit argument, vmap axis None) rather than
         let the closure bake 15 MB of weights into the program as constants. ``i``: this
-        call's index in the episode (see ``generic.make_generic_mppi``)."""
-        return core.command(state, obs, (params if net is None else net, target), i)
+        call's index in the episode (see ``generic.make_generic_mppi``). The info adds
+        ``latched`` (hold mode) and ``noise_scale`` (sigma's factor this call)."""
+        args = _args(state, target, net)
+        if not (anneal or hold):
+            return core.command(state, obs, args, i)
+        latched, scale = noise_scale(state, obs, target)
+        U = state.U
+        if hold:  # on entering hold mode the plan becomes "stay where the TCP is": the
+            # approach's plan would carry its wide moves on into the held shape
+            enter = latched & ~state.latched
+            U = jnp.where(enter, jnp.broadcast_to(clip(obs.tcp[:4]), U.shape), U)
+        # in hold mode the plan is always a sample: a plan no sample beats is kept
+        u, state, info = core.command(state.replace(latched=latched, U=U), obs, args, i, scale,
+                                      latched if hold else None)
+        if hold and cfg.warm_start == "zero":  # and the shifted plan ends where it was
+            last = state.U[-2] if H > 1 else u
+            state = state.replace(U=jnp.where(latched, state.U.at[-1].set(last), state.U))
+        return u, state, info | {"latched": latched, "noise_scale": scale}
 
-    return MPPI(core.init, command, costs, clip)
+    return MPPI(init, command, costs, clip)

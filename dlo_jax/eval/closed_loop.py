@@ -92,9 +92,9 @@ def make_jax_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int,
     n_sub = round(ctrl_cfg.dt / sample_dt)
     track = tracking.law(ctrl_cfg, sample_dt, jnp, move_z=_dim(plant) == 3)
 
-    def init(key, target):
+    def init(params, key, target):
         ps0 = plant.init()  # the plan starts at the trial's TCP (a failure mode's start pose)
-        return ps0, mppi.init(key, ps0.tcp[:4])
+        return ps0, mppi.init(key, ps0.tcp[:4], target, params)
 
     def chunk(params, carry, target, steps):
         def control(carry, i):
@@ -128,10 +128,10 @@ def _make_jax_batch_observed(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_st
     D = _dim(plant)
     track = tracking.law(ctrl_cfg, sample_dt, jnp, move_z=D == 3)
 
-    def init(key, target, okey):
+    def init(params, key, target, okey):
         ps0 = plant.init()
         os0 = observer.init(okey, plant.centers(ps0.theta), ps0.tcp)
-        return ps0, mppi.init(key, ps0.tcp[:4]), os0
+        return ps0, mppi.init(key, ps0.tcp[:4], target, params), os0
 
     def chunk(params, carry, target, steps):
         def control(carry, i):
@@ -162,7 +162,8 @@ def _make_jax_batch_observed(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_st
 
 
 def _chunked(init, chunk, plant, n_steps: int, n_init_args: int):
-    """The driver of ``make_jax_batch``: ``init`` (per trial: key, target[, obs key]) ->
+    """The driver of ``make_jax_batch``: ``init`` (params, then per trial: key, target[,
+    obs key]) ->
     carry, the plant state first; ``chunk(params, carry, target, steps [L])`` -> (carry,
     traces [L, ...]), both vmapped over trials and jitted once per batch size; the check
     after each call and the final nodes from its carry's plant state.
@@ -178,7 +179,7 @@ def _chunked(init, chunk, plant, n_steps: int, n_init_args: int):
     call's batch size."""
     L = chunk_length(n_steps)
     axes = (0,) * n_init_args
-    init_b = jax.jit(jax.vmap(init, in_axes=axes))
+    init_b = jax.jit(jax.vmap(init, in_axes=(None,) + axes))
     chunk_b = jax.jit(jax.vmap(chunk, in_axes=(None, 0, 0, None)), donate_argnums=1)
 
     @jax.jit
@@ -190,7 +191,7 @@ def _chunked(init, chunk, plant, n_steps: int, n_init_args: int):
     def run(params, keys, targets, *obs_keys, progress: Callable | None = None,
             stop_tol: float | None = None, hold_steps: int = 0):
         B = len(targets)
-        carry, tgt = init_b(keys, targets, *obs_keys), targets
+        carry, tgt = init_b(params, keys, targets, *obs_keys), targets
         trial = np.arange(B)  # the trial each batch row simulates
         live = np.ones(B, bool)  # rows whose trial is still running (pads: False)
         stop = np.full(B, n_steps)
@@ -278,8 +279,9 @@ def run_mujoco_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int
     if cond is not None:  # one row per trial: the observations are batched
         cond = jnp.broadcast_to(jnp.asarray(cond, jnp.float32), (B, len(cond)))
     ps = plant.init(B)
-    cs = jax.vmap(mppi.init)(keys, jnp.asarray(ps.tcp[:, :4], jnp.float32))
     tgt = jnp.asarray(targets)
+    cs = jax.jit(jax.vmap(mppi.init, in_axes=(0, 0, 0, None)))(
+        keys, jnp.asarray(ps.tcp[:, :4], jnp.float32), tgt, params)
     names = ("err", "action", "ok", "tcp", "qpos", "all_nonfinite", "n_nonfinite")
     if observer is not None:
         names += ("obs_err",)

@@ -111,10 +111,11 @@ def plot(traces, targets, per, run_dir: Path, dt: float, tol: float, n_show: int
     t = np.arange(err.shape[1]) * dt
     fig, ax = plt.subplots(figsize=(7, 4))
     for i in range(len(err)):
-        ax.plot(t, err[i], lw=0.6, alpha=0.5, color="C0" if per["success"][i] else "C3")
+        c = "C0" if per["held"][i] else "C1" if per["success"][i] else "C3"
+        ax.plot(t, err[i], lw=0.6, alpha=0.5, color=c)
     ax.axhline(100 * tol, color="k", ls="--", lw=1, label=f"tolerance {100 * tol:g} cm")
     ax.set(xlabel="time [s]", ylabel="max node error [cm]", yscale="log",
-           title="closed loop: blue = success, red = failure")
+           title="closed loop: blue = held, orange = reached not held, red = failed")
     ax.legend()
     fig.tight_layout()
     fig.savefig(run_dir / "control_errors.png", dpi=120)
@@ -124,7 +125,8 @@ def plot(traces, targets, per, run_dir: Path, dt: float, tol: float, n_show: int
     ts = per["time_s"][per["success"]]
     ax.hist(ts, bins=30, range=(0, t[-1]), color="C0")
     ax.set(xlabel="time to success [s]", ylabel="trials",
-           title=f"{int(per['success'].sum())}/{len(per['success'])} succeeded")
+           title=f"{int(per['held'].sum())}/{len(per['held'])} held, "
+                 f"{int(per['success'].sum())} reached (first crossing)")
     fig.tight_layout()
     fig.savefig(run_dir / "control_times.png", dpi=120)
     plt.close(fig)
@@ -150,13 +152,28 @@ def print_table(task: str, figures: dict) -> None:
     print(format_table(task, figures))
 
 
+def headline(task: str, figures: dict) -> str:
+    """The one line a user reads first: trials that reached the shape and held it to the
+    end of their judged window, then those that only crossed the tolerance once."""
+    n = figures["n_trials"]
+    return (f"{task}: {figures['n_held_success']}/{n} held, {figures['n_success']}/{n} reached"
+            f" (held = within the tolerance from the first crossing until "
+            f"{held_window(figures)})")
+
+
+def held_window(figures: dict) -> str:
+    """Where held success was judged to: the trial's end, or the early stop's hold."""
+    hold = (figures.get("early_stop") or {}).get("hold_s")
+    return "the trial's end" if hold is None else f"{hold:g} s later (eval.early_stop_hold_s)"
+
+
 def format_table(task: str, figures: dict) -> str:
     """The closed-loop figures beside the paper's, as the console shows them."""
     paper = (figures["paper"] if "paper" in figures else PAPER.get(task)) or {}
-    rows = [("success rate", figures["success_rate"], paper.get("success_rate")),
-            ("held success rate", figures["held_success_rate"], None),
+    rows = [("held success rate", figures["held_success_rate"], None),
+            ("first-crossing success rate", figures["success_rate"], paper.get("success_rate")),
             ("mean time to success [s]", figures["mean_time_s"], paper.get("mean_time_s"))]
-    lines = [f"\n{task}: {figures['n_success']}/{figures['n_trials']} trials succeeded",
+    lines = [f"\n{headline(task, figures)}",
              f"{'':28s} {'dlo_jax':>10s} {'paper':>10s}"]
     for name, ours, ref in rows:
         o = "-" if ours is None else f"{ours:.3g}"

@@ -14,6 +14,19 @@ r: [5.0]               # control weight on the commanded displacement
 terminal_weight: 1.0
 warm_start: zero       # zero (paper) | hold
 nominal_sample: false  # true: sample 0 is the current plan without noise (keeps a plan no sample beats)
+# regulation (docs/mppi.md "Arrive and hold"; the hold preset): all off here
+n_iterations: 1        # MPPI updates per control step
+noise_anneal_err: 0.0  # [m] sigma x clip(e / this, noise_min_scale, 1), e the observed max node error; 0 off
+noise_min_scale: 0.1
+hold_enter: 0.0        # [m] hold mode from e <= hold_enter until e > hold_exit; 0 off
+hold_exit: 0.0
+hold_noise_scale: 0.1  # sigma's factor in hold mode
+hold_max_speed: 0.0    # [m/s] enter hold mode only with every node slower than this; 0 any
+settle_steps: 0        # model steps each sample's last state is rolled on with its last action held; 0 off
+settle_weight: 1.0     # weight of that settled shape's cost
+pose_prior_weight: 0.0 # the plan's last pose costs 1/2 w (|dxy|^2 + (lever dpsi)^2) from the target's equilibrium pose (control/equilibrium.py); 0 off
+pose_prior_lever: 0.1  # [m]
+terminal_velocity_time: 0.0  # [s] the last state's node/TCP velocity costs as the shape error it makes in this time; 0 off
 x_bounds: [0.0, 0.35]  # [m] the data's workspace in our frame
 y_bounds: [-0.2, 0.2]
 psi_bounds: [-1.0, 1.0]

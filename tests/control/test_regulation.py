@@ -1,0 +1,129 @@
+"""The regulation terms of the cable MPPI (``controller=hold``), on the rigid toy plant:
+the hold mode's hysteresis, the noise annealing, the settled-shape look-ahead and the
+terminal velocity cost against hand-computed costs, and several updates per step."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from dlo_jax.config import ConfigError, ControllerConfig
+from dlo_jax.control.mppi import make_mppi
+from dlo_jax.model.dynamics import ModelState
+from dlo_jax.sim import tracking
+from tests.toys import DT, REL, N, cfg, obs0, rigid_step
+
+
+def _at(offset):
+    """The toy's observation with every node ``offset`` [m] in x off the target REL + 0."""
+    o = obs0()
+    return ModelState(REL + jnp.asarray([offset, 0.0]), o.vel, o.tcp)
+
+
+def test_hold_mode_latches_at_hold_enter_and_releases_only_past_hold_exit():
+    c = cfg(hold_enter=0.01, hold_exit=0.03, hold_noise_scale=0.2)
+    mp = make_mppi(c, rigid_step, {}, N, DT, 0.15)
+    st = mp.init(jax.random.PRNGKey(0))
+    target = REL + jnp.asarray([0.0, 0.0]) + obs0().tcp[None, :2]
+    seen = []
+    # errors 5 cm (free), 0.8 cm (latches), 2 cm (between: stays latched), 4 cm (releases),
+    # 2 cm (between, now free: stays free)
+    for e in (0.05, 0.008, 0.02, 0.04, 0.02):
+        _, st, info = mp.command(st, _at(e), target)
+        seen.append((bool(info["latched"]), float(info["noise_scale"])))
+    assert seen == [(False, 1.0), (True, pytest.approx(0.2)), (True, pytest.approx(0.2)),
+                    (False, 1.0), (False, 1.0)]
+
+
+def test_annealed_noise_scales_with_the_observed_error_between_its_floor_and_one():
+    c = cfg(noise_anneal_err=0.1, noise_min_scale=0.05)
+    mp = make_mppi(c, rigid_step, {}, N, DT, 0.15)
+    st = mp.init(jax.random.PRNGKey(0))
+    target = REL + obs0().tcp[None, :2]
+    for e, want in ((0.5, 1.0), (0.05, 0.5), (0.002, 0.05)):
+        _, _, info = mp.command(st, _at(e), target)
+        assert float(info["noise_scale"]) == pytest.approx(want, rel=1e-5)
+    # the scale multiplies sigma: with uniform weights (a huge temperature) and no clipping
+    # the update is the mean perturbation, so it shrinks by exactly the scale
+    u0 = jnp.asarray([0.15, 0.0, 0.15, 0.0])
+    moves = []
+    for kw in ({}, {"noise_anneal_err": 0.1, "noise_min_scale": 0.05}):
+        m = make_mppi(cfg(temperature=1e6, noise_std=(0.01, 0.01, 0.0, 0.0), **kw),
+                      rigid_step, {}, N, DT, 0.15)
+        s0 = m.init(jax.random.PRNGKey(3), u0)
+        u, _, _ = m.command(s0, _at(0.002), target)  # anneal: scale 0.05
+        moves.append(np.asarray(u - u0))
+    np.testing.assert_allclose(moves[1], 0.05 * moves[0], rtol=1e-3, atol=1e-8)
+    assert np.abs(moves[0]).max() > 1e-4
+
+
+def test_settle_cost_adds_the_shape_cost_of_the_last_state_rolled_on_with_its_action():
+    """Hand-computed: the toy's nodes ride with the TCP, so the settled state is the TCP
+    moved on by the tracking law for settle_steps model steps towards the last action."""
+    c = cfg(settle_steps=7, settle_weight=2.5)
+    mp, mp0 = (make_mppi(x, rigid_step, {}, N, DT, 0.15) for x in (c, cfg()))
+    V = jnp.asarray(np.random.default_rng(0).uniform(0.0, 0.2, (5, c.horizon, 4)), jnp.float32)
+    V = mp.clip(V)
+    target = REL + jnp.asarray([0.15, 0.05])
+    track = tracking.law(c, DT, np)
+    want = []
+    for v in np.asarray(V, np.float64):
+        tcp = np.asarray(obs0().tcp, np.float64)
+        for u in v:  # the horizon: dt / DT model steps per control step
+            for _ in range(round(c.dt / DT)):
+                tcp = track(tcp, u)
+        for _ in range(c.settle_steps):
+            tcp = track(tcp, v[-1])
+        e = np.asarray(REL) + tcp[:2] - np.asarray(target)
+        want.append(2.5 * 0.5 * 100.0 * np.sum(e * e))
+    got = np.asarray(mp.costs(obs0(), target, V)) - np.asarray(mp0.costs(obs0(), target, V))
+    np.testing.assert_allclose(got, want, rtol=2e-4, atol=1e-6)
+
+
+def test_terminal_velocity_cost_is_the_shape_error_the_last_velocities_make_in_its_time():
+    c = cfg(terminal_velocity_time=0.5)
+    mp, mp0 = (make_mppi(x, rigid_step, {}, N, DT, 0.15) for x in (c, cfg()))
+    V = mp.clip(jnp.asarray(np.random.default_rng(1).uniform(0.0, 0.2, (5, c.horizon, 4)),
+                            jnp.float32))
+    target = REL + 0.1
+    track = tracking.law(c, DT, np)
+    want = []
+    for v in np.asarray(V, np.float64):
+        tcp = np.asarray(obs0().tcp, np.float64)
+        for u in v:
+            for _ in range(round(c.dt / DT)):
+                tcp = track(tcp, u)
+        # nodes ride with the TCP: each of the N nodes moves at the TCP's xy velocity
+        w2 = np.sum(tcp[4:6] ** 2)
+        want.append(0.5 * 0.25 * (N * 100.0 * w2 + N * 100.0 * w2))
+    got = np.asarray(mp.costs(obs0(), target, V)) - np.asarray(mp0.costs(obs0(), target, V))
+    np.testing.assert_allclose(got, want, rtol=2e-4, atol=1e-7)
+
+
+def test_more_iterations_never_leave_a_worse_plan_with_the_nominal_sample():
+    """With the plan among the samples and a near-zero temperature each update keeps the
+    best of plan and samples, so three updates end at a cost <= one update's."""
+    target = REL + jnp.asarray([0.2, 0.1])
+    costs = {}
+    for n in (1, 3):
+        mp = make_mppi(cfg(n_iterations=n, nominal_sample=True, temperature=1e-6,
+                           n_samples=8), rigid_step, {}, N, DT, 0.15)
+        st = mp.init(jax.random.PRNGKey(5))
+        u, st1, _ = mp.command(st, obs0(), target)
+        U = jnp.concatenate([u[None], st1.U[:-1]])  # undo the shift: the updated plan
+        costs[n] = float(mp.costs(obs0(), target, U[None])[0])
+    assert costs[3] <= costs[1] + 1e-6, costs
+
+
+@pytest.mark.parametrize("kw, key", [
+    ({"n_iterations": 0}, "controller.n_iterations"),
+    ({"noise_anneal_err": -0.1}, "controller.noise_anneal_err"),
+    ({"noise_min_scale": 0.0}, "controller.noise_min_scale"),
+    ({"hold_noise_scale": 1.5}, "controller.hold_noise_scale"),
+    ({"hold_enter": 0.02, "hold_exit": 0.01}, "controller.hold_exit"),
+    ({"settle_steps": -1}, "controller.settle_steps"),
+    ({"settle_weight": float("nan")}, "controller.settle_weight"),
+    ({"terminal_velocity_time": float("inf")}, "controller.terminal_velocity_time"),
+])
+def test_bad_regulation_values_name_the_key(kw, key):
+    with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+        ControllerConfig.from_dict(kw)
