@@ -376,6 +376,11 @@ class SimConfig:
         dz = self.clamp_vertex[1] - self.tcp_height
         return math.sqrt(self.reach**2 - dz * dz)
 
+    def grip_arc(self, rep: "RepresentationConfig") -> float:
+        """[m] the cable from the gripped capsule's centre to the first tracked node
+        (capsule ``rep.offset``): where the equilibrium pose search puts the TCP."""
+        return rep.offset * self.cable.length / self.cable.n_capsules
+
 
 # ------------------------------------------------------------------------- dataset
 
@@ -787,6 +792,7 @@ class ControllerConfig:
     hold_exit: float = 0.0
     hold_noise_scale: float = 0.1
     hold_max_speed: float = 0.0  # [m/s] enter hold mode only with every node slower; 0: any
+    hold_reset_plan: bool = True  # entering hold mode, the plan becomes the TCP's pose
     # [s] the horizon's last state costs its node and TCP velocities as the shape error
     # they would make in this time (an arrival at rest); 0: off
     terminal_velocity_time: float = 0.0
@@ -858,8 +864,9 @@ class ControllerConfig:
                   f"max_angular_speed = {PANDA_LAW_INPUTS}: keep them")
         if self.warm_start not in WARM_STARTS:
             _fail(f"{p}.warm_start", self.warm_start, f"allowed: {', '.join(WARM_STARTS)}")
-        if not isinstance(self.nominal_sample, bool):
-            _fail(f"{p}.nominal_sample", self.nominal_sample, "must be true or false")
+        for k in ("nominal_sample", "hold_reset_plan"):
+            if not isinstance(getattr(self, k), bool):
+                _fail(f"{p}.{k}", getattr(self, k), "must be true or false")
         if self.model_dtype not in MODEL_DTYPES:
             _fail(f"{p}.model_dtype", self.model_dtype, f"allowed: {', '.join(MODEL_DTYPES)}")
         if len(self.noise_std) != 4 or not all(_is_num(s) and math.isfinite(s) and s >= 0
@@ -884,7 +891,11 @@ class ControllerConfig:
             _range(f"{p}.z_bounds", self.z_bounds)
 
     def check_against_sim(self, sim: "SimConfig", p: str = "controller") -> None:
-        """Cross-field rule against the scene: z actions need the spatial model."""
+        """Cross-field rules against the scene: z actions need the spatial model, the
+        equilibrium pose search the planar one."""
+        if self.pose_prior_weight > 0 and sim.model != "planar":
+            _fail(f"{p}.pose_prior_weight", self.pose_prior_weight,
+                  "the equilibrium pose search is planar: use 0 with sim.model=spatial")
         if self.z_bounds and sim.model != "spatial":
             _fail(f"{p}.z_bounds", list(self.z_bounds),
                   "the planar model keeps the TCP at sim.tcp_height: use [] or sim.model=spatial")
@@ -1030,6 +1041,7 @@ FAILURE_TASKS = ("against_prebend", "wrong_start", "large_deformation")
 # the paper's lab scenarios (section 5): a lab run tables its figures against theirs
 SCENARIOS = ("none", "lab_2d_cable", "lab_3d_platform", "lab_wire")
 MODEL_SOURCES = ("auto", "train", "pretrained")
+CPU_MODELS = ("mlp", "same")
 
 
 @dataclass(frozen=True)
@@ -1044,7 +1056,7 @@ class EvalConfig:
     # a trial within tolerance this long (or diverged) is not simulated further (held
     # success is judged up to there): the C plant stops a batch once all have; the jax
     # plant stops each trial and shrinks its batch (closed_loop._chunked); >= max_time: never
-    early_stop_hold_s: float = 2.0
+    early_stop_hold_s: float = 10.0
     # U target = the equilibrium the cable settles in when the TCP moves (as in the data)
     # to this pose (x, y, psi) and holds; see dlo_jax/eval/targets.py. sim.model=spatial:
     # also (x, y, z, psi), the settled 3D shape under gravity (targets.spatial_equilibrium)
@@ -1061,6 +1073,9 @@ class EvalConfig:
     goal_seed: int = 1  # random_goals: held-out trajectory ids drawn from this seed
     batch: int = 1000  # trials per compiled call
     model: str = "auto"  # auto: train on a GPU, the shipped model on a CPU
+    # which shipped model auto runs without a GPU: mlp (the shipped MLP of this dataset and
+    # cable where one ships) or same (the configured model's, e.g. the biLSTM)
+    cpu_model: str = "mlp"
     render: bool = True
     render_trials: int = 2
     # (no seed: controller.seed seeds the MPPI noise of the trials)
@@ -1083,6 +1098,8 @@ class EvalConfig:
                   "(lab_3d_platform is the spatial scene, the others planar)")
         if self.model not in MODEL_SOURCES:
             _fail(f"{p}.model", self.model, f"allowed: {', '.join(MODEL_SOURCES)}")
+        if self.cpu_model not in CPU_MODELS:
+            _fail(f"{p}.cpu_model", self.cpu_model, f"allowed: {', '.join(CPU_MODELS)}")
         for k in ("n_trials", "batch"):
             if getattr(self, k) < 1:
                 _fail(f"{p}.{k}", getattr(self, k), "must be an integer >= 1")

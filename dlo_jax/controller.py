@@ -32,8 +32,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from dlo_jax.config import (ConfigError, ControllerConfig, DatasetConfig, SimConfig,
-                            controller_preset)
+from dlo_jax.config import (ConfigError, ControllerConfig, DatasetConfig,
+                            RepresentationConfig, SimConfig, controller_preset)
 from dlo_jax.control.mppi import make_mppi
 from dlo_jax.eval.targets import check_target
 from dlo_jax.model import conditioning
@@ -142,9 +142,14 @@ class ShapeController:
         self.seed = cfg.seed if seed is None else int(seed)
         reach = DatasetConfig.reach_margin * self.sim.reach_xy  # as the planar control stage
         self._mppi = make_mppi(cfg, step, self._params, self.n_nodes, self.model_dt,
-                               self.sim.tcp_height, (self.sim.clamp_vertex_x, 0.0), reach)
+                               self.sim.tcp_height, (self.sim.clamp_vertex_x, 0.0), reach,
+                               grip_arc=self.sim.grip_arc(RepresentationConfig()))
         N = self.n_nodes
-        st = self._mppi.init(jax.random.PRNGKey(self.seed))
+        N0 = self.n_nodes
+        # the plan's state for compiling: an episode's comes from reset (its target)
+        st = self._mppi.init(jax.random.PRNGKey(self.seed), None,
+                             jnp.zeros((N0, 2), jnp.float32) + jnp.asarray([0.2, 0.0]),
+                             self._params, self.cond)
         obs = ModelState(jnp.zeros((N, 2), jnp.float32), jnp.zeros((N, 2), jnp.float32),
                          jnp.zeros((8,), jnp.float32), self.cond)
         t0 = time.perf_counter()
@@ -152,6 +157,10 @@ class ShapeController:
         # another shape or dtype is refused instead of silently compiling a second program
         self._command = jax.jit(self._mppi.command).lower(
             st, obs, jnp.zeros((N, 2), jnp.float32), self._params, jnp.int32(0)).compile()
+        # the episode's start: with controller.pose_prior_weight the equilibrium pose of
+        # the target is searched here, once per reset
+        self._init = jax.jit(lambda key, target, net: self._mppi.init(key, None, target, net,
+                                                                      self.cond))
         self.compile_s = time.perf_counter() - t0
         self._state = None
         self.last_info: dict = {}
@@ -163,7 +172,7 @@ class ShapeController:
         tgt = _array("target_nodes", target_nodes, ((self.n_nodes, 2),))
         check_target(tgt[None], self.n_nodes, self.sim, what="target_nodes")
         self._target = jnp.asarray(tgt, jnp.float32)
-        self._state = self._mppi.init(jax.random.PRNGKey(self.seed))
+        self._state = self._init(jax.random.PRNGKey(self.seed), self._target, self._params)
         self._i = 0
         self._prev = None  # (rel [N, 2], pose [4], t) of the last observation
         self.last_info = {}

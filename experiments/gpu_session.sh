@@ -4,6 +4,9 @@
 #          planar step after the weld fix (stress paths, batch 10,000), MJX vs C f32/f64
 #   early_stop  1000 random goals / 100 U-shapes (shipped model, tuned), the jax plant's
 #          early stop at the first crossing, after 2 s held, and off
+#   hold   issue 29, ~8 min: the main command with its default controller=hold and the
+#          shipped bilstm_tracking (100 U-shapes, 1000 random goals), the simulator as the
+#          model beside it (100 each), then the paper's controller=paper_sim on the U
 #   quick  the Pallas cell's MPPI step and the two training layers (bf16), ~3 min
 #   perf   paper-config training throughput (batch-major vs node-major layer) and device
 #          traces (profile_step.py), the biLSTM MPPI step's roofline (K 1024/4096, bf16/f32,
@@ -119,6 +122,22 @@ if [ "$part" = perf ]; then
   timeout 90 python3 experiments/bench_mppi.py --out "$OUT/pallas" --reps 20 --dt 0.02 --H 8 \
       --K 1024,4096 --kinds bilstm --impls pallas --dtypes bfloat16 --no-roofline 2>&1 \
       | grep '^{\|Error' | cut -c1-600 | tee -a $log
+  exit
+fi
+if [ "$part" = hold ]; then
+  # most important first; each command's control.json comes back (8 files at most)
+  C="dataset.cache_dir=/tmp/cache eval.render=false eval.model=pretrained"
+  ( time timeout 200 python3 -m dlo_jax.main +experiment=u_shape $C hydra.run.dir=/tmp/hu ) 2>&1 \
+      | grep -v -i warp | tail -8 | tee -a $log
+  cp /tmp/hu/control.json "$OUT/control_u_shape_hold.json"
+  ( time timeout 280 python3 -m dlo_jax.main +experiment=random_goals $C hydra.run.dir=/tmp/hr ) 2>&1 \
+      | grep -v -i warp | tail -8 | tee -a $log
+  cp /tmp/hr/control.json "$OUT/control_random_goals_hold.json"
+  [ $SECONDS -lt 420 ] && tune 90 4 --model oracle --preset hold --trials 100 --out "$OUT"
+  [ $SECONDS -lt 450 ] && tune 90 4 --model oracle --preset hold --task random_goals --trials 100 --out "$OUT"
+  [ $SECONDS -lt 500 ] && ( time timeout 80 python3 -m dlo_jax.main +experiment=u_shape controller=paper_sim $C \
+      hydra.run.dir=/tmp/hp ) 2>&1 | grep -v -i warp | tail -8 | tee -a $log
+  [ -f /tmp/hp/control.json ] && cp /tmp/hp/control.json "$OUT/control_u_shape_paper_sim.json"
   exit
 fi
 if [ "$part" = headline ]; then

@@ -85,7 +85,7 @@ def main():
         else:
             m = load_model(args.model)
         step, params = m.step, m.params
-    grip_arc = ds.representation.offset * sim.cable.length / sim.cable.n_capsules
+    grip_arc = sim.grip_arc(ds.representation)
     pose_model = None
     if m is None:
         pm = load_pretrained(args.pose_model)

@@ -30,9 +30,10 @@ from dlo_jax.model.dynamics import ModelState
 def make_pose_estimator(step: Callable, tcp_height: float, psi_bounds, arc: float,
                         n_dir: int = 49, n_psi: int = 41, dir_span: float = 1.2,
                         radii=(0.9, 0.95, 1.0)) -> Callable:
-    """-> ``estimate(params, target [n, 2]) -> (pose [4], residual)``: the equilibrium pose
-    (x, y, tcp_height, psi) of the planar model ``step(params, ModelState, tcp_next)`` and
-    its residual (the summed squared predicted node velocity [m^2/s^2] there).
+    """-> ``estimate(params, target [n, 2], cond=None) -> (pose [4], residual)``: the
+    equilibrium pose
+(x, y, tcp_height, psi) of the planar model ``step(params, ModelState, tcp_next)``
+    (``cond``: a conditioned model's cable values) and its residual (the summed squared predicted node velocity [m^2/s^2] there).
 
     ``arc``: the cable length from the gripped capsule's centre to node 0 [m]; candidate
     TCPs lie ``radii`` x ``arc`` from node 0, their direction within ``dir_span`` rad of
@@ -41,9 +42,9 @@ def make_pose_estimator(step: Callable, tcp_height: float, psi_bounds, arc: floa
     lo, hi = float(psi_bounds[0]), float(psi_bounds[1])
     radii = jnp.asarray(radii, jnp.float32)
 
-    def residual(params, target, pose):  # pose [4] -> predicted speed^2 at rest there
+    def residual(params, target, pose, cond):  # pose [4] -> predicted speed^2 at rest there
         tcp = jnp.concatenate([pose, jnp.zeros((4,), pose.dtype)])
-        s = ModelState(target - pose[None, :2], jnp.zeros_like(target), tcp, None)
+        s = ModelState(target - pose[None, :2], jnp.zeros_like(target), tcp, cond)
         return jnp.sum(step(params, s, tcp).vel ** 2)
 
     def candidates(target, phi, psi, rad):  # grids [a], [b], [c] -> poses [a b c, 4]
@@ -53,26 +54,26 @@ def make_pose_estimator(step: Callable, tcp_height: float, psi_bounds, arc: floa
         z = jnp.full((xy.shape[0], 1), tcp_height, jnp.float32)
         return jnp.concatenate([xy, z, S.reshape(-1, 1)], -1)
 
-    def best(params, target, poses):
-        r = jax.vmap(residual, in_axes=(None, None, 0))(params, target, poses)
+    def best(params, target, poses, cond):
+        r = jax.vmap(residual, in_axes=(None, None, 0, None))(params, target, poses, cond)
         r = jnp.where(jnp.isfinite(r), r, jnp.inf)
         i = jnp.argmin(r)
         return poses[i], r[i]
 
-    def estimate(params, target):
+    def estimate(params, target, cond=None):
         target = jnp.asarray(target, jnp.float32)
         d = target[1] - target[0]
         chord = jnp.arctan2(d[1], d[0])  # the cable's heading at node 0: the TCP is behind
         dphi, dpsi = 2 * dir_span / (n_dir - 1), (hi - lo) / (n_psi - 1)
         phi = chord + jnp.linspace(-dir_span, dir_span, n_dir)
         pose, _ = best(params, target, candidates(target, phi, jnp.linspace(lo, hi, n_psi),
-                                                  radii))
+                                                  radii), cond)
         # the coarse best's direction and heading, refined on a grid one step around them
         rel = target[0, :2] - pose[:2]
         phi0 = jnp.arctan2(rel[1], rel[0])
         fine_phi = phi0 + jnp.linspace(-dphi, dphi, 9)
         fine_psi = jnp.clip(pose[3] + jnp.linspace(-dpsi, dpsi, 9), lo, hi)
         fine_rad = jnp.linspace(radii.min(), radii.max(), 5)
-        return best(params, target, candidates(target, fine_phi, fine_psi, fine_rad))
+        return best(params, target, candidates(target, fine_phi, fine_psi, fine_rad), cond)
 
     return estimate

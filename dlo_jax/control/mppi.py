@@ -36,7 +36,7 @@ from typing import Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from dlo_jax.config import ControllerConfig
+from dlo_jax.config import ConfigError, ControllerConfig
 from dlo_jax.control.equilibrium import make_pose_estimator
 from dlo_jax.control.generic import MPPIConfig, MPPIState, make_generic_mppi
 from dlo_jax.sim import tracking
@@ -138,8 +138,9 @@ def make_mppi(cfg: ControllerConfig, step: Callable, params, n_nodes: int, sampl
 
     prior = cfg.pose_prior_weight > 0
     if prior and (spatial or grip_arc is None):
-        raise ValueError("make_mppi: controller.pose_prior_weight > 0 needs the planar model "
-                         "(dim 2) and grip_arc")
+        raise ConfigError(f"controller.pose_prior_weight={cfg.pose_prior_weight}: the "
+                          "equilibrium pose search is planar and needs grip_arc; use 0 "
+                          "with the spatial model")
     # psi's error counts as the displacement of a point this far along the gripped end
     lever = jnp.asarray([1.0, 1.0, 0.0, cfg.pose_prior_lever], jnp.float32)
 
@@ -162,16 +163,17 @@ def make_mppi(cfg: ControllerConfig, step: Callable, params, n_nodes: int, sampl
     estimate = (make_pose_estimator(step if pose_model is None else pose_model[0], tcp_height,
                                     cfg.psi_bounds, grip_arc) if prior else None)
 
-    def init(key, u0=None, target=None, net=None) -> MPPIState:
+    def init(key, u0=None, target=None, net=None, cond=None) -> MPPIState:
         """``u0 [4]``: the plan's start (the TCP's pose; default the rest pose);
         ``target [n, D]``: the episode's target (needed with pose_prior_weight > 0: the
-        state keeps its equilibrium pose as ``ref``); ``net``: the model params."""
+        state keeps its equilibrium pose as ``ref``); ``net``: the model params; ``cond``:
+        a conditioned model's cable values."""
         st = core.init(key, u0)
         if prior:
             if target is None:
                 raise ValueError("mppi.init: controller.pose_prior_weight > 0 needs the target")
             net = pose_model[1] if pose_model is not None else params if net is None else net
-            pose, _ = estimate(net, target)
+            pose, _ = estimate(net, target, cond)
             st = st.replace(ref=clip(pose))
         return st
 
@@ -217,8 +219,8 @@ def make_mppi(cfg: ControllerConfig, step: Callable, params, n_nodes: int, sampl
             return core.command(state, obs, args, i)
         latched, scale = noise_scale(state, obs, target)
         U = state.U
-        if hold:  # on entering hold mode the plan becomes "stay where the TCP is": the
-            # approach's plan would carry its wide moves on into the held shape
+        if hold and cfg.hold_reset_plan:  # on entering hold mode the plan becomes "stay
+            # where the TCP is": the approach's plan would carry its wide moves on
             enter = latched & ~state.latched
             U = jnp.where(enter, jnp.broadcast_to(clip(obs.tcp[:4]), U.shape), U)
         # in hold mode the plan is always a sample: a plan no sample beats is kept

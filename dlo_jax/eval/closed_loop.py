@@ -94,7 +94,7 @@ def make_jax_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int,
 
     def init(params, key, target):
         ps0 = plant.init()  # the plan starts at the trial's TCP (a failure mode's start pose)
-        return ps0, mppi.init(key, ps0.tcp[:4], target, params)
+        return ps0, mppi.init(key, ps0.tcp[:4], target, params, cond)
 
     def chunk(params, carry, target, steps):
         def control(carry, i):
@@ -131,7 +131,7 @@ def _make_jax_batch_observed(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_st
     def init(params, key, target, okey):
         ps0 = plant.init()
         os0 = observer.init(okey, plant.centers(ps0.theta), ps0.tcp)
-        return ps0, mppi.init(key, ps0.tcp[:4], target, params), os0
+        return ps0, mppi.init(key, ps0.tcp[:4], target, params, cond), os0
 
     def chunk(params, carry, target, steps):
         def control(carry, i):
@@ -280,8 +280,8 @@ def run_mujoco_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int
         cond = jnp.broadcast_to(jnp.asarray(cond, jnp.float32), (B, len(cond)))
     ps = plant.init(B)
     tgt = jnp.asarray(targets)
-    cs = jax.jit(jax.vmap(mppi.init, in_axes=(0, 0, 0, None)))(
-        keys, jnp.asarray(ps.tcp[:, :4], jnp.float32), tgt, params)
+    cs = jax.jit(jax.vmap(mppi.init, in_axes=(0, 0, 0, None, None if cond is None else 0)))(
+        keys, jnp.asarray(ps.tcp[:, :4], jnp.float32), tgt, params, cond)
     names = ("err", "action", "ok", "tcp", "qpos", "all_nonfinite", "n_nonfinite")
     if observer is not None:
         names += ("obs_err",)

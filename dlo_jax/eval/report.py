@@ -157,14 +157,14 @@ def headline(task: str, figures: dict) -> str:
     end of their judged window, then those that only crossed the tolerance once."""
     n = figures["n_trials"]
     return (f"{task}: {figures['n_held_success']}/{n} held, {figures['n_success']}/{n} reached"
-            f" (held = within the tolerance from the first crossing until "
-            f"{held_window(figures)})")
+            f" (held = within the tolerance from the first crossing {held_window(figures)})")
 
 
 def held_window(figures: dict) -> str:
     """Where held success was judged to: the trial's end, or the early stop's hold."""
     hold = (figures.get("early_stop") or {}).get("hold_s")
-    return "the trial's end" if hold is None else f"{hold:g} s later (eval.early_stop_hold_s)"
+    return ("to the trial's end" if hold is None else
+            f"for {hold:g} s (eval.early_stop_hold_s) or to the trial's end")
 
 
 def format_table(task: str, figures: dict) -> str:

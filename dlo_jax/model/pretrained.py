@@ -35,12 +35,13 @@ DEFAULT_NAME = "bilstm_paper"
 _HOW = ("backend", "mjx_batch", "n_threads")
 
 
-def shipped_for(dataset_content: dict, model_cfg: ModelConfig, directory=None,
-                sim_content: dict | None = None) -> str | None:
+def shipped_for(dataset_content: dict, model_cfg: ModelConfig | None, directory=None,
+                sim_content: dict | None = None, kind: str | None = None) -> str | None:
     """The shipped model whose card's dataset config equals ``dataset_content`` (the
     dataset as ``data.generate.content_configs`` gives it: no cache_dir), whose
-    architecture is ``model_cfg`` and, given ``sim_content`` (``content_configs``' sim),
-    whose cable and scene are those (the backend aside); None if there is none."""
+    architecture is ``model_cfg`` (or, with ``model_cfg`` None, whose kind is ``kind``:
+    ``mlp``, ``bilstm``) and, given ``sim_content`` (``content_configs``' sim), whose cable
+    and scene are those (the backend aside); None if there is none."""
     root = Path(directory) if directory is not None else PRETRAINED_DIR
 
     def physics(s):
@@ -50,7 +51,9 @@ def shipped_for(dataset_content: dict, model_cfg: ModelConfig, directory=None,
         try:
             card = json.loads(c.read_text())
             same = (card["data"]["dataset"] == dataset_content
-                    and ModelConfig(**card["model_meta"]["model"]) == model_cfg
+                    and (ModelConfig(**card["model_meta"]["model"]) == model_cfg
+                         if model_cfg is not None
+                         else card["model_meta"]["model"].get("kind") == kind)
                     and (sim_content is None
                          or physics(card["data"]["sim"]) == physics(sim_content)))
         except (KeyError, TypeError, AttributeError, json.JSONDecodeError):

@@ -49,8 +49,17 @@ def load_control_model(cfg: dict, run_dir: Path):
     if src == "auto":
         src = "train" if cfg["gpu"] else "pretrained"
     if src == "pretrained":
-        # the shipped model of this dataset and architecture, else the paper's
+        # the shipped model of this dataset and architecture, else the paper's; without a
+        # GPU (auto) the shipped MLP of this dataset first, if eval.cpu_model=mlp
         content = content_configs(cfg["sim"], cfg["dataset"])
+        name = None
+        if cfg["eval"].model == "auto" and cfg["eval"].cpu_model == "mlp":
+            name = shipped_for(content["dataset"], None, sim_content=content["sim"], kind="mlp")
+        if name is not None:
+            m = load_pretrained(name)
+            return m, (f"the shipped pretrained MLP {m.meta['source']} (no GPU and "
+                       "eval.cpu_model=mlp: the biLSTM takes seconds a control step on a CPU; "
+                       "eval.cpu_model=same runs the configured model's)")
         name = shipped_for(content["dataset"], cfg["model"], sim_content=content["sim"])
         m = load_pretrained(name or DEFAULT_NAME)
         why = "" if name else (f" (none ships for dataset={cfg['dataset'].name}, this cable "
@@ -148,7 +157,8 @@ def control_stage(cfg: dict, run_dir: Path) -> dict:
     mppi = make_mppi(ctrl, controller_step(model, ctrl), model.params, n_nodes, model.dt, sim.tcp_height,
                      (sim.clamp_vertex_x, 0.0),
                      ds.reach_margin * (sim.reach if dim == 3 else sim.reach_xy),
-                     dim=dim, clamp_z=sim.clamp_vertex[1] if dim == 3 else None)
+                     dim=dim, clamp_z=sim.clamp_vertex[1] if dim == 3 else None,
+                     grip_arc=sim.grip_arc(ds.representation))
     n_steps = int(round(ev.max_time / ctrl.dt))
     keys = trial_keys(ctrl, n_trials)
     # the camera's own stream: the controller's keys stay those of an exact run

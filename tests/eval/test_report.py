@@ -8,7 +8,7 @@ from dlo_jax.eval import report
 
 def _figures(**kw):
     f = {"task": "u_shape", "n_trials": 100, "n_success": 85, "success_rate": 0.85,
-         "held_success_rate": 0.8, "mean_time_s": 12.34, "min_time_s": 1.2, "max_time_s": 77.0,
+         "n_held_success": 80, "held_success_rate": 0.8, "mean_time_s": 12.34, "min_time_s": 1.2, "max_time_s": 77.0,
          "controller": {"name": "paper_exp"}, "observation": {"kind": "markers"}}
     return f | kw
 
@@ -49,3 +49,15 @@ def test_failure_modes_have_no_paper_rate():
     assert "gives no rate for the task against_prebend in its lab" in text
     # the console table shows the run's own paper figures: none for a failure mode
     assert report.format_table("against_prebend", _figures(paper=None)).splitlines()[-1].endswith(" -")
+
+
+def test_the_headline_names_held_success_first_and_where_it_was_judged():
+    text = report.format_table("u_shape", _figures(early_stop={"hold_s": 10.0}))
+    first, rows = text.strip().splitlines()[0], text.strip().splitlines()[2:]
+    assert first == ("u_shape: 80/100 held, 85/100 reached (held = within the tolerance "
+                     "from the first crossing for 10 s (eval.early_stop_hold_s) or to the "
+                     "trial's end)")
+    assert "succeeded" not in text
+    assert [r.split("  ")[0] for r in rows] == ["held success rate", "first-crossing success rate",
+                                               "mean time to success [s]"]
+    assert "the trial's end" in report.headline("u_shape", _figures(early_stop={"hold_s": None}))

@@ -3,7 +3,7 @@ n_trials: 100
 n_trials_cpu: 2        # without a GPU (0 = n_trials): the biLSTM takes seconds a control step on a CPU
 max_time: 30.0         # [s]
 success_tol: 0.02      # [m] every node within this of its target
-early_stop_hold_s: 2.0 # [s] a trial that held the tolerance this long (or diverged) stops, both plants; 0: at the first crossing; >= max_time: never (held judged to the end)
+early_stop_hold_s: 10.0 # [s] a trial that held the tolerance this long (or diverged) stops, both plants; 0: at the first crossing; >= max_time: never (held judged to the end)
 u_shape_pose: [0.3, 0.0, 1.0]   # TCP (x, y, psi) held: its settled equilibrium is the U target
 # the paper's failure modes (eval.task, docs/lab_scenarios.md): against_prebend (the U
 # mirrored against a pre-bent cable's bend), wrong_start, large_deformation
@@ -13,6 +13,7 @@ scenario: none         # none | lab_2d_cable | lab_3d_platform | lab_wire: write
 goal_seed: 1
 batch: 1000            # trials per compiled call
 model: auto            # auto | train | pretrained
+cpu_model: mlp         # what auto runs without a GPU: mlp (the shipped MLP of this dataset and cable, where one ships) | same (the configured model's shipped one)
 render: true
 render_trials: 2
 # what the controller sees (docs/observation.md): exact = the model's nodes as simulated

@@ -2,6 +2,8 @@
 # The paper's 3D lab scenario (paper: 50 %, 28.3 s): the 6 mm lab cable clamped on a 7 cm platform, sagging under gravity, seen through 9 markers at 40 fps, 90 s per trial
 # python -m dlo_jax.main +experiment=lab_3d_platform [controller=tuned ...]
 # Spatial model (3D nodes, the TCP's z an action in controller.z_bounds), docs/control_3d.md.
+# Controller: the paper's paper_exp, not the project's controller=hold: hold's equilibrium
+# pose search (control/equilibrium.py) is planar, and its hold mode was tuned in 2D only.
 # Its own model: a spatial tracking dataset (TCP targets in a box with z) generated and a
 # biLSTM trained here from scratch (the shipped models are planar); >= 100 trials on a GPU.
 stage: control

@@ -1,14 +1,15 @@
 # @package _global_
 # The paper's lab scenario 3, the pre-bent 1.5 mm wire in 2D seen without markers (paper: 60 %, 25.4 s): python -m dlo_jax.main +experiment=lab_wire
 # Wire sim/cable=lab_wire (docs/cables.md: pre-bend radius 0.2 m); the paper's experiment
-# preset controller=paper_exp (controller=tuned: the project's best); markerless (a
+# preset is controller=paper_exp; this runs the project's controller=hold (it keeps the shape
+# it reaches: docs/mppi.md), controller=paper_exp gives the paper's; markerless (a
 # FastDLO-like detection resampled to 9 virtual markers, docs/observation.md); 90 s.
 # Model: the paper biLSTM fine-tuned 10 epochs on the wire's own tracking dataset
 # (trained and cached here on a GPU). CPU overrides: docs/lab_scenarios.md.
 stage: control
 defaults:
   - override /sim/cable: lab_wire
-  - override /controller: paper_exp
+  - override /controller: hold
   - override /eval: u_shape
   - override /dataset: tracking
 dataset:

@@ -1,0 +1,22 @@
+# Arrive and hold (docs/mppi.md "Arrive and hold"; the ablation: benchmarks/RESULTS.md
+# "Arrive and hold"). The paper's sampler (K 20, sigma [0.5, 0.5, 0, 3], lambda 0.002) at
+# twice its horizon in control steps of 0.1 s (H 10: the same 1 s ahead), plus:
+# * the quasi-static outer loop: every plan's last pose is pulled towards the pose whose
+#   equilibrium is the target, as the learned model finds it once per episode
+#   (control/equilibrium.py): the plan ends where the cable would stay, in the basin the
+#   target buckles into;
+# * a hold mode with hysteresis: from a max node error of hold_enter the plan becomes
+#   "stay where the TCP is", the current plan is always one of the samples (kept unless a
+#   sample is predicted better) and sigma shrinks to hold_noise_scale x; past hold_exit the
+#   approach resumes;
+# * the plan's last pose is kept after each shift (warm_start hold), never the rest pose.
+defaults:
+  - paper_sim
+name: hold
+dt: 0.1
+horizon: 10
+warm_start: hold
+hold_enter: 0.02
+hold_exit: 0.03
+hold_noise_scale: 0.005
+pose_prior_weight: 100.0
