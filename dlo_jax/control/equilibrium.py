@@ -62,8 +62,9 @@ def make_pose_estimator(step: Callable, tcp_height: float, psi_bounds, arc: floa
 
     def estimate(params, target, cond=None):
         target = jnp.asarray(target, jnp.float32)
-        d = target[1] - target[0]
-        chord = jnp.arctan2(d[1], d[0])  # the cable's heading at node 0: the TCP is behind
+        # the cable's heading at node 0 (one node: the straight cable's, +x): the TCP is behind
+        d = target[1] - target[0] if target.shape[0] > 1 else jnp.asarray([1.0, 0.0])
+        chord = jnp.arctan2(d[1], d[0])
         dphi, dpsi = 2 * dir_span / (n_dir - 1), (hi - lo) / (n_psi - 1)
         phi = chord + jnp.linspace(-dir_span, dir_span, n_dir)
         pose, _ = best(params, target, candidates(target, phi, jnp.linspace(lo, hi, n_psi),

@@ -28,6 +28,13 @@ target).
   zero weight for non-finite costs; U <- clip(U + sum_k w_k (V_k - U)); u_0 is applied;
   U is shifted one step and its last entry is the zero pose (paper) or held.
 * If every sample's cost is non-finite, U is kept and ``info["all_nonfinite"]`` is set.
+* Regulation (``controller=hold``, docs/mppi.md "Arrive and hold"; each off by default):
+  ``init(key, u0, target, params)`` finds the target's equilibrium pose once
+  (``control.equilibrium``) and the plan's last pose costs ``pose_prior_weight`` from it;
+  a hold mode with hysteresis on the observed max node error (plan reset to the TCP's
+  pose on entering, the plan a sample, sigma scaled); sigma annealed with the error; a
+  cost on the velocities at the horizon's end; each sample's settled shape; several
+  updates per call.
 """
 from __future__ import annotations
 
@@ -47,7 +54,7 @@ __all__ = ["MPPI", "MPPIState", "make_mppi"]
 class MPPI(NamedTuple):
     init: Callable
     command: Callable
-    costs: Callable  # (obs, target, V [K, H, 4]) -> [K] total cost
+    costs: Callable  # (obs, target, V [K, H, 4], net=None, state=None) -> [K] total cost
     clip: Callable  # u [..., 4] -> u inside the box and the reach disk
 
 
@@ -130,7 +137,7 @@ def make_mppi(cfg: ControllerConfig, step: Callable, params, n_nodes: int, sampl
 
     tv = jnp.asarray(cfg.terminal_velocity_time, jnp.float32)
 
-    def settle_cost(s, args):  # C_S of the nodes' and TCP's motion at the horizon's end
+    def velocity_cost(s, args):  # C_S of the nodes' and TCP's motion at the horizon's end
         # the absolute velocities, as a shape error: how far they would move in tv seconds
         v = s.vel + s.tcp[None, 4:4 + dim]
         return 0.5 * tv * tv * (jnp.sum(q * jnp.sum(v * v, -1))
@@ -156,7 +163,7 @@ def make_mppi(cfg: ControllerConfig, step: Callable, params, n_nodes: int, sampl
     # not pull the rest plan to its lower bound; planar, the box sets z there anyway)
     u_rest = jnp.asarray([0.0, 0.0, tcp_height, 0.0], jnp.float32)
     core = make_generic_mppi(dynamics, shape_and_settle_cost if n_settle else shape_cost,
-                             settle_cost if cfg.terminal_velocity_time > 0 else None,
+                             velocity_cost if cfg.terminal_velocity_time > 0 else None,
                              MPPIConfig.from_controller(cfg), u_rest, clip, displacement_cost,
                              unroll)
 
