@@ -361,6 +361,10 @@ def test_the_shipped_model_is_chosen_by_dataset_config_and_architecture():
     from dlo_jax.model.pretrained import load_pretrained
     assert load_pretrained("mlp_tracking").cfg == mlp
     assert shipped_for(content("paper"), mlp) is None
+    # by kind alone (what a CPU runs under eval.cpu_model=mlp): the tracking MLP, none for
+    # the paper data
+    assert shipped_for(content("tracking"), None, kind="mlp") == "mlp_tracking"
+    assert shipped_for(content("paper"), None, kind="mlp") is None
     assert shipped_for(content("tracking", seed=1), ModelConfig()) is None
     assert shipped_for(content("paper"), SMALL) is None
     # the cable and scene count, the backend does not
