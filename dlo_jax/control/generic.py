@@ -233,8 +233,9 @@ def make_generic_mppi(dynamics: Callable, running_cost: Callable,
 
             U_new, infos = jax.lax.scan(again, U_new,
                                         jax.random.split(k_iter, cfg.n_iterations - 1))
+            first = info["all_nonfinite"]
             info = jax.tree_util.tree_map(lambda x: x[-1], infos)
-            info["all_nonfinite"] = infos["all_nonfinite"].all()
+            info["all_nonfinite"] = first & infos["all_nonfinite"].all()
         fill = u_rest if cfg.warm_start == "zero" else U_new[-1]
         U_next = jnp.concatenate([U_new[1:], fill[None]], 0)
         return U_new[0], MPPIState(U_next, noise, t + H, key, state.latched, state.ref), info
