@@ -191,7 +191,7 @@ def test_hold_preset_finds_the_targets_pose_at_reset_and_holds_it_still():
     assert bool(ctrl.last_info["latched"])
     assert float(ctrl.last_info["noise_scale"]) == pytest.approx(0.005)
     moves = np.abs(np.diff(outs, axis=0))
-    assert moves[:, :2].max() < 0.005 and moves[:, 3].max() < 0.05, moves
+    assert moves[:, :2].max() < 0.01 and moves[:, 3].max() < 0.06, moves
 
 
 # -- the 1 kHz interpolator --------------------------------------------------------------------

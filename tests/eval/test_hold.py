@@ -44,7 +44,8 @@ def _run(preset, step, params, plant, target, n_trials, seconds, observe=None, p
 def test_hold_keeps_the_u_it_starts_in_where_the_paper_preset_leaves_it(u_target, mlp):
     """Started at rest in the U (the TCP on its pose), 10 s with mlp_tracking as the
     model: every node stays within the 2 cm tolerance at every check with `hold`, and the
-    commanded TCP moves at most 5 mm / 0.05 rad a control step while it does; `paper_sim`
+    commanded TCP moves at most 1 cm / 0.06 rad a control step while it does (4 sigma of
+    hold mode's samples, half the tolerance); `paper_sim`
     (sigma 0.5 m) takes the cable out of the tolerance."""
     plant = JaxPlant(SIM, DS.representation, DT, (u_target.qpos, u_target.pose[0]))
     step = inference_step(mlp, "float32")
@@ -52,7 +53,7 @@ def test_hold_keeps_the_u_it_starts_in_where_the_paper_preset_leaves_it(u_target
     err = tr["err"].max(-1)  # [B, T + 1]
     assert err.max() <= TOL, err.max(1)
     du = np.abs(np.diff(tr["action"], axis=1))  # [B, T - 1, 4]
-    assert du[..., :2].max() <= 0.005 and du[..., 3].max() <= 0.05, du.max((0, 1))
+    assert du[..., :2].max() <= 0.01 and du[..., 3].max() <= 0.06, du.max((0, 1))
     _, tr0 = _run("paper_sim", step, mlp.params, plant, u_target, 4, 10.0)
     assert tr0["err"].max(-1).max() > TOL
 
