@@ -177,8 +177,8 @@ def test_hold_preset_finds_the_targets_pose_at_reset_and_holds_it_still():
     """``ShapeController("mlp_tracking", "hold")``: reset searches the pose whose
     equilibrium is the target (for the README's U, made by the TCP at (0.3, 0, psi 1):
     within 2 cm and 0.3 rad of it); observed at rest in the target with the TCP there, the
-    controller is in hold mode after its first step and then commands the same pose (its
-    plan is a sample and no sample is predicted better by more than the model's noise)."""
+    controller is in hold mode after its first step and then commands poses within 1 cm /
+    0.06 rad of each other (its plan is a sample and hold mode's sigma is 0.005 x))."""
     import dlo_jax
 
     ctrl = dlo_jax.ShapeController("mlp_tracking", "hold")
