@@ -178,8 +178,9 @@ def _chunked(init, chunk, plant, n_steps: int, n_init_args: int):
     costing work. The traces come back as numpy arrays, with ``chunk_rows`` [calls]: each
     call's batch size."""
     L = chunk_length(n_steps)
-    axes = (0,) * n_init_args
-    init_b = jax.jit(jax.vmap(init, in_axes=(None,) + axes))
+    # one trial after another: an init may search (the equilibrium pose: ~2,400 model
+    # steps a trial), and vmapped over a batch of 1000 its working set would not fit
+    init_b = jax.jit(lambda params, *a: jax.lax.map(lambda x: init(params, *x), a))
     chunk_b = jax.jit(jax.vmap(chunk, in_axes=(None, 0, 0, None)), donate_argnums=1)
 
     @jax.jit
