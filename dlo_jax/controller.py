@@ -145,11 +145,14 @@ class ShapeController:
                                self.sim.tcp_height, (self.sim.clamp_vertex_x, 0.0), reach,
                                grip_arc=self.sim.grip_arc(RepresentationConfig()))
         N = self.n_nodes
-        N0 = self.n_nodes
-        # the plan's state for compiling: an episode's comes from reset (its target)
-        st = self._mppi.init(jax.random.PRNGKey(self.seed), None,
-                             jnp.zeros((N0, 2), jnp.float32) + jnp.asarray([0.2, 0.0]),
-                             self._params, self.cond)
+        # the episode's start: with controller.pose_prior_weight the equilibrium pose of
+        # the target is searched here, once per reset; a placeholder target's state below
+        # only gives the command its shapes to compile for
+        self._init = jax.jit(lambda key, target, net: self._mppi.init(key, None, target, net,
+                                                                      self.cond))
+        st = self._init(jax.random.PRNGKey(self.seed),
+                        jnp.zeros((self.n_nodes, 2), jnp.float32) + jnp.asarray([0.2, 0.0]),
+                        self._params)
         obs = ModelState(jnp.zeros((N, 2), jnp.float32), jnp.zeros((N, 2), jnp.float32),
                          jnp.zeros((8,), jnp.float32), self.cond)
         t0 = time.perf_counter()
@@ -157,10 +160,6 @@ class ShapeController:
         # another shape or dtype is refused instead of silently compiling a second program
         self._command = jax.jit(self._mppi.command).lower(
             st, obs, jnp.zeros((N, 2), jnp.float32), self._params, jnp.int32(0)).compile()
-        # the episode's start: with controller.pose_prior_weight the equilibrium pose of
-        # the target is searched here, once per reset
-        self._init = jax.jit(lambda key, target, net: self._mppi.init(key, None, target, net,
-                                                                      self.cond))
         self.compile_s = time.perf_counter() - t0
         self._state = None
         self.last_info: dict = {}

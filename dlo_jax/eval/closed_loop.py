@@ -116,7 +116,7 @@ def make_jax_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int,
 
         return jax.lax.scan(control, carry, steps)
 
-    return _chunked(init, chunk, plant, n_steps, 2)
+    return _chunked(init, chunk, plant, n_steps)
 
 
 def _make_jax_batch_observed(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int,
@@ -158,10 +158,10 @@ def _make_jax_batch_observed(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_st
 
         return jax.lax.scan(control, carry, steps)
 
-    return _chunked(init, chunk, plant, n_steps, 3)
+    return _chunked(init, chunk, plant, n_steps)
 
 
-def _chunked(init, chunk, plant, n_steps: int, n_init_args: int):
+def _chunked(init, chunk, plant, n_steps: int):
     """The driver of ``make_jax_batch``: ``init`` (params, then per trial: key, target[,
     obs key]) ->
     carry, the plant state first; ``chunk(params, carry, target, steps [L])`` -> (carry,
