@@ -4,9 +4,11 @@
 #          planar step after the weld fix (stress paths, batch 10,000), MJX vs C f32/f64
 #   early_stop  1000 random goals / 100 U-shapes (shipped model, tuned), the jax plant's
 #          early stop at the first crossing, after 2 s held, and off
-#   hold   issue 29, ~8 min: the main command with its default controller=hold and the
-#          shipped bilstm_tracking (100 U-shapes, 1000 random goals), the simulator as the
-#          model beside it (100 each), then the paper's controller=paper_sim on the U
+#   hold   issue 29, ~9 min: the main command with its default controller=hold and the
+#          shipped bilstm_tracking (100 U-shapes, 1000 random goals), then hold's
+#          candidates (experiments/hold_variants.json) with bilstm_tracking on the U
+#   hold2  issue 29, ~8 min: the simulator as the model (100 U, 100 random goals), the
+#          paper's controller=paper_sim on the U
 #   quick  the Pallas cell's MPPI step and the two training layers (bf16), ~3 min
 #   perf   paper-config training throughput (batch-major vs node-major layer) and device
 #          traces (profile_step.py), the biLSTM MPPI step's roofline (K 1024/4096, bf16/f32,
@@ -124,20 +126,35 @@ if [ "$part" = perf ]; then
       | grep '^{\|Error' | cut -c1-600 | tee -a $log
   exit
 fi
-if [ "$part" = hold ]; then
-  # most important first; each command's control.json comes back (8 files at most)
-  C="dataset.cache_dir=/tmp/cache eval.render=false eval.model=pretrained"
-  ( time timeout 200 python3 -m dlo_jax.main +experiment=u_shape $C hydra.run.dir=/tmp/hu ) 2>&1 \
-      | grep -v -i warp | tail -8 | tee -a $log
-  cp /tmp/hu/control.json "$OUT/control_u_shape_hold.json"
-  ( time timeout 280 python3 -m dlo_jax.main +experiment=random_goals $C hydra.run.dir=/tmp/hr ) 2>&1 \
-      | grep -v -i warp | tail -8 | tee -a $log
-  cp /tmp/hr/control.json "$OUT/control_random_goals_hold.json"
-  [ $SECONDS -lt 420 ] && tune 90 4 --model oracle --preset hold --trials 100 --out "$OUT"
-  [ $SECONDS -lt 450 ] && tune 90 4 --model oracle --preset hold --task random_goals --trials 100 --out "$OUT"
-  [ $SECONDS -lt 500 ] && ( time timeout 80 python3 -m dlo_jax.main +experiment=u_shape controller=paper_sim $C \
-      hydra.run.dir=/tmp/hp ) 2>&1 | grep -v -i warp | tail -8 | tee -a $log
-  [ -f /tmp/hp/control.json ] && cp /tmp/hp/control.json "$OUT/control_u_shape_paper_sim.json"
+if [ "$part" = hold ] || [ "$part" = hold2 ]; then
+  # issue 29, most important first. hold: the main command with its default controller=hold
+  # and the shipped bilstm_tracking (100 U-shapes, then 1000 random goals), then hold's
+  # candidates side by side on the U (tune_controller, experiments/hold_variants.json);
+  # hold2: the simulator as the model (100 U, 100 random goals, 20 s) and the paper's
+  # paper_sim beside hold. HOLD_OVR: extra overrides for the main commands. Every run
+  # directory (control.json, trials.csv, plots) goes into one runs_<part>.tgz as it ends
+  C="dataset.cache_dir=/tmp/cache eval.render=false eval.model=pretrained ${HOLD_OVR:-}"
+  K=/tmp/keep_$part; mkdir -p $K
+  keep() { tar czf "$OUT/runs_$part.tgz" -C $K . 2>/dev/null; }
+  main_run() {  # NAME TIMEOUT_S ARGS...: the main command, its run dir kept
+    local name=$1 t=$2; shift 2
+    ( time timeout "$t" python3 -m dlo_jax.main "$@" $C hydra.run.dir=$K/$name ) 2>&1 \
+        | grep -v -i warp | tail -8 | tee -a $log
+    keep
+  }
+  if [ "$part" = hold ]; then
+    main_run u_shape 200 +experiment=u_shape
+    main_run random_goals 330 +experiment=random_goals
+    [ $SECONDS -lt 450 ] && tune $((540 - SECONDS)) 8 --model pretrained:bilstm_tracking --preset hold \
+        --trials 100 --max-time 20 --variants @experiments/hold_variants.json --out $K/tune
+  else
+    tune 200 4 --model oracle --preset hold --trials 100 --max-time 20 --out $K/tune
+    keep
+    tune 200 4 --model oracle --preset hold --task random_goals --trials 100 --max-time 20 --out $K/tune
+    keep
+    [ $SECONDS -lt 500 ] && main_run paper_sim 90 +experiment=u_shape controller=paper_sim
+  fi
+  keep
   exit
 fi
 if [ "$part" = headline ]; then

@@ -54,6 +54,13 @@ def main():
     ap.add_argument("--start", default="straight", choices=("straight", "target"),
                     help="target: every trial starts at rest in the U target, the TCP on "
                     "eval.u_shape_pose (u_shape only): does the controller keep it?")
+    ap.add_argument("--plant-sim", default="{}",
+                    help="JSON of sim overrides for the plant and its targets only, e.g. "
+                    "'{\"cable\": {\"youngs_modulus\": 3e6}}': a cable the model was not "
+                    "trained on (model error the controller must tolerate)")
+    ap.add_argument("--series", action="store_true",
+                    help="also write series_<task>_<variant>.npz: each trial's max node error "
+                    "[B, T] and TCP command [B, T, 4] per control step")
     args = ap.parse_args()
     variants = json.loads(Path(args.variants[1:]).read_text() if args.variants.startswith("@")
                           else args.variants)
@@ -61,6 +68,12 @@ def main():
     out.mkdir(parents=True, exist_ok=True)
 
     sim, ds = SimConfig(), DatasetConfig()
+    plant_over = json.loads(args.plant_sim)
+    if plant_over:  # the real cable differs from the model's: targets are its equilibria
+        base_sim = to_dict(sim)
+        for k, v in plant_over.items():
+            base_sim[k] = {**base_sim[k], **v} if isinstance(v, dict) else v
+        sim = SimConfig.from_dict(base_sim)
     ev = EvalConfig(task=args.task, n_trials=args.trials, max_time=args.max_time)
     n, sample_dt = ds.representation.n_nodes, ds.record_every * sim.timestep
     start = None
@@ -93,7 +106,8 @@ def main():
     d = jax.devices()[0]
     res = {"device": getattr(d, "device_kind", str(d)), "date": time.strftime("%Y-%m-%d"),
            "jax": jax.__version__, "model": args.model, "task": args.task,
-           "trials": args.trials, "preset": args.preset, "start": args.start, "rows": []}
+           "trials": args.trials, "preset": args.preset, "start": args.start,
+           "plant_sim": plant_over, "rows": []}
     base = to_dict(controller_preset(args.preset))  # its defaults resolved as Hydra does
     keys = jax.random.split(jax.random.PRNGKey(args.seed), args.trials)
     print(f"{'variant':28s} {'held':>6s} {'reached':>8s} {'mean t':>7s} {'end max err':>12s} "
@@ -126,11 +140,14 @@ def main():
                "max_err_after_first_success_cm": (100 * after).round(2).tolist(),
                "held_per_trial": pt["held"].tolist()}
         res["rows"].append(row)
+        if args.series:
+            np.savez_compressed(out / f"series_{args.task}_{name}.npz", err_max=err,
+                                action=tr["action"], held=pt["held"], dt=cfg.dt)
         mt = f"{s['mean_time_s']:.2f}" if s["mean_time_s"] is not None else "-"
         print(f"{name:28s} {s['n_held_success']:3d}/{s['n_trials']:<2d} {s['n_success']:4d}/"
               f"{s['n_trials']:<3d} {mt:>7s} {s['end_max_err_cm']['mean']:9.2f} cm "
               f"{100 * after.max():10.2f} cm {wall:6.1f}s", flush=True)
-        tag = "_from_target" if args.start == "target" else ""
+        tag = ("_from_target" if args.start == "target" else "") + ("_mismatch" if plant_over else "")
         (out / f"tune_{args.task}{tag}_{Path(args.model).name.replace(':', '_')}.json").write_text(json.dumps(res, indent=1))
 
 
