@@ -126,7 +126,7 @@ if [ "$part" = perf ]; then
       | grep '^{\|Error' | cut -c1-600 | tee -a $log
   exit
 fi
-if [ "$part" = hold ] || [ "$part" = hold2 ]; then
+if [ "$part" = hold ] || [ "$part" = hold2 ] || [ "$part" = hold_sweep ]; then
   # issue 29, most important first. hold: the main command with its default controller=hold
   # and the shipped bilstm_tracking (100 U-shapes, then 1000 random goals), then hold's
   # candidates side by side on the U (tune_controller, experiments/hold_variants.json);
@@ -142,7 +142,14 @@ if [ "$part" = hold ] || [ "$part" = hold2 ]; then
         | grep -v -i warp | tail -8 | tee -a $log
     keep
   }
-  if [ "$part" = hold ]; then
+  if [ "$part" = hold_sweep ]; then  # hold's hold-mode candidates with bilstm_tracking
+    tune 260 8 --model pretrained:bilstm_tracking --preset hold --trials 100 --max-time 20 \
+        --variants @experiments/hold_variants2.json --out $K/tune_u --series
+    keep
+    tune 300 8 --model pretrained:bilstm_tracking --preset hold --trials 200 --max-time 20 \
+        --task random_goals --variants @experiments/hold_variants2.json --out $K/tune_rg
+    keep
+  elif [ "$part" = hold ]; then
     main_run u_shape 200 +experiment=u_shape
     main_run random_goals 330 +experiment=random_goals
     [ $SECONDS -lt 450 ] && tune $((540 - SECONDS)) 8 --model pretrained:bilstm_tracking --preset hold \
