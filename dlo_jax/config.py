@@ -793,9 +793,6 @@ class ControllerConfig:
     hold_noise_scale: float = 0.1
     hold_max_speed: float = 0.0  # [m/s] enter hold mode only with every node slower; 0: any
     hold_reset_plan: bool = True  # entering hold mode, the plan becomes the TCP's pose
-    # ... plus its velocity times this [s] (the tracking law's time_constant: where the
-    # TCP comes to rest under the command it follows; 0: where it is)
-    hold_reset_lead: float = 0.0
     # [s] the horizon's last state costs its node and TCP velocities as the shape error
     # they would make in this time (an arrival at rest); 0: off
     terminal_velocity_time: float = 0.0
@@ -839,7 +836,7 @@ class ControllerConfig:
             _fail(f"{p}.settle_steps", self.settle_steps, "must be an integer in [0, 10000]")
         for k in ("noise_anneal_err", "hold_enter", "hold_exit", "hold_max_speed",
                   "terminal_velocity_time", "settle_weight", "pose_prior_weight",
-                  "pose_prior_lever", "hold_reset_lead"):
+                  "pose_prior_lever"):
             v = getattr(self, k)
             if not (_is_num(v) and math.isfinite(v) and v >= 0):
                 _fail(f"{p}.{k}", v, "must be a finite number >= 0 (0: off)")

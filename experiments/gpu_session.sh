@@ -7,8 +7,8 @@
 #   hold   issue 29, ~9 min: the main command with its default controller=hold and the
 #          shipped bilstm_tracking (100 U-shapes, 1000 random goals), then hold's
 #          candidates (experiments/hold_variants.json) with bilstm_tracking on the U
-#   hold2  issue 29, ~8 min: the simulator as the model (100 U, 100 random goals), the
-#          paper's controller=paper_sim on the U
+#   hold2  issue 29, ~9 min: the main command's 1000 random goals, then the simulator as
+#          the model (100 U, 100 random goals) in what time is left
 #   quick  the Pallas cell's MPPI step and the two training layers (bf16), ~3 min
 #   perf   paper-config training throughput (batch-major vs node-major layer) and device
 #          traces (profile_step.py), the biLSTM MPPI step's roofline (K 1024/4096, bf16/f32,
@@ -155,11 +155,10 @@ if [ "$part" = hold ] || [ "$part" = hold2 ] || [ "$part" = hold_sweep ]; then
     [ $SECONDS -lt 450 ] && tune $((540 - SECONDS)) 8 --model pretrained:bilstm_tracking --preset hold \
         --trials 100 --max-time 20 --variants @experiments/hold_variants.json --out $K/tune
   else
-    tune 200 4 --model oracle --preset hold --trials 100 --max-time 20 --out $K/tune
+    main_run random_goals 330 +experiment=random_goals
+    [ $SECONDS -lt 380 ] && tune $((560 - SECONDS)) 4 --model oracle --preset hold --trials 100 --max-time 20 --out $K/tune
     keep
-    tune 200 4 --model oracle --preset hold --task random_goals --trials 100 --max-time 20 --out $K/tune
-    keep
-    [ $SECONDS -lt 500 ] && main_run paper_sim 90 +experiment=u_shape controller=paper_sim
+    [ $SECONDS -lt 400 ] && tune $((560 - SECONDS)) 4 --model oracle --preset hold --task random_goals --trials 100 --max-time 20 --out $K/tune
   fi
   keep
   exit

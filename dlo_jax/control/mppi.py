@@ -229,8 +229,7 @@ def make_mppi(cfg: ControllerConfig, step: Callable, params, n_nodes: int, sampl
         if hold and cfg.hold_reset_plan:  # on entering hold mode the plan becomes "stay
             # where the TCP is": the approach's plan would carry its wide moves on
             enter = latched & ~state.latched
-            rest = obs.tcp[:4] + cfg.hold_reset_lead * obs.tcp[4:8]
-            U = jnp.where(enter, jnp.broadcast_to(clip(rest), U.shape), U)
+            U = jnp.where(enter, jnp.broadcast_to(clip(obs.tcp[:4]), U.shape), U)
         # in hold mode the plan is always a sample: a plan no sample beats is kept
         u, state, info = core.command(state.replace(latched=latched, U=U), obs, args, i, scale,
                                       latched if hold else None)

@@ -9,9 +9,6 @@
 #   "stay where the TCP is", the current plan is always one of the samples (kept unless a
 #   sample is predicted better) and sigma shrinks to hold_noise_scale x; past hold_exit the
 #   approach resumes;
-# * sigma annealed with the error on the approach: x clip(e / noise_anneal_err,
-#   noise_min_scale, 1), so the last 10 cm are sampled in steps that can land inside the
-#   tolerance instead of through it;
 # * the plan's last pose is kept after each shift (warm_start hold), never the rest pose.
 defaults:
   - paper_sim
@@ -22,6 +19,4 @@ warm_start: hold
 hold_enter: 0.02
 hold_exit: 0.03
 hold_noise_scale: 0.005
-noise_anneal_err: 0.1
-noise_min_scale: 0.05
 pose_prior_weight: 100.0
