@@ -14,7 +14,9 @@ absolute, as a camera sees them. ``tcp_pose`` is the TCP's measured (x, y, z, ps
 full S_TCP [8] (x, y, z, psi, dx, dy, dz, dpsi) if you have its velocity. ``t`` is the time
 of the observation in seconds (any monotonic clock); velocities are differences of
 consecutive observations over their time difference (zero on the first step after a
-reset: the cable is assumed at rest).
+reset: the cable is assumed at rest), which must be at least half the model's step
+(``InputError`` otherwise); a step whose samples all predicted non-finite costs keeps the
+previous plan and warns (``RuntimeWarning``).
 
 Call ``step`` once per control interval ``ctrl.dt`` (paper_exp 0.02 s, paper_sim 0.2 s):
 each call shifts the plan by one interval. The output is the TCP target pose for the next
@@ -195,6 +197,13 @@ class ShapeController:
             gap = float(t) - p_t
             if gap <= 0:
                 raise InputError(f"t: {t!r} is not after the previous step's t={p_t!r}")
+            if gap < 0.5 * self.model_dt:  # a difference over a shorter gap is the camera's
+                # noise divided by almost nothing: every sample's prediction blows up
+                raise InputError(
+                    f"t: {t!r} is {1e3 * gap:.3g} ms after the previous step's t={p_t!r}, "
+                    f"under half the model step ({1e3 * self.model_dt:.3g} ms): velocities "
+                    f"from observations that close are noise; call step once per ctrl.dt "
+                    f"({self.dt} s) and drop the frames between")
             vel = (rel - p_rel) / gap
             tcp_vel = (tcp[:4] - p_pose) / gap
         if tcp.shape == (8,):
@@ -207,6 +216,11 @@ class ShapeController:
         self._i += 1
         self._prev = (rel, tcp[:4].copy(), float(t))
         self.last_info = info  # device arrays: read them only if you need them
+        if bool(info["all_nonfinite"]):  # the plan was kept: say so rather than send it
+            warnings.warn(f"ShapeController.step at t={t!r}: every sample's predicted cost "
+                          "was non-finite (an observation far outside the model's data?); "
+                          "the previous plan's next pose is returned", RuntimeWarning,
+                          stacklevel=2)
         return np.asarray(u, np.float64)
 
     @property

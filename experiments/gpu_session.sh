@@ -7,6 +7,8 @@
 #   hold   issue 29, ~9 min: the main command with its default controller=hold and the
 #          shipped bilstm_tracking (100 U-shapes, 1000 random goals), then hold's
 #          candidates (experiments/hold_variants.json) with bilstm_tracking on the U
+#   hold_sweep  issue 29, ~8 min: hold-mode candidates (experiments/hold_variants2.json)
+#          with bilstm_tracking, 100 U-shapes and 200 random goals each
 #   hold2  issue 29, ~9 min: the main command's 1000 random goals, then the simulator as
 #          the model (100 U, 100 random goals) in what time is left
 #   quick  the Pallas cell's MPPI step and the two training layers (bf16), ~3 min

@@ -88,6 +88,24 @@ def test_step_is_mppi_on_the_observation_it_was_given(toy):
     np.testing.assert_allclose(toy.plan, np.asarray(st.U), atol=1e-6)
 
 
+def test_a_step_whose_samples_all_fail_warns_and_keeps_the_plan():
+    """A model that predicts NaN: the plan's next pose comes back (finite) with a warning
+    that names the cause, never silently."""
+    import dlo_jax
+    from dlo_jax.model.dynamics import ModelState
+
+    def nan_step(params, s, tcp_next):
+        return ModelState(s.pos * jnp.nan, s.vel, tcp_next)
+
+    ctrl = dlo_jax.ShapeController(nan_step, small_cfg(), n_nodes=3, dt=0.02)
+    ctrl.reset(REL3 + [0.05, 0.0])
+    plan = ctrl.plan
+    with pytest.warns(RuntimeWarning, match="every sample's predicted cost was non-finite"):
+        u = ctrl.step(REL3 + [0.05, 0.0], np.array([0.05, 0.0, 0.15, 0.0]), 0.0)
+    np.testing.assert_allclose(u, plan[0], atol=1e-6)
+    assert bool(ctrl.last_info["all_nonfinite"])
+
+
 def test_shape_controller_reaches_the_known_optimum_of_a_rigid_toy(toy):
     """Nodes rigid with the TCP (absolute = REL3 + tcp xy): the shape cost is minimal with
     the TCP at (0.2, 0.1); the tracking law moves the TCP between steps."""
@@ -133,6 +151,11 @@ def test_bad_inputs_name_the_argument(toy):
     toy.step(ok_nodes, tcp, 1.0)
     with pytest.raises(dlo_jax.InputError, match="t: 1.0 is not after"):
         toy.step(ok_nodes, tcp, 1.0)
+    # 0.1 ms after the last one (the toy's model step is 20 ms): refused, not divided by
+    with pytest.raises(dlo_jax.InputError, match=r"t: 1.0001 is 0.1 ms after .* under half "
+                       r"the model step \(20 ms\)"):
+        toy.step(ok_nodes, tcp, 1.0001)
+    toy.step(ok_nodes, tcp, 1.01)  # half the model step: accepted
     with pytest.raises(ConfigError, match="model='no_such_model': neither a shipped model"):
         dlo_jax.ShapeController("no_such_model")
     with pytest.raises(ConfigError, match="n_nodes= and dt="):

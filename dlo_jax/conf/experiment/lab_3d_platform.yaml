@@ -30,6 +30,7 @@ controller:
   noise_std: [0.2, 0.2, 0.2, 0.02]   # paper_exp's, with z explored as x and y
   z_bounds: [0.13, 0.22]
 eval:
+  scenario: lab_3d_platform # lab_table.md beside control.json: this run against the paper's 50 %, 28.3 s
   n_trials: 100
   max_time: 90.0            # [s] the paper's lab time limit
   model: train              # no shipped model is spatial
