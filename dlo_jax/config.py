@@ -10,6 +10,7 @@ import dataclasses
 import hashlib
 import json
 import math
+import numbers
 import os
 import re
 import typing
@@ -90,9 +91,17 @@ def _is_num(x: Any) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
+# the smallest normal float32: XLA:CPU flushes smaller (subnormal) values to 0, so a
+# temperature of 1e-46 became a division 0 / 0 and the controller commanded NaN
+F32_TINY, F32_MAX = 1.1754944e-38, 3.4028235e38
+
+
 def _positive(key: str, v: float) -> None:
-    if not (math.isfinite(v) and v > 0):
-        _fail(key, v, "must be a finite number > 0")
+    if not _is_num(v):
+        _fail(key, v, "must be a number (not a string, bool or complex)")
+    if not (math.isfinite(v) and F32_TINY <= v <= F32_MAX):
+        _fail(key, v, f"must be a finite number > 0, within float32's normal range "
+              f"[{F32_TINY:.4g}, {F32_MAX:.4g}]")
 
 
 # seeds feed numpy's SeedSequence (refuses negatives) and jax.random.PRNGKey (keeps the
@@ -101,6 +110,8 @@ MAX_SEED = 2**32 - 1
 
 
 def _seed(key: str, v: int) -> None:
+    if isinstance(v, bool) or not isinstance(v, numbers.Integral):
+        _fail(key, v, "a seed must be an integer (not a float, bool or string)")
     if not 0 <= v <= MAX_SEED:
         _fail(key, v, f"a seed must be an integer in [0, {MAX_SEED}] (2^32 - 1)")
 

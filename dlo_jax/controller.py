@@ -26,6 +26,7 @@ interval (z = the TCP height); the paper sends it to the robot at 1 kHz, for whi
 from __future__ import annotations
 
 import math
+import numbers
 import time
 import warnings
 from pathlib import Path
@@ -34,7 +35,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from dlo_jax.config import (ConfigError, ControllerConfig, DatasetConfig,
+from dlo_jax.config import (MAX_SEED, ConfigError, ControllerConfig, DatasetConfig,
                             RepresentationConfig, SimConfig, controller_preset)
 from dlo_jax.control.mppi import make_mppi
 from dlo_jax.eval.targets import check_target
@@ -56,7 +57,8 @@ def _resolve_model(model, n_nodes, dt, params, model_dtype: str):
                 str(model.meta.get("source", "a LoadedModel")), model)
     if isinstance(model, (str, Path)):
         name = str(model)
-        if (PRETRAINED_DIR / f"{name}.card.json").is_file():
+        bare = Path(name).name == name and name not in (".", "..")  # never a path out
+        if bare and (PRETRAINED_DIR / f"{name}.card.json").is_file():
             m = load_pretrained(name)
         elif Path(name).expanduser().is_dir():
             m = load_model(name)
@@ -70,17 +72,26 @@ def _resolve_model(model, n_nodes, dt, params, model_dtype: str):
         if n_nodes is None or dt is None:
             raise ConfigError("model: a step function needs n_nodes= and dt= (its node count "
                               "and sample interval in s)")
-        if not (isinstance(n_nodes, int) and n_nodes >= 1):
+        if isinstance(n_nodes, bool) or not (isinstance(n_nodes, int) and n_nodes >= 1):
             raise ConfigError(f"n_nodes={n_nodes!r}: must be an integer >= 1")
-        if not (math.isfinite(dt) and dt > 0):
+        if not (isinstance(dt, numbers.Real) and not isinstance(dt, bool)
+                and math.isfinite(dt) and dt > 0):
             raise ConfigError(f"dt={dt!r}: must be a finite number > 0 (seconds)")
         return model, ({} if params is None else params), n_nodes, float(dt), repr(model), None
     raise ConfigError(f"model={model!r}: expected a shipped model name, a checkpoint "
                       "directory, a LoadedModel or a step(params, ModelState, tcp_next) function")
 
 
+# beyond these an observation is not of a cable held by a robot (a unit or frame slip):
+# nodes and the TCP within this many cable lengths of the clamp, TCP speeds below these
+MAX_REACH_LENGTHS = 1.5
+MAX_TCP_SPEED, MAX_TCP_ANGULAR_SPEED = 10.0, 50.0  # [m/s], [rad/s]
+
+
 def _array(name: str, x, shapes: tuple) -> np.ndarray:
     """``x`` as float64, one of ``shapes``, finite; else an InputError naming ``name``."""
+    if np.iscomplexobj(x):
+        raise InputError(f"{name}: complex values; expected real numbers")
     try:
         a = np.asarray(x, np.float64)
     except (TypeError, ValueError) as e:
@@ -126,7 +137,13 @@ class ShapeController:
             raise ConfigError(f"controller={controller!r}: expected a preset name or a "
                               "ControllerConfig")
         self.config = cfg
+        if sim is not None and not isinstance(sim, SimConfig):
+            raise ConfigError(f"sim={sim!r}: expected a SimConfig")
         self.sim = SimConfig() if sim is None else sim
+        self.sim.validate()  # one built by hand is checked as the CLI checks it
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, numbers.Integral)
+                                 or not 0 <= seed <= MAX_SEED):
+            raise ConfigError(f"seed={seed!r}: must be an integer in [0, {MAX_SEED}]")
         if self.sim.model != "planar" or cfg.z_bounds:  # the planar API: nodes [N, 2]
             raise ConfigError(f"sim.model={self.sim.model!r}, controller.z_bounds="
                               f"{list(cfg.z_bounds)}: ShapeController is planar (nodes "
@@ -186,8 +203,10 @@ class ShapeController:
             raise RuntimeError("ShapeController.step: call reset(target_nodes) first")
         nodes = _array("observation", observation, ((self.n_nodes, 2),))
         tcp = _array("tcp_pose", tcp_pose, ((4,), (8,)))
-        if not isinstance(t, (int, float, np.floating, np.integer)) or not math.isfinite(t):
+        if (isinstance(t, bool) or not isinstance(t, (int, float, np.floating, np.integer))
+                or not math.isfinite(t)):
             raise InputError(f"t: {t!r}, expected a finite time in seconds")
+        self._check_in_cell(nodes, tcp)
         rel = nodes - tcp[None, :2]
         if self._prev is None:
             vel = np.zeros_like(rel)
@@ -222,6 +241,27 @@ class ShapeController:
                           "the previous plan's next pose is returned", RuntimeWarning,
                           stacklevel=2)
         return np.asarray(u, np.float64)
+
+    def _check_in_cell(self, nodes, tcp) -> None:
+        """Nodes and TCP near the clamp, TCP speeds a robot can have: else an InputError
+        (a frame or unit slip the model would extrapolate from silently)."""
+        c = np.asarray([self.sim.clamp_vertex_x, 0.0])
+        far = MAX_REACH_LENGTHS * self.sim.cable.length
+        d = np.linalg.norm(nodes - c, axis=-1)
+        if d.max() > far:
+            i = int(d.argmax())
+            raise InputError(f"observation: node {i} is {d[i]:.3g} m from the clamp at "
+                             f"{c.tolist()}, beyond {far:.3g} m ({MAX_REACH_LENGTHS} x the "
+                             f"{self.sim.cable.length} m cable): another frame or unit?")
+        dt = float(np.linalg.norm(tcp[:2] - c))
+        if dt > far:
+            raise InputError(f"tcp_pose: (x, y) is {dt:.3g} m from the clamp at {c.tolist()}, "
+                             f"beyond {far:.3g} m: another frame or unit?")
+        if tcp.shape == (8,):
+            v, w = float(np.linalg.norm(tcp[4:7])), abs(float(tcp[7]))
+            if v > MAX_TCP_SPEED or w > MAX_TCP_ANGULAR_SPEED:
+                raise InputError(f"tcp_pose: velocity {v:.3g} m/s, {w:.3g} rad/s: beyond "
+                                 f"{MAX_TCP_SPEED} m/s or {MAX_TCP_ANGULAR_SPEED} rad/s")
 
     @property
     def plan(self) -> np.ndarray:

@@ -144,7 +144,14 @@ def test_bad_inputs_name_the_argument(toy):
              ((ok_nodes, tcp[:3], 0.0), r"tcp_pose: shape \[3\], expected \[4\] or \[8\]"),
              ((ok_nodes, [0, 0, np.nan, 0], 0.0), "tcp_pose: non-finite"),
              ((ok_nodes, tcp, float("nan")), "t: nan"),
-             ((ok_nodes, "x", 0.0), "tcp_pose: not an array of numbers")]
+             ((ok_nodes, "x", 0.0), "tcp_pose: not an array of numbers"),
+             ((ok_nodes + 0j, tcp, 0.0), "observation: complex values"),
+             ((ok_nodes, tcp, True), "t: True"),
+             # a frame or unit slip (mm for m, another origin), a TCP no arm can move
+             ((ok_nodes + [1e6, 0.0], tcp, 0.0), r"observation: node 2 is 1e\+06 m from "
+              r"the clamp at \[0.485, 0.0\], beyond 0.75 m"),
+             ((ok_nodes, [1e3, 0.0, 0.15, 0.0], 0.0), r"tcp_pose: \(x, y\) is 1e\+03 m"),
+             ((ok_nodes, np.r_[tcp, 1e30, 0, 0, 0], 0.0), "tcp_pose: velocity 1e\\+30 m/s")]
     for args, match in cases:
         with pytest.raises(dlo_jax.InputError, match=match):
             toy.step(*args)
@@ -162,6 +169,22 @@ def test_bad_inputs_name_the_argument(toy):
         dlo_jax.ShapeController(drift_step, small_cfg())
     with pytest.raises(ConfigError, match="controller='fast'"):
         dlo_jax.ShapeController(drift_step, "fast", n_nodes=3, dt=0.02)
+    # the API as strict as the CLI: each refused before anything compiles
+    nan = float("nan")
+    for kw, match in (({"controller": small_cfg(temperature=1e-46)},
+                       "controller.temperature=1e-46: .*float32's normal range"),
+                      ({"sim": SimConfig(tcp_height=nan)}, "sim.tcp_height"),
+                      ({"sim": {"tcp_height": 0.15}}, "sim=.*expected a SimConfig"),
+                      ({"seed": 1.7}, "seed=1.7: must be an integer"),
+                      ({"seed": True}, "seed=True"),
+                      ({"seed": 2**64}, "seed=18446744073709551616"),
+                      ({"dt": "0.02"}, "dt='0.02': must be a finite number"),
+                      ({"n_nodes": True}, "n_nodes=True")):
+        args = {"controller": small_cfg(), "n_nodes": 3, "dt": 0.02} | kw
+        with pytest.raises(ConfigError, match=match):
+            dlo_jax.ShapeController(drift_step, **args)
+    with pytest.raises(ConfigError, match="neither a shipped model"):  # no path out
+        dlo_jax.ShapeController("../pretrained/bilstm_paper")
 
 
 def test_shipped_model_controller_commands_what_the_pipeline_would():

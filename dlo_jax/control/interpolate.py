@@ -26,19 +26,28 @@ dispatch to an accelerator would cost more than the arithmetic.
 from __future__ import annotations
 
 import math
+import numbers
 
 import numpy as np
 
 METHODS = ("linear", "cubic")
+MAX_TICKS = 100_000  # setpoints per control interval (100 s at 1 kHz)
+
+
+def _real(x) -> bool:  # a number, not a bool or a string
+    return isinstance(x, numbers.Real) and not isinstance(x, bool)
 
 
 def ticks_per_interval(dt: float, rate_hz: float) -> int:
     """n = dt * rate_hz setpoints per control interval; it must be a whole number."""
-    if not (math.isfinite(dt) and dt > 0):
+    if not (_real(dt) and math.isfinite(dt) and dt > 0):
         raise ValueError(f"dt={dt!r}: must be a finite number > 0 (s)")
-    if not (math.isfinite(rate_hz) and rate_hz > 0):
+    if not (_real(rate_hz) and math.isfinite(rate_hz) and rate_hz > 0):
         raise ValueError(f"rate_hz={rate_hz!r}: must be a finite number > 0")
     n = round(dt * rate_hz)
+    if n > MAX_TICKS:  # one interval's setpoints are allocated at once
+        raise ValueError(f"dt={dt!r}, rate_hz={rate_hz!r}: {n} setpoints per interval, "
+                         f"more than {MAX_TICKS}")
     if n < 1 or abs(dt * rate_hz - n) > 1e-6:
         raise ValueError(f"dt={dt!r}, rate_hz={rate_hz!r}: dt * rate_hz must be a whole "
                          "number of ticks >= 1")

@@ -53,5 +53,11 @@ def test_velocity_limit_is_never_exceeded_and_the_target_is_reached_later():
     assert (sp[first:] == target).all() and first + 1 >= 0.05 / 0.4 * 1000  # not before 125 ms
     with pytest.raises(ValueError, match="whole number"):
         TargetInterpolator(0.0205)
+    # refused before allocating 1e9 setpoints; a string or bool is not a time
+    with pytest.raises(ValueError, match="1000000000 setpoints per interval, more than 100000"):
+        TargetInterpolator(1e6)
+    for bad in ("0.02", True):
+        with pytest.raises(ValueError, match=f"dt={bad!r}: must be a finite number"):
+            TargetInterpolator(bad)
     with pytest.raises(RuntimeError, match="reset"):
         TargetInterpolator(0.02).push(target)
