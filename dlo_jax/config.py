@@ -880,10 +880,10 @@ class ControllerConfig:
                 _fail(f"{p}.{k}", getattr(self, k), "must be true or false")
         if self.model_dtype not in MODEL_DTYPES:
             _fail(f"{p}.model_dtype", self.model_dtype, f"allowed: {', '.join(MODEL_DTYPES)}")
-        if len(self.noise_std) != 4 or not all(_is_num(s) and math.isfinite(s) and s >= 0
+        if len(self.noise_std) != 4 or not all(_is_num(s) and math.isfinite(s) and 0 <= s <= 1e3
                                                for s in self.noise_std):
             _fail(f"{p}.noise_std", list(self.noise_std),
-                  "must be 4 finite numbers >= 0 for (x, y, z, psi)")
+                  "must be 4 finite numbers in [0, 1000] for (x, y, z, psi)")
         if not (_is_num(self.noise_beta) and 0 <= self.noise_beta <= 3):
             _fail(f"{p}.noise_beta", self.noise_beta, "must be in [0, 3] (0 white, 1 pink)")
         if self.noise_window < self.horizon:
@@ -891,8 +891,10 @@ class ControllerConfig:
                   f"must be >= controller.horizon={self.horizon}")
         for k, n in (("q", None), ("r", 4)):
             v = getattr(self, k)
-            if len(v) < 1 or not all(_is_num(x) and math.isfinite(x) and x >= 0 for x in v):
-                _fail(f"{p}.{k}", list(v), "must be finite weights >= 0")
+            if len(v) < 1 or not all(_is_num(x) and math.isfinite(x) and 0 <= x <= F32_MAX
+                                     for x in v):
+                _fail(f"{p}.{k}", list(v), f"must be finite weights >= 0 (<= {F32_MAX:.4g}: "
+                      "float32's largest)")
             if n is not None and len(v) not in (1, n):
                 _fail(f"{p}.{k}", list(v), f"one weight or {n} (x, y, z, psi)")
         _range(f"{p}.x_bounds", self.x_bounds)

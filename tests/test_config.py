@@ -155,6 +155,9 @@ BAD_MORE = [
     ({"controller": {"noise_std": [0.5, 0.5, 0.0]}}, "controller.noise_std"),
     ({"controller": {"noise_std": [0.5, 0.5, 0.0, -3.0]}}, "controller.noise_std"),
     ({"controller": {"q": [nan]}}, "controller.q"),
+    ({"controller": {"q": [1e39]}}, "controller.q"),  # inf in float32
+    ({"controller": {"temperature": 1e-46}}, "controller.temperature"),  # 0 in float32
+    ({"controller": {"noise_std": [0.5, 0.5, 0.0, 1e30]}}, "controller.noise_std"),
     ({"controller": {"q": []}}, "controller.q"),
     ({"controller": {"r": [5.0, 5.0]}}, "controller.r"),
     ({"controller": {"r": ["x"]}}, "controller.r"),
