@@ -184,6 +184,10 @@ class CableConfig:
                   f"can hold (at most {self.MAX_REST_ANGLE} rad: raise sim.cable.n_capsules)")
 
 
+# MuJoCo's default is 100 (ours 4 / 8): with tolerance 0 every step runs all of them
+MAX_SOLVER_ITERATIONS = 10_000
+
+
 @dataclass(frozen=True)
 class SolverConfig:
     name: str = "Newton"
@@ -196,8 +200,9 @@ class SolverConfig:
         if self.name not in ("Newton", "CG"):
             _fail(f"{p}.name", self.name, "allowed: Newton, CG")
         for k in ("iterations", "ls_iterations"):
-            if getattr(self, k) < 1:
-                _fail(f"{p}.{k}", getattr(self, k), "must be an integer >= 1")
+            if not 1 <= getattr(self, k) <= MAX_SOLVER_ITERATIONS:  # each one every step
+                _fail(f"{p}.{k}", getattr(self, k),
+                      f"must be an integer in [1, {MAX_SOLVER_ITERATIONS}]")
         if not self.tolerance >= 0:
             _fail(f"{p}.tolerance", self.tolerance, "must be >= 0")
         if self.jacobian not in ("dense", "sparse", "auto"):
@@ -768,6 +773,10 @@ PANDA_LAW_INPUTS = (0.1, 0.4, 1.5)  # the ideal law's constants the arm's fit is
 MODEL_DTYPES = ("float32", "bfloat16")
 
 
+MAX_CONTROL_DT = 10.0  # [s] a control interval
+MAX_TRIAL_S = 3600.0  # [s] a closed-loop trial
+
+
 @dataclass(frozen=True)
 class ControllerConfig:
     """MPPI over TCP target poses u = (x, y, z, psi); see ``dlo_jax/control/mppi.py``.
@@ -861,6 +870,9 @@ class ControllerConfig:
         for k in ("dt", "temperature", "adaptive_scale", "time_constant", "max_speed",
                   "max_angular_speed", "terminal_weight"):
             _positive(f"{p}.{k}", getattr(self, k))
+        if self.dt > MAX_CONTROL_DT:  # each control step rolls dt / model step steps out
+            _fail(f"{p}.dt", self.dt, f"must be at most {MAX_CONTROL_DT:g} s (a control "
+                  "interval; the cable settles within seconds)")
         _seed(f"{p}.seed", self.seed)
         if self.temperature_mode not in TEMPERATURES:
             _fail(f"{p}.temperature_mode", self.temperature_mode,
@@ -932,6 +944,7 @@ class ControllerConfig:
 
 
 OBSERVATION_KINDS = ("exact", "markers", "markerless")
+MAX_FRAMES_PER_STEP = 20  # each frame is simulated, observed and filtered
 INTERPOLATIONS = ("cubic", "linear")
 
 
@@ -997,9 +1010,15 @@ class ObservationConfig:
                   f"must be in [0, {span / 4:.3f}) m (a quarter of the cable's {span:.3f} m)")
 
     def check_against(self, sample_dt: float, p: str = "eval.observation") -> None:
-        """Cross-field rule against the model step (see ``frame_ratio``)."""
-        if self.kind != "exact":
-            frame_ratio(self.fps, sample_dt, f"{p}.fps")
+        """Cross-field rules against the model step (see ``frame_ratio``): at most
+        ``MAX_FRAMES_PER_STEP`` camera frames in one model step."""
+        if self.kind == "exact":  # no camera
+            return
+        if self.fps * sample_dt > MAX_FRAMES_PER_STEP:
+            _fail(f"{p}.fps", self.fps, f"{self.fps * sample_dt:g} frames per model step of "
+                  f"{sample_dt:g} s: at most {MAX_FRAMES_PER_STEP} (a camera at "
+                  f"{MAX_FRAMES_PER_STEP / sample_dt:g} fps)")
+        frame_ratio(self.fps, sample_dt, f"{p}.fps")
 
 
 def frame_ratio(fps: float, sample_dt: float, key: str = "eval.observation.fps"):
@@ -1123,6 +1142,8 @@ class EvalConfig:
             _fail(f"{p}.render_trials", self.render_trials, "must be >= 0")
         for k in ("max_time", "success_tol"):
             _positive(f"{p}.{k}", getattr(self, k))
+        if self.max_time > MAX_TRIAL_S:  # every trial is simulated to its end
+            _fail(f"{p}.max_time", self.max_time, f"must be at most {MAX_TRIAL_S:g} s a trial")
         if not (math.isfinite(self.early_stop_hold_s) and self.early_stop_hold_s >= 0):
             _fail(f"{p}.early_stop_hold_s", self.early_stop_hold_s, "must be a finite number >= 0")
         n_pose = (3, 4) if sim.model == "spatial" else (3,)

@@ -50,6 +50,9 @@ def main(cfg: DictConfig):
     _one_gpu_per_job()
     out = HydraConfig.get().runtime.output_dir
     try:
+        if "stage" not in raw:  # `~stage` would fall back to generating the dataset
+            raise ConfigError("stage: missing (removed with ~stage?): set stage=NAME, one "
+                              f"of {', '.join(pipeline.STAGES)}")
         figures = pipeline.run(raw, out)  # validates everything before any work
     except (ConfigError, DatasetError, CheckpointError) as e:
         _remove_fresh_run_dir(out)  # a run rejected before it wrote anything leaves nothing

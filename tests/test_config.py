@@ -156,6 +156,13 @@ BAD_MORE = [
     ({"controller": {"noise_std": [0.5, 0.5, 0.0, -3.0]}}, "controller.noise_std"),
     ({"controller": {"q": [nan]}}, "controller.q"),
     ({"controller": {"q": [1e39]}}, "controller.q"),  # inf in float32
+    # bounded work: refused up front instead of running until killed
+    ({"sim": {"solver": {"tolerance": 0.0, "iterations": 1000000000}}}, "sim.solver.iterations"),
+    ({"sim": {"solver": {"ls_iterations": 1000000000}}}, "sim.solver.ls_iterations"),
+    ({"controller": {"dt": 100000.0}}, "controller.dt"),
+    ({"eval": {"max_time": 1000000.0}}, "eval.max_time"),
+    ({"stage": "control", "eval": {"observation": {"kind": "markers", "fps": 1000000.0}}},
+     "eval.observation.fps"),
     ({"controller": {"temperature": 1e-46}}, "controller.temperature"),  # 0 in float32
     ({"controller": {"noise_std": [0.5, 0.5, 0.0, 1e30]}}, "controller.noise_std"),
     ({"controller": {"q": []}}, "controller.q"),

@@ -137,6 +137,7 @@ def test_closed_loop_experiment_writes_control_json(tmp_path, task, backend):
     ("controller.dt=0.03", "controller.dt"), ("controller.n_samples=0", "controller.n_samples"),
     ("controller.temperature=0", "controller.temperature"), ("eval.task=knot", "eval.task"),
     ("checkpoint=/nonexistent/model", "checkpoint"),
+    ("~stage", "stage: missing"),  # not a 10,000-trajectory generation by default
 ])
 def test_bad_control_input_exits_before_any_work(tmp_path, override, key):
     cache = tmp_path / "c"
