@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import logging
 import math
 import numbers
 import os
@@ -24,6 +25,8 @@ import yaml
 # The arm's kinematics (numpy only, imports nothing of the project): whether a base
 # placement reaches the TCP box is a config rule, checked before any work.
 from dlo_jax import panda_kinematics
+
+log = logging.getLogger(__name__)
 
 
 class ConfigError(ValueError):
@@ -351,6 +354,10 @@ class SimConfig:
     @classmethod
     def from_dict(cls, d: Mapping | None, prefix: str = "sim") -> "SimConfig":
         cfg = _from_dict(cls, d, prefix)
+        if cfg.robot == "panda" and cfg.integrator == "Euler":  # the one it cannot run
+            log.info(f"{prefix}.robot=panda: {prefix}.integrator=implicitfast (Euler rings "
+                     "with the arm's servo damping at the 1 ms step; docs/robot.md)")
+            cfg = dataclasses.replace(cfg, integrator="implicitfast")
         cfg.validate(prefix)
         return cfg
 

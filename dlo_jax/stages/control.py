@@ -11,6 +11,7 @@ equilibrium under gravity (``targets.spatial_equilibrium``).
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import time
@@ -21,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from dlo_jax import sharding
-from dlo_jax.config import ConfigError, cable_values, to_dict
+from dlo_jax.config import ConfigError, SimConfig, cable_values, to_dict
 from dlo_jax.control.mppi import make_mppi
 from dlo_jax.data.generate import content_configs
 from dlo_jax.data.representation import node_dim
@@ -51,19 +52,30 @@ def load_control_model(cfg: dict, run_dir: Path):
     if src == "pretrained":
         # the shipped model of this dataset and architecture, else the paper's; without a
         # GPU (auto) the shipped MLP of this dataset first, if eval.cpu_model=mlp
-        content = content_configs(cfg["sim"], cfg["dataset"])
+        sim, arm = cfg["sim"], cfg["sim"].robot != "none"
+        if arm:  # a model learns the cable's answer to the TCP's motion, whatever moves
+            # the TCP: the arm's runs match the shipped models of the cable without it
+            sim = dataclasses.replace(sim, robot="none", integrator=SimConfig().integrator)
+        content = content_configs(sim, cfg["dataset"])
         name = None
         if cfg["eval"].model == "auto" and cfg["eval"].cpu_model == "mlp":
             name = shipped_for(content["dataset"], None, sim_content=content["sim"], kind="mlp")
+        without = " (trained without the arm)" if arm else ""
         if name is not None:
             m = load_pretrained(name)
-            return m, (f"the shipped pretrained MLP {m.meta['source']} (no GPU and "
+            return m, (f"the shipped pretrained MLP {m.meta['source']}{without} (no GPU and "
                        "eval.cpu_model=mlp: the biLSTM takes seconds a control step on a CPU; "
                        "eval.cpu_model=same runs the configured model's)")
         name = shipped_for(content["dataset"], cfg["model"], sim_content=content["sim"])
         m = load_pretrained(name or DEFAULT_NAME)
-        why = "" if name else (f" (none ships for dataset={cfg['dataset'].name}, this cable "
-                               "and scene, and this model)")
+        why = without if name else (
+            f" (none ships for dataset={cfg['dataset'].name}, this cable and scene, and "
+            f"model.kind={cfg['model'].kind}: the paper's biLSTM stands in; "
+            "eval.model=train trains one)")
+        if not name:
+            log.warning(f"control: no shipped model of model.kind={cfg['model'].kind} for "
+                        f"dataset={cfg['dataset'].name} and this cable: {DEFAULT_NAME} "
+                        "stands in")
         return m, (f"the shipped pretrained model {m.meta['source']}{why} "
                    "(eval.model=pretrained or no GPU)")
     figures = train_stage(cfg, run_dir)

@@ -121,7 +121,8 @@ def parse(raw: dict, gpu: bool | None = None) -> dict:
                               "run +experiment=train first or pass checkpoint=PATH")
     if stage == "control":
         targets.check_task_poses(ev, controller, sim)  # the controller's box holds the poses
-    if stage in ("train", "control") and train.init_from is not None:
+    if trains and train.init_from is not None:  # a control stage that does not train
+        # (a shipped model, a checkpoint) never reads it
         init_meta(train, model, ds.representation.n_nodes, sample_dt)  # raises naming the key
     return cfg
 

@@ -266,7 +266,6 @@ ARM = {"robot": "panda", "integrator": "implicitfast"}
 
 @pytest.mark.parametrize("override,key", [
     ({"robot": "ur5"}, "sim.robot"),
-    ({"robot": "panda"}, "sim.integrator"),  # Euler: the servos ring
     ({**ARM, "backend": "mjx"}, "sim.backend"),
     ({**ARM, "robot_base": [-0.8, 0.0, 0.0]}, "sim.robot_base"),  # out of reach
     ({**ARM, "robot_base": [-0.2, 0.0, 0.0]}, "sim.robot_base"),  # too close
@@ -281,6 +280,16 @@ def test_bad_robot_configs_name_their_key(override, key):
 
     with pytest.raises(ConfigError, match=rf"^{key}="):
         SimConfig.from_dict(override)
+
+
+def test_the_arm_chooses_the_integrator_it_needs():
+    """The default Euler rings with the servos: from a config the arm gets implicitfast
+    (a SimConfig built by hand with Euler is still refused)."""
+    assert SimConfig.from_dict({"robot": "panda"}).integrator == "implicitfast"
+    assert SimConfig.from_dict({"robot": "panda"}) == SimConfig.from_dict(ARM)
+    assert SimConfig.from_dict({}).integrator == "Euler"
+    with pytest.raises(ConfigError, match=r"^sim.integrator='Euler': sim.robot=panda needs"):
+        SimConfig(robot="panda").validate()
 
 
 def test_dataset_box_must_lie_in_the_checked_box():
