@@ -38,3 +38,37 @@ def test_eval_cond_tells_the_eval_cable_and_warns_outside_the_training_range(mon
     inside = SimConfig(cable=CableConfig(radius=0.003, youngs_modulus=2.0e7))
     assert eval_cond(model, inside)[1]["warnings"] == []
     assert eval_cond(SimpleNamespace(cfg=ModelConfig()), wire) == (None, None)
+
+
+def _control_cfg(overrides, tmp_path):
+    from hydra import compose, initialize_config_module
+    from omegaconf import OmegaConf
+
+    from dlo_jax.main import CONF_MODULE
+    from dlo_jax.stages import pipeline
+
+    with initialize_config_module(config_module=CONF_MODULE, version_base=None):
+        raw = OmegaConf.to_container(compose("config", overrides=[
+            "+experiment=u_shape", f"dataset.cache_dir={tmp_path}", *overrides]), resolve=True)
+    return pipeline.parse(raw, gpu=False)
+
+
+@pytest.mark.parametrize("extra", [[], ["model=mlp"]])
+def test_the_arm_on_a_cpu_runs_the_shipped_mlp_of_its_cable(extra, tmp_path):
+    """`+experiment=u_shape sim.robot=panda` composes as given (the integrator chosen, the
+    train.init_from of a stage that does not train unread) and its model is the shipped
+    MLP of the cable without the arm, said so."""
+    cfg = _control_cfg(["sim.robot=panda", *extra], tmp_path)
+    assert cfg["sim"].integrator == "implicitfast" and cfg["train"].init_from == "pretrained"
+    m, why = control.load_control_model(cfg, tmp_path)
+    assert m.meta["source"].endswith("mlp_tracking.npz") and "trained without the arm" in why
+
+
+def test_a_kind_no_shipped_model_has_is_said(tmp_path, monkeypatch):
+    """model=mlp with eval.cpu_model=same: no shipped MLP is a biLSTM's stand-in silently."""
+    warned = []
+    monkeypatch.setattr(control.log, "warning", warned.append)
+    cfg = _control_cfg(["model=mlp", "model.hidden=64", "eval.cpu_model=same"], tmp_path)
+    m, why = control.load_control_model(cfg, tmp_path)
+    assert m.meta["source"].endswith("bilstm_paper.npz")
+    assert "model.kind=mlp: the paper's biLSTM stands in" in why and len(warned) == 1
