@@ -39,6 +39,8 @@ from dlo_jax.sim.model import build_model, cable_only, capsule_centers, chain
 from dlo_jax.stages.model import train_stage
 
 log = logging.getLogger(__name__)
+# the CPU's model where no MLP of the run's dataset and cable ships
+CPU_STAND_IN = "mlp_tracking"
 
 
 def load_control_model(cfg: dict, run_dir: Path):
@@ -58,10 +60,16 @@ def load_control_model(cfg: dict, run_dir: Path):
             sim = dataclasses.replace(sim, robot="none", integrator=SimConfig().integrator)
         content = content_configs(sim, cfg["dataset"])
         name = None
+        without = " (trained without the arm)" if arm else ""
         if cfg["eval"].model == "auto" and cfg["eval"].cpu_model == "mlp":
             name = shipped_for(content["dataset"], None, sim_content=content["sim"], kind="mlp")
-        without = " (trained without the arm)" if arm else ""
-        if name is not None:
+            if name is None:  # the biLSTM would take >= 25 min for 2 trials of 90 s here
+                name, without = CPU_STAND_IN, (
+                    f" standing in: no shipped MLP of dataset={cfg['dataset'].name} and this "
+                    "cable, so the paper cable's; a GPU run (eval.model=auto) trains this "
+                    "cable's own model")
+                log.warning(f"control: no shipped MLP of dataset={cfg['dataset'].name} and "
+                            f"this cable: {CPU_STAND_IN} (the paper's cable) stands in")
             m = load_pretrained(name)
             return m, (f"the shipped pretrained MLP {m.meta['source']}{without} (no GPU and "
                        "eval.cpu_model=mlp: the biLSTM takes seconds a control step on a CPU; "

@@ -72,3 +72,24 @@ def test_a_kind_no_shipped_model_has_is_said(tmp_path, monkeypatch):
     m, why = control.load_control_model(cfg, tmp_path)
     assert m.meta["source"].endswith("bilstm_paper.npz")
     assert "model.kind=mlp: the paper's biLSTM stands in" in why and len(warned) == 1
+
+
+def test_a_lab_cable_on_a_cpu_gets_the_mlp_stand_in_said_so(tmp_path, monkeypatch):
+    """No MLP of the lab cable ships: the paper cable's MLP stands in (the biLSTM would
+    take >= 25 min for 2 trials of 90 s on a CPU), warned and named in the description."""
+    warned = []
+    monkeypatch.setattr(control.log, "warning", warned.append)
+    from hydra import compose, initialize_config_module
+    from omegaconf import OmegaConf
+
+    from dlo_jax.main import CONF_MODULE
+    from dlo_jax.stages import pipeline
+
+    with initialize_config_module(config_module=CONF_MODULE, version_base=None):
+        raw = OmegaConf.to_container(compose("config", overrides=[
+            "+experiment=lab_2d_cable", f"dataset.cache_dir={tmp_path}"]), resolve=True)
+    cfg = pipeline.parse(raw, gpu=False)
+    m, why = control.load_control_model(cfg, tmp_path)
+    assert m.meta["source"].endswith("mlp_tracking.npz")
+    assert "standing in: no shipped MLP of dataset=tracking_lab_cable" in why
+    assert len(warned) == 1 and "stands in" in warned[0]
