@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from dlo_jax import sharding
-from dlo_jax.config import ConfigError, SimConfig, cable_values, to_dict
+from dlo_jax.config import ConfigError, SimConfig, cable_values, n_physics_steps, to_dict
 from dlo_jax.control.mppi import make_mppi
 from dlo_jax.data.generate import content_configs
 from dlo_jax.data.representation import node_dim
@@ -86,6 +86,13 @@ def load_control_model(cfg: dict, run_dir: Path):
                         "stands in")
         return m, (f"the shipped pretrained model {m.meta['source']}{why} "
                    "(eval.model=pretrained or no GPU)")
+    if not cfg["gpu"]:  # say what the next hours are before they start
+        ds, t = cfg["dataset"], cfg["train"]
+        log.warning(f"control: eval.model={cfg['eval'].model} without a GPU: this run first "
+                    f"generates dataset={ds.name} ({ds.n_trajectories} trajectories, "
+                    f"{ds.n_trajectories * n_physics_steps(ds, cfg['sim']):.2g} physics steps; "
+                    f"once, then cached) and trains a {cfg['model'].kind} {t.epochs} epochs on "
+                    "it, which takes hours on a CPU; checkpoint=DIR skips both")
     figures = train_stage(cfg, run_dir)
     (run_dir / "train.json").write_text(json.dumps(figures, indent=1))
     return load_model(figures["checkpoint_dir"]), f"trained here: {figures['checkpoint_dir']}"
