@@ -673,6 +673,9 @@ def n_samples(ds: DatasetConfig, sim: SimConfig) -> int:
 MODEL_KINDS = ("bilstm", "mlp")
 
 
+MAX_HIDDEN, MAX_LAYERS = 65_536, 64  # beyond: no device holds the weights
+
+
 @dataclass(frozen=True)
 class ModelConfig:
     """The dynamics network; the paper's best: 3 biLSTM layers, 256 units per direction."""
@@ -691,9 +694,10 @@ class ModelConfig:
     def validate(self, p: str = "model") -> None:
         if self.kind not in MODEL_KINDS:
             _fail(f"{p}.kind", self.kind, f"allowed: {', '.join(MODEL_KINDS)}")
-        for k in ("hidden", "layers"):
-            if getattr(self, k) < 1:
-                _fail(f"{p}.{k}", getattr(self, k), "must be an integer >= 1")
+        for k, hi in (("hidden", MAX_HIDDEN), ("layers", MAX_LAYERS)):
+            v = getattr(self, k)
+            if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= hi:
+                _fail(f"{p}.{k}", v, f"must be an integer in [1, {hi}]")
         for k in self.condition:
             if k not in RANDOMIZE_KEYS:
                 _fail(f"{p}.condition", list(self.condition),

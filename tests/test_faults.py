@@ -351,7 +351,40 @@ def _scale(k, factor):
     return lambda d: d.__setitem__(k, [v * factor for v in d[k]])
 
 
+def _forged_meta(edit):
+    """config.json edited as one who knows the format would: hash and seal recomputed."""
+    def f(root):
+        from dlo_jax.config import config_hash
+        from dlo_jax.data.store import SEAL, seal
+        from dlo_jax.model.checkpoint import _META_KEY
+
+        d = json.loads((root / "config.json").read_text())
+        edit(d)
+        if all(k in d for k in _META_KEY):
+            d["hash"] = config_hash({k: d[k] for k in _META_KEY})
+        (root / "config.json").write_text(json.dumps(seal({k: v for k, v in d.items() if k != SEAL})))
+    return f
+
+
+def _replace_file(name, text=None, link=None):
+    def f(root):
+        (root / name).unlink()
+        if link is not None:
+            (root / name).symlink_to(link)
+        else:
+            (root / name).write_text(text)
+    return f
+
+
 CHECKPOINT_EDITS = [
+    # tampered configs: refused in one line, never a RecursionError, a TypeError or an
+    # XLA abort allocating the declared dimensions, never a read of /dev/zero
+    (_replace_file("config.json", "[" * 100_000 + "]" * 100_000), "config.json: corrupt (nested too deeply)"),
+    (_replace_file("config.json", '"a string"'), "config.json: corrupt (a JSON str, not an object)"),
+    (_replace_file("config.json", link="/dev/zero"), "config.json: not a regular file"),
+    (_forged_meta(lambda d: d["model"].__setitem__("hidden", 10**9)), "model.hidden=1000000000"),
+    (_forged_meta(lambda d: d["model"].__setitem__("hidden", "8")), "model.hidden='8'"),
+    (_forged_meta(lambda d: d.__setitem__("n_nodes", 10**9)), "n_nodes=1000000000"),
     (lambda r: _flip_weights(r, "best"), "checksum mismatch"),
     (_edit_json("norm.json", _scale("pos_std", 10.0), reseal=False), "norm.json: checksum mismatch"),
     (_edit_json("norm.json", _scale("vel_std", float("nan")), reseal=True), "vel_std holds non-finite"),

@@ -72,14 +72,31 @@ def write_npy_atomic(path: Path, array: np.ndarray) -> None:
     _write_atomic(path, "wb", lambda f: np.save(f, np.ascontiguousarray(array)))
 
 
+MAX_JSON_BYTES = 64 << 20  # our JSON files are kilobytes; a manifest of 1e5 shards < 64 MB
+
+
 def read_json(path: Path, error: type[Exception], missing: str, what: str = "") -> dict:
-    """Reads a JSON file; a missing or corrupt one raises ``error`` naming the file."""
+    """Reads a JSON object from a regular file of at most ``MAX_JSON_BYTES``; a missing,
+    oversized or corrupt one (or a link to a device) raises ``error`` naming the file."""
+    path = Path(path)
     try:
-        return json.loads(Path(path).read_text())
+        if not path.is_file():  # follows links: /dev/zero is no regular file
+            if path.exists():
+                raise error(f"{path}: not a regular file")
+            raise FileNotFoundError(path)
+        if path.stat().st_size > MAX_JSON_BYTES:
+            raise error(f"{path}: {path.stat().st_size} bytes, more than a JSON file of "
+                        f"ours can be ({MAX_JSON_BYTES})")
+        obj = json.loads(path.read_bytes().decode())
     except FileNotFoundError:
         raise error(f"{path}: {missing}") from None
-    except json.JSONDecodeError as e:
-        raise error(f"{path}: corrupt{' ' + what if what else ''} ({e})") from None
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as e:
+        why = "nested too deeply" if isinstance(e, RecursionError) else e
+        raise error(f"{path}: corrupt{' ' + what if what else ''} ({why})") from None
+    if not isinstance(obj, dict):
+        raise error(f"{path}: corrupt{' ' + what if what else ''} (a JSON "
+                    f"{type(obj).__name__}, not an object)")
+    return obj
 
 
 SEAL = "sha256"  # the key of a JSON file's checksum over the rest of itself

@@ -368,6 +368,9 @@ def _tensorboard(run_dir: Path):
 
 
 
+MAX_NODES = 1000  # a checkpoint declaring more is refused before any array is made
+
+
 def load_model(path):
     """Loads a trained model directory without Hydra.
 
@@ -379,9 +382,17 @@ def load_model(path):
     norm = read_norm(root)
     try:
         cfg = ModelConfig(**meta["model"])
-    except (KeyError, TypeError) as e:
+        cfg.validate()
+        n_nodes, dt = meta["n_nodes"], meta["dt"]
+    except (KeyError, TypeError, ConfigError) as e:
         raise CheckpointError(f"{root / 'config.json'}: no valid model config ({e})") from None
-    n_nodes, dt = meta["n_nodes"], meta["dt"]
+    if (isinstance(n_nodes, bool) or not isinstance(n_nodes, int)
+            or not 1 <= n_nodes <= MAX_NODES):
+        raise CheckpointError(f"{root / 'config.json'}: n_nodes={n_nodes!r}, expected an "
+                              f"integer in [1, {MAX_NODES}]")
+    if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not 0 < dt < 10:
+        raise CheckpointError(f"{root / 'config.json'}: dt={dt!r}, expected a sample "
+                              "interval in (0, 10) s")
     if norm.n_cond != len(cfg.condition):
         raise CheckpointError(f"{root / 'norm.json'}: statistics of {norm.n_cond} cable "
                               f"parameters, its model.condition={list(cfg.condition)}")
