@@ -90,8 +90,8 @@ def _from_dict(cls, data: Mapping[str, Any] | None, prefix: str):
     return cls(**kwargs)
 
 
-def _is_num(x: Any) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool)
+def _is_num(x: Any) -> bool:  # numpy's scalars too; a bool is no number here
+    return isinstance(x, numbers.Real) and not isinstance(x, bool)
 
 
 # the smallest normal float32: XLA:CPU flushes smaller (subnormal) values to 0, so a
@@ -412,6 +412,9 @@ PROTOCOLS = ("target", "waypoints", "tracking")
 _NAME = re.compile(r"[A-Za-z0-9_+-][A-Za-z0-9_.+-]*")
 
 
+MAX_NODES = 1000  # tracked nodes of a model
+
+
 @dataclass(frozen=True)
 class RepresentationConfig:
     """The paper's reduced 2D state (section 3.2): every ``stride``-th capsule."""
@@ -424,8 +427,8 @@ class RepresentationConfig:
         return [self.offset + self.stride * k for k in range(self.n_nodes)]
 
     def validate(self, n_capsules: int, p: str = "dataset.representation") -> None:
-        if self.n_nodes < 1:
-            _fail(f"{p}.n_nodes", self.n_nodes, "must be an integer >= 1")
+        if not 1 <= self.n_nodes <= MAX_NODES:  # what a checkpoint may declare
+            _fail(f"{p}.n_nodes", self.n_nodes, f"must be an integer in [1, {MAX_NODES}]")
         if self.stride < 1:
             _fail(f"{p}.stride", self.stride, "must be an integer >= 1")
         if self.offset < 1:
@@ -673,7 +676,7 @@ def n_samples(ds: DatasetConfig, sim: SimConfig) -> int:
 MODEL_KINDS = ("bilstm", "mlp")
 
 
-MAX_HIDDEN, MAX_LAYERS = 65_536, 64  # beyond: no device holds the weights
+MAX_HIDDEN, MAX_LAYERS = 1 << 24, 1 << 20  # sanity; memory is the preflight's estimate
 
 
 @dataclass(frozen=True)

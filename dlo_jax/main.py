@@ -50,9 +50,7 @@ def main(cfg: DictConfig):
     _one_gpu_per_job()
     out = HydraConfig.get().runtime.output_dir
     try:
-        if "stage" not in raw:  # `~stage` would fall back to generating the dataset
-            raise ConfigError("stage: missing (removed with ~stage?): set stage=NAME, one "
-                              f"of {', '.join(pipeline.STAGES)}")
+        _require_stage(raw)
         figures = pipeline.run(raw, out)  # validates everything before any work
     except (ConfigError, DatasetError, CheckpointError) as e:
         _remove_fresh_run_dir(out)  # a run rejected before it wrote anything leaves nothing
@@ -60,6 +58,14 @@ def main(cfg: DictConfig):
         sys.exit(2)
     # sweepers minimise the returned value
     return figures.get("val_loss")
+
+
+def _require_stage(raw: dict) -> None:
+    """A composed config names its stage: with ``~stage`` the pipeline's fallback would
+    generate the paper dataset (hours on a CPU) instead of what was asked."""
+    if "stage" not in raw:
+        raise ConfigError("stage: missing (removed with ~stage?): set stage=NAME, one of "
+                          f"{', '.join(pipeline.STAGES)}")
 
 
 def _one_gpu_per_job() -> None:
@@ -242,7 +248,9 @@ def validate(args: list[str]) -> int:
             jobs = _jobs(overrides, multirun)
             for job in jobs:
                 try:
-                    pipeline.parse(_job_config(job, cache), gpu=gpu)
+                    raw = _job_config(job, cache)
+                    _require_stage(raw)
+                    pipeline.parse(raw, gpu=gpu)
                 except ConfigError as e:
                     if multirun:
                         raise ConfigError(f"{e} (job: {' '.join(job)})") from None

@@ -132,8 +132,9 @@ if [ "$part" = hold ] || [ "$part" = hold2 ] || [ "$part" = hold_sweep ]; then
   # issue 29, most important first. hold: the main command with its default controller=hold
   # and the shipped bilstm_tracking (100 U-shapes, then 1000 random goals), then hold's
   # candidates side by side on the U (tune_controller, experiments/hold_variants.json);
-  # hold2: the simulator as the model (100 U, 100 random goals, 20 s) and the paper's
-  # paper_sim beside hold. HOLD_OVR: extra overrides for the main commands. Every run
+  # hold_sweep: hold-mode candidates with bilstm_tracking; hold2: the main command's 1000
+  # random goals, then the simulator as the model (100 U, 100 random goals, 20 s) in the
+  # time left. HOLD_OVR: extra overrides for the main commands. Every run
   # directory (control.json, trials.csv, plots) goes into one runs_<part>.tgz as it ends
   C="dataset.cache_dir=/tmp/cache eval.render=false eval.model=pretrained ${HOLD_OVR:-}"
   K=/tmp/keep_$part; mkdir -p $K

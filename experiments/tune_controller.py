@@ -57,7 +57,9 @@ def main():
     ap.add_argument("--plant-sim", default="{}",
                     help="JSON of sim overrides for the plant and its targets only, e.g. "
                     "'{\"cable\": {\"youngs_modulus\": 3e6}}': a cable the model was not "
-                    "trained on (model error the controller must tolerate)")
+                    "trained on (model error the controller must tolerate; with --model "
+                    "oracle the model is that plant, so there is none). sim.timestep is "
+                    "refused: it sets the model step")
     ap.add_argument("--series", action="store_true",
                     help="also write series_<task>_<variant>.npz: each trial's max node error "
                     "[B, T] and TCP command [B, T, 4] per control step")
@@ -69,6 +71,8 @@ def main():
 
     sim, ds = SimConfig(), DatasetConfig()
     plant_over = json.loads(args.plant_sim)
+    if "timestep" in plant_over:
+        raise SystemExit("--plant-sim: timestep sets the model's step, not only the plant's")
     if plant_over:  # the real cable differs from the model's: targets are its equilibria
         base_sim = to_dict(sim)
         for k, v in plant_over.items():

@@ -44,10 +44,10 @@ def ticks_per_interval(dt: float, rate_hz: float) -> int:
         raise ValueError(f"dt={dt!r}: must be a finite number > 0 (s)")
     if not (_real(rate_hz) and math.isfinite(rate_hz) and rate_hz > 0):
         raise ValueError(f"rate_hz={rate_hz!r}: must be a finite number > 0")
+    if dt * rate_hz > MAX_TICKS:  # one interval's setpoints are allocated at once
+        raise ValueError(f"dt={dt!r}, rate_hz={rate_hz!r}: {dt * rate_hz:.0f} setpoints per "
+                         f"interval, more than {MAX_TICKS}")
     n = round(dt * rate_hz)
-    if n > MAX_TICKS:  # one interval's setpoints are allocated at once
-        raise ValueError(f"dt={dt!r}, rate_hz={rate_hz!r}: {n} setpoints per interval, "
-                         f"more than {MAX_TICKS}")
     if n < 1 or abs(dt * rate_hz - n) > 1e-6:
         raise ValueError(f"dt={dt!r}, rate_hz={rate_hz!r}: dt * rate_hz must be a whole "
                          "number of ticks >= 1")

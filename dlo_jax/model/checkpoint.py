@@ -21,7 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from dlo_jax import faults
-from dlo_jax.config import config_hash
+from dlo_jax.config import MAX_NODES, ConfigError, ModelConfig, config_hash
 from dlo_jax.data.store import (check_seal, clean_stray_json, read_json, seal,
                                 write_json_atomic)
 from dlo_jax.model.networks import COND_FIELDS, Normalizer
@@ -73,7 +73,9 @@ def _norm_from_json(d: dict, where="norm.json"):
 
 
 def read_meta(root) -> dict:
-    """A checkpoint's config.json, its seal and its config hash checked."""
+    """A checkpoint's config.json, its seal and its config hash checked, and the model it
+    declares (architecture, node count, sample interval) valid and bounded: every reader
+    (load, ``train.init_from``, the CLI's ``checkpoint=``) sees a checked one."""
     path = Path(root) / "config.json"
     meta = check_seal(read_json(path, CheckpointError, "missing; is it a model checkpoint?"),
                       path, CheckpointError)
@@ -81,7 +83,33 @@ def read_meta(root) -> dict:
         if config_hash({k: meta[k] for k in _META_KEY}) != meta["hash"]:
             raise CheckpointError(f"{path}: its config does not hash to its hash "
                                   f"{meta['hash']} (edited?)")
+    check_declared_model(meta, path)
     return meta
+
+
+MAX_DECLARED_WEIGHTS = 1e9  # layers x hidden^2; the paper's biLSTM: 2e5
+
+
+def check_declared_model(meta: dict, path) -> None:
+    """``meta``'s model config, ``n_nodes`` and ``dt`` valid, else a CheckpointError."""
+    try:
+        m = ModelConfig(**meta["model"])
+        m.validate()
+        n_nodes, dt = meta["n_nodes"], meta["dt"]
+    except KeyError as e:
+        raise CheckpointError(f"{path}: lacks {e}") from None
+    except (TypeError, ConfigError) as e:
+        raise CheckpointError(f"{path}: no valid model config ({e})") from None
+    if m.layers * m.hidden ** 2 > MAX_DECLARED_WEIGHTS:  # XLA would abort allocating them
+        raise CheckpointError(f"{path}: model.hidden={m.hidden}, model.layers={m.layers}: "
+                              f"~{m.layers * m.hidden ** 2:.2g} weights, more than any "
+                              f"checkpoint of ours ({MAX_DECLARED_WEIGHTS:.0g})")
+    if (isinstance(n_nodes, bool) or not isinstance(n_nodes, int)
+            or not 1 <= n_nodes <= MAX_NODES):
+        raise CheckpointError(f"{path}: n_nodes={n_nodes!r}, expected an integer in "
+                              f"[1, {MAX_NODES}]")
+    if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not 0 < dt < 10:
+        raise CheckpointError(f"{path}: dt={dt!r}, expected a sample interval in (0, 10) s")
 
 
 def read_norm(root):

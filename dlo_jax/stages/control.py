@@ -63,13 +63,17 @@ def load_control_model(cfg: dict, run_dir: Path):
         without = " (trained without the arm)" if arm else ""
         if cfg["eval"].model == "auto" and cfg["eval"].cpu_model == "mlp":
             name = shipped_for(content["dataset"], None, sim_content=content["sim"], kind="mlp")
-            if name is None:  # the biLSTM would take >= 25 min for 2 trials of 90 s here
+            if (name is None and cfg["sim"].model == "planar" and shipped_for(
+                    content["dataset"], cfg["model"], sim_content=content["sim"]) is None):
+                # nothing ships for this cable: rather than the paper's biLSTM (>= 25 min for
+                # 2 trials of 90 s here), the planar paper cable's MLP
                 name, without = CPU_STAND_IN, (
                     f" standing in: no shipped MLP of dataset={cfg['dataset'].name} and this "
                     "cable, so the paper cable's; a GPU run (eval.model=auto) trains this "
                     "cable's own model")
                 log.warning(f"control: no shipped MLP of dataset={cfg['dataset'].name} and "
                             f"this cable: {CPU_STAND_IN} (the paper's cable) stands in")
+        if name is not None:
             m = load_pretrained(name)
             return m, (f"the shipped pretrained MLP {m.meta['source']}{without} (no GPU and "
                        "eval.cpu_model=mlp: the biLSTM takes seconds a control step on a CPU; "

@@ -56,6 +56,8 @@ def test_velocity_limit_is_never_exceeded_and_the_target_is_reached_later():
     # refused before allocating 1e9 setpoints; a string or bool is not a time
     with pytest.raises(ValueError, match="1000000000 setpoints per interval, more than 100000"):
         TargetInterpolator(1e6)
+    with pytest.raises(ValueError, match="setpoints per interval"):  # inf, no OverflowError
+        TargetInterpolator(1e306)
     for bad in ("0.02", True):
         with pytest.raises(ValueError, match=f"dt={bad!r}: must be a finite number"):
             TargetInterpolator(bad)
