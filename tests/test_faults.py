@@ -382,6 +382,11 @@ CHECKPOINT_EDITS = [
     (_replace_file("config.json", "[" * 100_000 + "]" * 100_000), "config.json: corrupt (nested too deeply)"),
     (_replace_file("config.json", '"a string"'), "config.json: corrupt (a JSON str, not an object)"),
     (_replace_file("config.json", link="/dev/zero"), "config.json: not a regular file"),
+    # weights nothing vouches for: state.json deleted (the flipped weights unverifiable),
+    # or its checksum of the best weights dropped and the file resealed
+    (lambda r: (_flip_weights(r, "best"), (r / "state.json").unlink()),
+     "state.json: no finished epoch in this checkpoint"),
+    (_edit_json("state.json", lambda d: d.pop("weights_sha256"), reseal=True), "no checksum in"),
     (_forged_meta(lambda d: d["model"].__setitem__("hidden", 10**9)), "model.hidden=1000000000"),
     (_forged_meta(lambda d: d["model"].__setitem__("hidden", "8")), "model.hidden='8'"),
     (_forged_meta(lambda d: d.__setitem__("n_nodes", 10**9)), "n_nodes=1000000000"),

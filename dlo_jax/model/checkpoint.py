@@ -167,8 +167,10 @@ class Checkpoints:
     def _verify(self, name: str, step: int, info: dict) -> None:
         """The weights of ``name/step`` against the sum ``state.json`` committed for them."""
         want = (info.get("weights_sha256") or {}).get(f"{name}/{step}")
-        if want is None:  # written before weights were summed
-            return
+        if want is None:  # never loaded unchecked
+            raise CheckpointError(f"{self.root / name / str(step)}: no checksum in "
+                                  f"{self.root / 'state.json'} for these weights (not a "
+                                  "finished checkpoint of this version)")
         if tree_sha256(self.root / name / str(step)) != want:
             raise CheckpointError(f"{self.root / name / str(step)}: checksum mismatch (weights "
                                   "altered or corrupted since they were saved)")
@@ -230,10 +232,10 @@ class Checkpoints:
         import orbax.checkpoint as ocp
 
         m = self._manager("best")
-        steps = list(m.all_steps())
-        info = self.info() if (self.root / "state.json").exists() else {}
-        if info:  # a step newer than state.json's epoch is an uncommitted one
-            steps = [s for s in steps if s <= info["epoch"]]
+        # no state.json, no committed epoch: weights nothing vouches for are not loaded
+        info = self.info()
+        # a step newer than state.json's epoch is an uncommitted one
+        steps = [s for s in m.all_steps() if s <= info["epoch"]]
         step = max(steps, default=None)
         if step is None:
             raise CheckpointError(f"{self.root / 'best'}: no checkpoint")
