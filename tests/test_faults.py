@@ -259,18 +259,22 @@ def test_altered_manifest_is_named_on_load(tiny_dataset, tmp_path, edit, why):
     assert before == {p: p.read_bytes() for p in root.rglob("*") if p.is_file()}
 
 
-def test_unsealed_manifest_of_earlier_versions_still_loads(tiny_dataset, tmp_path):
+def test_a_manifest_without_its_seal_is_refused(tiny_dataset, tmp_path):
+    """Deleting the seal is no way around it (the shards' sums live in the manifest)."""
     import shutil
 
     from dlo_jax import load_dataset
     from dlo_jax.data import store
+    from dlo_jax.data.store import DatasetError
 
     root = tmp_path / "old"
     shutil.copytree(tiny_dataset, root)
     man = json.loads((root / store.MANIFEST).read_text())
     man.pop(store.SEAL)
     (root / store.MANIFEST).write_text(json.dumps(man))
-    assert len(load_dataset(root)) == 6
+    with pytest.raises(DatasetError, match=r"manifest.json: no checksum \('sha256' missing") as e:
+        load_dataset(root)
+    assert "\n" not in str(e.value)
 
 
 def test_temporaries_left_by_a_kill_are_cleaned_on_the_next_run(tmp_path):
@@ -387,6 +391,7 @@ CHECKPOINT_EDITS = [
     (lambda r: (_flip_weights(r, "best"), (r / "state.json").unlink()),
      "state.json: no finished epoch in this checkpoint"),
     (_edit_json("state.json", lambda d: d.pop("weights_sha256"), reseal=True), "no checksum in"),
+    (_edit_json("config.json", lambda d: d.pop("sha256"), reseal=False), "config.json: no checksum"),
     (_forged_meta(lambda d: d["model"].__setitem__("hidden", 10**9)), "model.hidden=1000000000"),
     (_forged_meta(lambda d: d["model"].__setitem__("hidden", "8")), "model.hidden='8'"),
     (_forged_meta(lambda d: d.__setitem__("n_nodes", 10**9)), "n_nodes=1000000000"),

@@ -187,8 +187,10 @@ def _foreign_checkpoint(tmp_path):
     """A checkpoint of 5 nodes (config.json only): the default dataset has 10."""
     d = tmp_path / "foreign"
     d.mkdir()
-    (d / "config.json").write_text(json.dumps(
-        {"model": {"kind": "bilstm", "hidden": 8, "layers": 1}, "n_nodes": 5, "dt": 0.02}))
+    from dlo_jax.data.store import seal
+
+    (d / "config.json").write_text(json.dumps(seal(
+        {"model": {"kind": "bilstm", "hidden": 8, "layers": 1}, "n_nodes": 5, "dt": 0.02})))
     return d
 
 

@@ -114,11 +114,14 @@ def seal(obj: dict) -> dict:
 
 
 def check_seal(obj: dict, path, error: type[Exception]) -> dict:
-    """Verifies a sealed JSON object; files written before seals existed have none and are
-    accepted as they are. Returns the object without its seal."""
+    """Verifies a sealed JSON object: a missing seal (deleted, or a file of a version
+    before seals) is refused like a wrong one. Returns the object without its seal."""
     if not isinstance(obj, dict):
         raise error(f"{path}: corrupt (not a JSON object)")
-    if SEAL in obj and obj[SEAL] != _digest(obj):
+    if SEAL not in obj:
+        raise error(f"{path}: no checksum ({SEAL!r} missing: deleted, or written before "
+                    "seals existed); regenerate it rather than trust it")
+    if obj[SEAL] != _digest(obj):
         raise error(f"{path}: checksum mismatch (the file was edited or corrupted)")
     return {k: v for k, v in obj.items() if k != SEAL}
 

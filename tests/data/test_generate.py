@@ -7,6 +7,7 @@ import pytest
 
 from dlo_jax import DatasetError, load_dataset
 from dlo_jax.data.generate import dataset_dir, generate
+from dlo_jax.data.store import seal
 from dlo_jax.sim.backends import MujocoSimulator
 from tests.conftest import tiny_ds, tiny_sim
 
@@ -97,8 +98,8 @@ def test_directory_of_another_config_is_never_overwritten(cache):
     man_path = dataset_dir(sim, ds) / "manifest.json"
     man = json.loads(man_path.read_text())
     man["config_hash"] = "0123456789abcdef"
-    man.pop("sha256")  # as another config's manifest would be, not an edited one
-    man_path.write_text(json.dumps(man))
+    man.pop("sha256")  # resealed, as another config's manifest would be, not an edited one
+    man_path.write_text(json.dumps(seal(man)))
     before = {p: p.read_bytes() for p in dataset_dir(sim, ds).rglob("*") if p.is_file()}
     with pytest.raises(DatasetError, match="another config"):
         generate(sim, ds, progress=False)
