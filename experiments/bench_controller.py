@@ -1,8 +1,9 @@
 """``ShapeController.step`` latency, as a robot loop sees it: input checks, host -> device,
 the compiled MPPI step, device -> host (the returned pose is a numpy array, so every call
 waits for its result). Shipped models x controller presets; the controller is reset to
-the U target and fed the straight cable with the TCP at the last command (the step's cost
-does not depend on the values; the noise buffer's redraw every L / H calls is included).
+the U target and fed the straight cable at rest with the TCP at its start, plus 0.1 mm of
+camera noise (the step's cost does not depend on the values; the noise buffer's redraw
+every L / H calls is included).
 
     python experiments/bench_controller.py --out DIR [--models bilstm_tracking,mlp_tracking]
         [--presets paper_sim,paper_exp,tuned] [--calls 200] [--warmup 5] [--no-results-md]
@@ -68,9 +69,9 @@ def bench_one(model: str, preset: str, target, start, sim, calls: int, warmup: i
     for k in range(warmup + calls):
         obs = start + 1e-4 * rng.normal(size=start.shape)  # camera noise, 0.1 mm
         t1 = time.perf_counter()
-        u = ctrl.step(obs, tcp, k * ctrl.dt)
+        ctrl.step(obs, tcp, k * ctrl.dt)  # the cable held straight at rest: a TCP that
+        # jumped to each command under it would make velocities no model has seen
         ts.append(time.perf_counter() - t1)
-        tcp = u  # the robot got there
     ts = 1e3 * np.asarray(ts[warmup:])
     c = ctrl.config
     return {"model": model, "preset": preset, "K": c.n_samples, "H": c.horizon, "dt": c.dt,
