@@ -69,12 +69,12 @@ def _from_dict(cls, data: Mapping[str, Any] | None, prefix: str):
             v = list(v)
             # every other list key holds numbers: a string item (sim.grip_solref=[a,b]) would
             # otherwise reach the validators' comparisons as a TypeError traceback
-            bad = [x for x in v if not _is_num(x)]
+            bad = [x for x in v if not is_number(x)]
             if bad:
                 _fail(key, v, f"expected a list of numbers ({bad[0]!r} is not one)")
             v = tuple(float(x) for x in v)
         elif t is float:
-            if not _is_num(v):
+            if not is_number(v):
                 _fail(key, v, "expected a number")
             v = float(v)
         elif t is int:
@@ -90,7 +90,8 @@ def _from_dict(cls, data: Mapping[str, Any] | None, prefix: str):
     return cls(**kwargs)
 
 
-def _is_num(x: Any) -> bool:  # numpy's scalars too; a bool is no number here
+def is_number(x: Any) -> bool:
+    """A real number (numpy's scalars too), not a bool or a string."""
     return isinstance(x, numbers.Real) and not isinstance(x, bool)
 
 
@@ -100,7 +101,7 @@ F32_TINY, F32_MAX = 1.1754944e-38, 3.4028235e38
 
 
 def _positive(key: str, v: float) -> None:
-    if not _is_num(v):
+    if not is_number(v):
         _fail(key, v, "must be a number (not a string, bool or complex)")
     if not (math.isfinite(v) and F32_TINY <= v <= F32_MAX):
         _fail(key, v, f"must be a finite number > 0, within float32's normal range "
@@ -112,9 +113,10 @@ def _positive(key: str, v: float) -> None:
 MAX_SEED = 2**32 - 1
 
 
-def _seed(key: str, v: int) -> None:
+def check_seed(key: str, v: int) -> None:
+    """An integer seed in [0, MAX_SEED], else a ConfigError naming ``key``."""
     if isinstance(v, bool) or not isinstance(v, numbers.Integral):
-        _fail(key, v, "a seed must be an integer (not a float, bool or string)")
+        _fail(key, v, "must be an integer seed (not a float, bool or string)")
     if not 0 <= v <= MAX_SEED:
         _fail(key, v, f"a seed must be an integer in [0, {MAX_SEED}] (2^32 - 1)")
 
@@ -125,7 +127,7 @@ def _finite_list(key: str, v: tuple, what: str) -> None:
 
 
 def _range(key: str, r: tuple, lo: float = -math.inf, hi: float = math.inf) -> None:
-    if len(r) != 2 or not all(_is_num(x) and math.isfinite(x) for x in r) or r[0] > r[1]:
+    if len(r) != 2 or not all(is_number(x) and math.isfinite(x) for x in r) or r[0] > r[1]:
         _fail(key, list(r), "must be [low, high] with finite low <= high")
     if r[0] < lo or r[1] > hi:
         _fail(key, list(r), f"must lie within [{lo:g}, {hi:g}]")
@@ -319,7 +321,7 @@ class SimConfig:
     def _validate_robot(self, p: str) -> None:
         if self.robot not in ROBOTS:
             _fail(f"{p}.robot", self.robot, f"allowed: {', '.join(ROBOTS)}")
-        if len(self.robot_base) != 3 or not all(_is_num(v) and math.isfinite(v)
+        if len(self.robot_base) != 3 or not all(is_number(v) and math.isfinite(v)
                                                 for v in self.robot_base):
             _fail(f"{p}.robot_base", list(self.robot_base), "must be 3 finite numbers [m]")
         if not math.isfinite(self.robot_base_yaw):
@@ -595,7 +597,7 @@ class DatasetConfig:
         for k in ("n_trajectories", "record_every", "shard_size", "n_waypoints"):
             if getattr(self, k) < 1:
                 _fail(f"{p}.{k}", getattr(self, k), "must be an integer >= 1")
-        _seed(f"{p}.seed", self.seed)
+        check_seed(f"{p}.seed", self.seed)
         if self.shard_size > self.n_trajectories:
             # a shard is simulated whole (its ids are fixed): the rest would be thrown away
             _fail(f"{p}.shard_size", self.shard_size,
@@ -759,7 +761,7 @@ class TrainConfig:
                   "max_val_samples", "eval_rollouts", "eval_horizon"):
             if getattr(self, k) < 1:
                 _fail(f"{p}.{k}", getattr(self, k), "must be an integer >= 1")
-        _seed(f"{p}.seed", self.seed)
+        check_seed(f"{p}.seed", self.seed)
         _positive(f"{p}.lr", self.lr)
         if not (math.isfinite(self.weight_decay) and self.weight_decay >= 0):
             _fail(f"{p}.weight_decay", self.weight_decay, "must be a finite number >= 0")
@@ -872,11 +874,11 @@ class ControllerConfig:
                   "terminal_velocity_time", "settle_weight", "pose_prior_weight",
                   "pose_prior_lever"):
             v = getattr(self, k)
-            if not (_is_num(v) and math.isfinite(v) and v >= 0):
+            if not (is_number(v) and math.isfinite(v) and v >= 0):
                 _fail(f"{p}.{k}", v, "must be a finite number >= 0 (0: off)")
         for k in ("noise_min_scale", "hold_noise_scale"):
             v = getattr(self, k)
-            if not (_is_num(v) and math.isfinite(v) and 0 < v <= 1):
+            if not (is_number(v) and math.isfinite(v) and 0 < v <= 1):
                 _fail(f"{p}.{k}", v, "must be a factor in (0, 1]")
         if self.hold_enter > 0 and self.hold_exit < self.hold_enter:
             _fail(f"{p}.hold_exit", self.hold_exit,
@@ -887,7 +889,7 @@ class ControllerConfig:
         if self.dt > MAX_CONTROL_DT:  # each control step rolls dt / model step steps out
             _fail(f"{p}.dt", self.dt, f"must be at most {MAX_CONTROL_DT:g} s (a control "
                   "interval; the cable settles within seconds)")
-        _seed(f"{p}.seed", self.seed)
+        check_seed(f"{p}.seed", self.seed)
         if self.temperature_mode not in TEMPERATURES:
             _fail(f"{p}.temperature_mode", self.temperature_mode,
                   f"allowed: {', '.join(TEMPERATURES)}")
@@ -906,18 +908,18 @@ class ControllerConfig:
                 _fail(f"{p}.{k}", getattr(self, k), "must be true or false")
         if self.model_dtype not in MODEL_DTYPES:
             _fail(f"{p}.model_dtype", self.model_dtype, f"allowed: {', '.join(MODEL_DTYPES)}")
-        if len(self.noise_std) != 4 or not all(_is_num(s) and math.isfinite(s) and 0 <= s <= 1e3
+        if len(self.noise_std) != 4 or not all(is_number(s) and math.isfinite(s) and 0 <= s <= 1e3
                                                for s in self.noise_std):
             _fail(f"{p}.noise_std", list(self.noise_std),
                   "must be 4 finite numbers in [0, 1000] for (x, y, z, psi)")
-        if not (_is_num(self.noise_beta) and 0 <= self.noise_beta <= 3):
+        if not (is_number(self.noise_beta) and 0 <= self.noise_beta <= 3):
             _fail(f"{p}.noise_beta", self.noise_beta, "must be in [0, 3] (0 white, 1 pink)")
         if self.noise_window < self.horizon:
             _fail(f"{p}.noise_window", self.noise_window,
                   f"must be >= controller.horizon={self.horizon}")
         for k, n in (("q", None), ("r", 4)):
             v = getattr(self, k)
-            if len(v) < 1 or not all(_is_num(x) and math.isfinite(x) and 0 <= x <= F32_MAX
+            if len(v) < 1 or not all(is_number(x) and math.isfinite(x) and 0 <= x <= F32_MAX
                                      for x in v):
                 _fail(f"{p}.{k}", list(v), f"must be finite weights >= 0 (<= {F32_MAX:.4g}: "
                       "float32's largest)")
@@ -1008,7 +1010,7 @@ class ObservationConfig:
             _fail(f"{p}.noise_std", self.noise_std, "must be a finite number >= 0 [m]")
         if self.latency_frames < 0:
             _fail(f"{p}.latency_frames", self.latency_frames, "must be an integer >= 0")
-        if not (_is_num(self.dropout) and 0 <= self.dropout < 1):
+        if not (is_number(self.dropout) and 0 <= self.dropout < 1):
             _fail(f"{p}.dropout", self.dropout, "must be in [0, 1): a probability per marker "
                   "and frame (1 would never see the cable)")
         if not (math.isfinite(self.filter_alpha) and 0 < self.filter_alpha <= 1):
@@ -1149,7 +1151,7 @@ class EvalConfig:
         for k in ("n_trials", "batch"):
             if getattr(self, k) < 1:
                 _fail(f"{p}.{k}", getattr(self, k), "must be an integer >= 1")
-        _seed(f"{p}.goal_seed", self.goal_seed)
+        check_seed(f"{p}.goal_seed", self.goal_seed)
         if self.n_trials_cpu < 0:
             _fail(f"{p}.n_trials_cpu", self.n_trials_cpu, "must be >= 0 (0 = n_trials)")
         if self.render_trials < 0:
@@ -1161,7 +1163,7 @@ class EvalConfig:
         if not (math.isfinite(self.early_stop_hold_s) and self.early_stop_hold_s >= 0):
             _fail(f"{p}.early_stop_hold_s", self.early_stop_hold_s, "must be a finite number >= 0")
         n_pose = (3, 4) if sim.model == "spatial" else (3,)
-        if len(self.u_shape_pose) not in n_pose or not all(_is_num(v) and math.isfinite(v)
+        if len(self.u_shape_pose) not in n_pose or not all(is_number(v) and math.isfinite(v)
                                                            for v in self.u_shape_pose):
             _fail(f"{p}.u_shape_pose", list(self.u_shape_pose), "must be finite (x, y, psi)"
                   + (" or (x, y, z, psi)" if sim.model == "spatial" else
@@ -1179,7 +1181,7 @@ class EvalConfig:
         used = {"start_pose": "wrong_start", "large_deformation_pose": "large_deformation"}
         for k, task in used.items():
             pose = getattr(self, k)
-            if len(pose) != 3 or not all(_is_num(v) and math.isfinite(v) for v in pose):
+            if len(pose) != 3 or not all(is_number(v) and math.isfinite(v) for v in pose):
                 _fail(f"{p}.{k}", list(pose), "must be finite (x, y, psi)")
             x, y, _ = pose
             if self.task == task and math.hypot(sim.clamp_vertex_x - x, y) > sim.reach_xy:

@@ -26,7 +26,6 @@ interval (z = the TCP height); the paper sends it to the robot at 1 kHz, for whi
 from __future__ import annotations
 
 import math
-import numbers
 import time
 import warnings
 from pathlib import Path
@@ -35,8 +34,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from dlo_jax.config import (MAX_SEED, ConfigError, ControllerConfig, DatasetConfig,
-                            RepresentationConfig, SimConfig, controller_preset)
+from dlo_jax.config import (ConfigError, ControllerConfig, DatasetConfig,
+                            RepresentationConfig, SimConfig, check_seed, controller_preset,
+                            is_number)
 from dlo_jax.control.mppi import make_mppi
 from dlo_jax.eval.targets import check_target
 from dlo_jax.model import conditioning
@@ -74,8 +74,7 @@ def _resolve_model(model, n_nodes, dt, params, model_dtype: str):
                               "and sample interval in s)")
         if isinstance(n_nodes, bool) or not (isinstance(n_nodes, int) and n_nodes >= 1):
             raise ConfigError(f"n_nodes={n_nodes!r}: must be an integer >= 1")
-        if not (isinstance(dt, numbers.Real) and not isinstance(dt, bool)
-                and math.isfinite(dt) and dt > 0):
+        if not (is_number(dt) and math.isfinite(dt) and dt > 0):
             raise ConfigError(f"dt={dt!r}: must be a finite number > 0 (seconds)")
         return model, ({} if params is None else params), n_nodes, float(dt), repr(model), None
     raise ConfigError(f"model={model!r}: expected a shipped model name, a checkpoint "
@@ -141,9 +140,8 @@ class ShapeController:
             raise ConfigError(f"sim={sim!r}: expected a SimConfig")
         self.sim = SimConfig() if sim is None else sim
         self.sim.validate()  # one built by hand is checked as the CLI checks it
-        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, numbers.Integral)
-                                 or not 0 <= seed <= MAX_SEED):
-            raise ConfigError(f"seed={seed!r}: must be an integer in [0, {MAX_SEED}]")
+        if seed is not None:
+            check_seed("seed", seed)
         if self.sim.model != "planar" or cfg.z_bounds:  # the planar API: nodes [N, 2]
             raise ConfigError(f"sim.model={self.sim.model!r}, controller.z_bounds="
                               f"{list(cfg.z_bounds)}: ShapeController is planar (nodes "

@@ -26,23 +26,20 @@ dispatch to an accelerator would cost more than the arithmetic.
 from __future__ import annotations
 
 import math
-import numbers
 
 import numpy as np
+
+from dlo_jax.config import is_number
 
 METHODS = ("linear", "cubic")
 MAX_TICKS = 100_000  # setpoints per control interval (100 s at 1 kHz)
 
 
-def _real(x) -> bool:  # a number, not a bool or a string
-    return isinstance(x, numbers.Real) and not isinstance(x, bool)
-
-
 def ticks_per_interval(dt: float, rate_hz: float) -> int:
     """n = dt * rate_hz setpoints per control interval; it must be a whole number."""
-    if not (_real(dt) and math.isfinite(dt) and dt > 0):
+    if not (is_number(dt) and math.isfinite(dt) and dt > 0):
         raise ValueError(f"dt={dt!r}: must be a finite number > 0 (s)")
-    if not (_real(rate_hz) and math.isfinite(rate_hz) and rate_hz > 0):
+    if not (is_number(rate_hz) and math.isfinite(rate_hz) and rate_hz > 0):
         raise ValueError(f"rate_hz={rate_hz!r}: must be a finite number > 0")
     if dt * rate_hz > MAX_TICKS:  # one interval's setpoints are allocated at once
         raise ValueError(f"dt={dt!r}, rate_hz={rate_hz!r}: {dt * rate_hz:.0f} setpoints per "

@@ -40,7 +40,8 @@ def test_eval_cond_tells_the_eval_cable_and_warns_outside_the_training_range(mon
     assert eval_cond(SimpleNamespace(cfg=ModelConfig()), wire) == (None, None)
 
 
-def _control_cfg(overrides, tmp_path):
+def _control_cfg(overrides, tmp_path, experiment="u_shape"):
+    """The experiment's config as the CLI would parse it on a machine without a GPU."""
     from hydra import compose, initialize_config_module
     from omegaconf import OmegaConf
 
@@ -49,7 +50,8 @@ def _control_cfg(overrides, tmp_path):
 
     with initialize_config_module(config_module=CONF_MODULE, version_base=None):
         raw = OmegaConf.to_container(compose("config", overrides=[
-            "+experiment=u_shape", f"dataset.cache_dir={tmp_path}", *overrides]), resolve=True)
+            f"+experiment={experiment}", f"dataset.cache_dir={tmp_path}", *overrides]),
+            resolve=True)
     return pipeline.parse(raw, gpu=False)
 
 
@@ -79,16 +81,7 @@ def test_a_lab_cable_on_a_cpu_gets_the_mlp_stand_in_said_so(tmp_path, monkeypatc
     take >= 25 min for 2 trials of 90 s on a CPU), warned and named in the description."""
     warned = []
     monkeypatch.setattr(control.log, "warning", warned.append)
-    from hydra import compose, initialize_config_module
-    from omegaconf import OmegaConf
-
-    from dlo_jax.main import CONF_MODULE
-    from dlo_jax.stages import pipeline
-
-    with initialize_config_module(config_module=CONF_MODULE, version_base=None):
-        raw = OmegaConf.to_container(compose("config", overrides=[
-            "+experiment=lab_2d_cable", f"dataset.cache_dir={tmp_path}"]), resolve=True)
-    cfg = pipeline.parse(raw, gpu=False)
+    cfg = _control_cfg([], tmp_path, "lab_2d_cable")
     m, why = control.load_control_model(cfg, tmp_path)
     assert m.meta["source"].endswith("mlp_tracking.npz")
     assert "standing in: no shipped MLP of dataset=tracking_lab_cable" in why
