@@ -65,8 +65,8 @@ def load_control_model(cfg: dict, run_dir: Path):
             name = shipped_for(content["dataset"], None, sim_content=content["sim"], kind="mlp")
             if (name is None and cfg["sim"].model == "planar" and shipped_for(
                     content["dataset"], cfg["model"], sim_content=content["sim"]) is None):
-                # nothing ships for this cable: rather than the paper's biLSTM (>= 25 min for
-                # 2 trials of 90 s here), the planar paper cable's MLP
+                # nothing ships for this cable: rather than the paper's biLSTM (seconds a
+                # control step on a CPU), the planar paper cable's MLP
                 name, without = CPU_STAND_IN, (
                     f" standing in: no shipped MLP of dataset={cfg['dataset'].name} and this "
                     "cable, so the paper cable's; a GPU run (eval.model=auto) trains this "

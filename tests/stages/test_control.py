@@ -77,8 +77,8 @@ def test_a_kind_no_shipped_model_has_is_said(tmp_path, monkeypatch):
 
 
 def test_a_lab_cable_on_a_cpu_gets_the_mlp_stand_in_said_so(tmp_path, monkeypatch):
-    """No MLP of the lab cable ships: the paper cable's MLP stands in (the biLSTM would
-    take >= 25 min for 2 trials of 90 s on a CPU), warned and named in the description."""
+    """No MLP of the lab cable ships: the paper cable's MLP stands in (the biLSTM takes
+    about a second a control step on a CPU), warned and named in the description."""
     warned = []
     monkeypatch.setattr(control.log, "warning", warned.append)
     cfg = _control_cfg([], tmp_path, "lab_2d_cable")
