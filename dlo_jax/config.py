@@ -829,6 +829,9 @@ class ControllerConfig:
     hold_noise_scale: float = 0.1
     hold_max_speed: float = 0.0  # [m/s] enter hold mode only with every node slower; 0: any
     hold_reset_plan: bool = True  # entering hold mode, the plan becomes the TCP's pose
+    # entering hold mode, the plan becomes a ramp from the TCP's pose to the equilibrium
+    # pose (pose_prior_weight > 0): the hold walks the TCP to where the shape stays
+    hold_to_ref: bool = False
     # [s] the horizon's last state costs its node and TCP velocities as the shape error
     # they would make in this time (an arrival at rest); 0: off
     terminal_velocity_time: float = 0.0
@@ -903,9 +906,13 @@ class ControllerConfig:
                   f"max_angular_speed = {PANDA_LAW_INPUTS}: keep them")
         if self.warm_start not in WARM_STARTS:
             _fail(f"{p}.warm_start", self.warm_start, f"allowed: {', '.join(WARM_STARTS)}")
-        for k in ("nominal_sample", "hold_reset_plan"):
+        for k in ("nominal_sample", "hold_reset_plan", "hold_to_ref"):
             if not isinstance(getattr(self, k), bool):
                 _fail(f"{p}.{k}", getattr(self, k), "must be true or false")
+        if self.hold_to_ref and not (self.pose_prior_weight > 0 and self.hold_enter > 0):
+            _fail(f"{p}.hold_to_ref", self.hold_to_ref,
+                  "needs the hold mode and the equilibrium pose (controller.hold_enter > 0 "
+                  "and controller.pose_prior_weight > 0)")
         if self.model_dtype not in MODEL_DTYPES:
             _fail(f"{p}.model_dtype", self.model_dtype, f"allowed: {', '.join(MODEL_DTYPES)}")
         if len(self.noise_std) != 4 or not all(is_number(s) and math.isfinite(s) and 0 <= s <= 1e3
@@ -1083,7 +1090,7 @@ def controller_preset(name: str) -> "ControllerConfig":
 
 
 # u_shape, random_goals: the paper's simulation; against_prebend, wrong_start,
-# large_deformation: the failure modes its lab names (eval/targets.py, docs/lab_scenarios.md)
+# large_deformation: the failure modes its lab names (env/targets.py, docs/lab_scenarios.md)
 TASKS = ("u_shape", "random_goals", "against_prebend", "wrong_start", "large_deformation")
 FAILURE_TASKS = ("against_prebend", "wrong_start", "large_deformation")
 # the paper's lab scenarios (section 5): a lab run tables its figures against theirs
@@ -1106,7 +1113,7 @@ class EvalConfig:
     # plant stops each trial and shrinks its batch (closed_loop._chunked); >= max_time: never
     early_stop_hold_s: float = 10.0
     # U target = the equilibrium the cable settles in when the TCP moves (as in the data)
-    # to this pose (x, y, psi) and holds; see dlo_jax/eval/targets.py. sim.model=spatial:
+    # to this pose (x, y, psi) and holds; see dlo_jax/env/targets.py. sim.model=spatial:
     # also (x, y, z, psi), the settled 3D shape under gravity (targets.spatial_equilibrium)
     u_shape_pose: tuple[float, ...] = (0.3, 0.0, 1.0)
     # wrong_start: the trial starts from the settled equilibrium under this TCP pose (x,

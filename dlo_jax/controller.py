@@ -25,6 +25,7 @@ interval (z = the TCP height); the paper sends it to the robot at 1 kHz, for whi
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 import warnings
@@ -35,10 +36,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from dlo_jax.config import (ConfigError, ControllerConfig, DatasetConfig,
-                            RepresentationConfig, SimConfig, check_seed, controller_preset,
+                            SimConfig, check_seed, controller_preset,
                             is_number)
 from dlo_jax.control.mppi import make_mppi
-from dlo_jax.eval.targets import check_target
+from dlo_jax.env.scene import Scene
+from dlo_jax.env.targets import check_target
 from dlo_jax.model import conditioning
 from dlo_jax.model.dynamics import LoadedModel, ModelState, inference_step
 from dlo_jax.model.pretrained import PRETRAINED_DIR, load_pretrained
@@ -157,10 +159,10 @@ class ShapeController:
             warnings.warn(w, stacklevel=2)
         self.dt = cfg.dt
         self.seed = cfg.seed if seed is None else int(seed)
-        reach = DatasetConfig.reach_margin * self.sim.reach_xy  # as the planar control stage
-        self._mppi = make_mppi(cfg, step, self._params, self.n_nodes, self.model_dt,
-                               self.sim.tcp_height, (self.sim.clamp_vertex_x, 0.0), reach,
-                               grip_arc=self.sim.grip_arc(RepresentationConfig()))
+        # the planar control stage's cell, with the model's node count and interval
+        scene = dataclasses.replace(Scene.from_config(self.sim, DatasetConfig()),
+                                    n_nodes=self.n_nodes, sample_dt=self.model_dt)
+        self._mppi = make_mppi(cfg, step, self._params, scene)
         N = self.n_nodes
         # the episode's start: with controller.pose_prior_weight the equilibrium pose of
         # the target is searched here, once per reset; a placeholder target's state below

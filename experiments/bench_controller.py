@@ -34,7 +34,7 @@ import dlo_jax  # noqa: E402
 from host import device_name  # noqa: E402  (experiments/host.py)
 
 from dlo_jax.config import EvalConfig, RepresentationConfig, SimConfig  # noqa: E402
-from dlo_jax.eval import targets  # noqa: E402
+from dlo_jax.env import targets  # noqa: E402
 from dlo_jax.sim.model import build_model, capsule_centers, chain  # noqa: E402
 
 SECTION = "## Controller API (`experiments/bench_controller.py`)"

@@ -30,6 +30,7 @@ import jax.numpy as jnp  # noqa: E402
 
 from dlo_jax.config import ControllerConfig, ModelConfig  # noqa: E402
 from dlo_jax.control.mppi import make_mppi  # noqa: E402
+from dlo_jax.env.scene import Scene
 import dlo_jax.model.dynamics as dyn  # noqa: E402
 from dlo_jax.model.dynamics import ModelState, init_params, make_dynamics  # noqa: E402
 from dlo_jax.model.train import fit_normalizer  # noqa: E402
@@ -79,7 +80,7 @@ def main():
             _, step, _ = make_dynamics(mcfg, n, 0.02, dtype, node_major=impl == "node_major")
             dyn.make_network = package_network
             c = ControllerConfig(n_samples=K, horizon=H, dt=dt, model_dtype=dtype)
-            mp = make_mppi(c, step, params, n, 0.02, 0.15, unroll=unroll)
+            mp = make_mppi(c, step, params, Scene(n, 0.02, 0.15), unroll=unroll)
             cmd = jax.jit(mp.command)
             st = mp.init(jax.random.PRNGKey(1))
             t0 = time.perf_counter()

@@ -1,4 +1,4 @@
-"""Throughput of the batched spatial ``jax`` plant (``eval.plant.SpatialJaxPlant``), the
+"""Throughput of the batched spatial ``jax`` plant (``env.plant.SpatialJaxPlant``), the
 closed loop's 3D plant: trials vmapped, model intervals scanned, one compiled program,
 beside the C MuJoCo plant (threads) on the same TCP commands.
 
@@ -31,7 +31,7 @@ from omegaconf import OmegaConf  # noqa: E402
 from host import device_name  # noqa: E402  (experiments/host.py)
 
 from dlo_jax.config import CableConfig, RepresentationConfig, SimConfig  # noqa: E402
-from dlo_jax.eval.plant import MujocoPlant, SpatialJaxPlant  # noqa: E402
+from dlo_jax.env.plant import MujocoPlant, SpatialJaxPlant  # noqa: E402
 from dlo_jax.sim import tracking  # noqa: E402
 
 DT = 0.02

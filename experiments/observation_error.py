@@ -59,7 +59,7 @@ def u_at_rest(cfg: ObservationConfig, sim: SimConfig, rep: RepresentationConfig,
     """The U target held still for ``seconds``: node error [mm] (mean, max over the last
     second, every trial) -- what the estimator leaves of the noise on a resting cable."""
     from dlo_jax.config import EvalConfig
-    from dlo_jax.eval.targets import u_shape_equilibrium
+    from dlo_jax.env.targets import u_shape_equilibrium
 
     u = u_shape_equilibrium(sim, EvalConfig(), rep)
     x, y, psi = EvalConfig().u_shape_pose

@@ -35,6 +35,7 @@ from jax.profiler import ProfileData  # noqa: E402
 
 from dlo_jax.config import ControllerConfig, ModelConfig, TrainConfig  # noqa: E402
 from dlo_jax.control.mppi import make_mppi  # noqa: E402
+from dlo_jax.env.scene import Scene
 from dlo_jax.model.dynamics import ModelState, init_params, make_dynamics  # noqa: E402
 from dlo_jax.model.train import Trainer, fit_normalizer  # noqa: E402
 from experiments.bench_model import VARIANTS, synthetic, use_network  # noqa: E402
@@ -169,7 +170,7 @@ def mppi_step(args):
     params = init_params(cfg, n, norm, jax.random.PRNGKey(0))
     _, step, _ = make_dynamics(cfg, n, 0.02, args.dtype, node_major=True)
     c = ControllerConfig(n_samples=args.K, horizon=args.H, dt=0.02, model_dtype=args.dtype)
-    mp = make_mppi(c, step, params, n, 0.02, 0.15)
+    mp = make_mppi(c, step, params, Scene(n, 0.02, 0.15))
     obs = ModelState(jnp.zeros((n, 2)) + jnp.arange(n)[:, None] * 0.05, jnp.zeros((n, 2)),
                      jnp.zeros((8,)).at[2].set(0.15))
     state = {"st": mp.init(jax.random.PRNGKey(1))}

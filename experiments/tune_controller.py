@@ -26,11 +26,13 @@ import jax.numpy as jnp  # noqa: E402
 
 from dlo_jax.config import (ControllerConfig, DatasetConfig, EvalConfig, SimConfig,  # noqa: E402
                             controller_preset, to_dict)
-from dlo_jax.eval import closed_loop, targets  # noqa: E402
+from dlo_jax.eval import closed_loop  # noqa: E402
+from dlo_jax.env import targets  # noqa: E402
 from dlo_jax.control.mppi import make_mppi  # noqa: E402
+from dlo_jax.env.scene import Scene  # noqa: E402
 from dlo_jax.stages.control import controller_step  # noqa: E402
-from dlo_jax.eval.plant import JaxPlant  # noqa: E402
-from dlo_jax.eval.oracle import make_oracle  # noqa: E402
+from dlo_jax.env.plant import JaxPlant  # noqa: E402
+from dlo_jax.env.oracle import make_oracle  # noqa: E402
 from dlo_jax.model.dynamics import inference_step  # noqa: E402
 from dlo_jax.model.pretrained import DEFAULT_NAME, load_pretrained  # noqa: E402
 from dlo_jax.model.train import load_model  # noqa: E402
@@ -79,7 +81,7 @@ def main():
             base_sim[k] = {**base_sim[k], **v} if isinstance(v, dict) else v
         sim = SimConfig.from_dict(base_sim)
     ev = EvalConfig(task=args.task, n_trials=args.trials, max_time=args.max_time)
-    n, sample_dt = ds.representation.n_nodes, ds.record_every * sim.timestep
+    sample_dt = ds.record_every * sim.timestep
     start = None
     if args.task == "u_shape":
         targets.check_u_pose(ev, controller_preset(args.preset), sim)
@@ -102,7 +104,6 @@ def main():
         else:
             m = load_model(args.model)
         step, params = m.step, m.params
-    grip_arc = sim.grip_arc(ds.representation)
     pose_model = None
     if m is None:
         pm = load_pretrained(args.pose_model)
@@ -122,9 +123,7 @@ def main():
         cfg = ControllerConfig.from_dict({**base, **v})
         vstep = step if m is None else controller_step(m, cfg)  # in controller.model_dtype
         # the equilibrium pose's search asks a learned model (with the oracle: --pose-model)
-        mppi = make_mppi(cfg, vstep, params, n, sample_dt, sim.tcp_height,
-                         (sim.clamp_vertex_x, 0.0), ds.reach_margin * sim.reach,
-                         grip_arc=grip_arc, pose_model=pose_model)
+        mppi = make_mppi(cfg, vstep, params, Scene.from_config(sim, ds), pose_model=pose_model)
         n_steps = int(round(args.max_time / cfg.dt))
         run = closed_loop.make_jax_batch(plant, mppi, cfg, sample_dt, n_steps, observe)
         t0 = time.perf_counter()

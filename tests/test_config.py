@@ -184,7 +184,7 @@ BAD_MORE = [
     ({"eval": {"u_shape_pose": [1.0, 0.0, 1.0]}}, "eval.u_shape_pose"),  # out of reach
     ({"stage": "control", "eval": {"u_shape_pose": [0.3, 0.0, 5.0]}}, "eval.u_shape_pose"),
     ({"stage": "control", "eval": {"u_shape_pose": [0.4, 0.0, 1.0]}}, "eval.u_shape_pose"),
-    # the failure-mode tasks and the lab scenario (eval/targets.py, eval/report.py)
+    # the failure-mode tasks and the lab scenario (env/targets.py, eval/report.py)
     ({"eval": {"scenario": "lab_4d"}}, "eval.scenario"),
     ({"eval": {"scenario": "lab_3d_platform"}}, "eval.scenario"),  # a planar sim
     ({"eval": {"start_pose": [0.1, 0.0, nan]}}, "eval.start_pose"),

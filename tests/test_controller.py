@@ -62,12 +62,13 @@ def test_step_is_mppi_on_the_observation_it_was_given(toy):
     """Two steps against make_mppi called by hand: positions relative to the TCP, velocities
     the difference of the two observations over their time gap, the call index."""
     from dlo_jax.control.mppi import make_mppi
+    from dlo_jax.env.scene import Scene
     from dlo_jax.model.dynamics import ModelState
 
     sim = toy.sim
     target = REL3 + [0.2, 0.1]
-    mp = make_mppi(small_cfg(), drift_step, None, 3, 0.02, sim.tcp_height,
-                   (sim.clamp_vertex_x, 0.0), 0.99 * sim.reach_xy)
+    mp = make_mppi(small_cfg(), drift_step, None,
+                   Scene(3, 0.02, sim.tcp_height, (sim.clamp_vertex_x, 0.0), 0.99 * sim.reach_xy))
     params = {"decay": jnp.asarray(0.5)}
     tcp1, tcp2 = np.array([0.0, 0.0, 0.15, 0.0]), np.array([0.01, 0.0, 0.15, 0.1])
     nodes1, nodes2 = REL3 + tcp1[:2], REL3 + tcp2[:2] + [[0.0, 0.002]] * 3
@@ -193,14 +194,16 @@ def test_shipped_model_controller_commands_what_the_pipeline_would():
     import dlo_jax
     from dlo_jax.config import DatasetConfig
     from dlo_jax.control.mppi import make_mppi
+    from dlo_jax.env.scene import Scene
     from dlo_jax.model.dynamics import ModelState
     from dlo_jax.stages.control import controller_step
 
     ctrl = dlo_jax.ShapeController("mlp_tracking", "paper_exp")
     m = dlo_jax.load_pretrained("mlp_tracking")
     c, sim = dlo_jax.controller_preset("paper_exp"), ctrl.sim
-    mp = make_mppi(c, controller_step(m, c), m.params, m.n_nodes, m.dt, sim.tcp_height,
-                   (sim.clamp_vertex_x, 0.0), DatasetConfig().reach_margin * sim.reach_xy)
+    mp = make_mppi(c, controller_step(m, c), m.params,
+                   Scene(m.n_nodes, m.dt, sim.tcp_height, (sim.clamp_vertex_x, 0.0),
+                         DatasetConfig().reach_margin * sim.reach_xy))
     assert (ctrl.n_nodes, ctrl.dt, ctrl.model_dt) == (10, 0.02, m.dt)
     target = np.asarray(README_U, np.float32)
     nodes = np.stack([np.linspace(0.02, 0.47, 10), np.zeros(10)], -1)

@@ -132,7 +132,8 @@ def test_diverging_plant_fails_its_trial_only():
     from dlo_jax.config import ControllerConfig
     from dlo_jax.eval import closed_loop
     from dlo_jax.control.mppi import make_mppi
-    from dlo_jax.eval.plant import JaxPlant
+    from dlo_jax.env.scene import Scene
+    from dlo_jax.env.plant import JaxPlant
     from dlo_jax.model.dynamics import ModelState
     from tests.conftest import tiny_ds, tiny_sim
 
@@ -144,7 +145,7 @@ def test_diverging_plant_fails_its_trial_only():
     def rigid(params, s, tcp):
         return ModelState(s.pos, s.vel, tcp)
 
-    mp = make_mppi(ctrl, rigid, {}, 2, 0.02, sim.tcp_height, (sim.clamp_vertex_x, 0.0), 10.0)
+    mp = make_mppi(ctrl, rigid, {}, Scene(2, 0.02, sim.tcp_height, (sim.clamp_vertex_x, 0.0), 10.0))
     run = closed_loop.make_jax_batch(plant, mp, ctrl, 0.02, 10)
     start = plant.absolute_nodes(plant.init())
     tgt = jnp.stack([start + jnp.asarray([0.005, 0.0]), start - jnp.asarray([0.1, 0.0])])

@@ -5,7 +5,7 @@ It is one instance of the generic sampler (``control/generic.py``): state = the 
 law, running cost = the shape cost, action cost = the R term; ``args`` = (model params,
 target).
 
-    mppi = make_mppi(cfg, step, params, n_nodes, sample_dt, tcp_height)
+    mppi = make_mppi(cfg, step, params, Scene.from_config(sim, dataset))
     state = mppi.init(key)
     action, state, info = mppi.command(state, obs, target[, params, i])   # jit once
 
@@ -46,6 +46,7 @@ import jax.numpy as jnp
 from dlo_jax.config import ConfigError, ControllerConfig
 from dlo_jax.control.equilibrium import make_pose_estimator
 from dlo_jax.control.generic import MPPIConfig, MPPIState, make_generic_mppi
+from dlo_jax.env.scene import Scene
 from dlo_jax.sim import tracking
 
 __all__ = ["MPPI", "MPPIState", "make_mppi"]
@@ -58,38 +59,33 @@ class MPPI(NamedTuple):
     clip: Callable  # u [..., 4] -> u inside the box and the reach disk
 
 
-def make_mppi(cfg: ControllerConfig, step: Callable, params, n_nodes: int, sample_dt: float,
-              tcp_height: float, clamp_xy=(0.485, 0.0), reach: float = 0.485 * 0.99,
-              unroll: int = 1, dim: int = 2, clamp_z: float | None = None,
-              grip_arc: float | None = None, pose_model: tuple | None = None) -> MPPI:
-    """``step(params, ModelState, tcp_next [8]) -> ModelState``: the model.
-    ``clamp_xy``, ``reach``: targets farther than ``reach`` from the clamp's vertex are
-    pulled onto that circle (the box corners would overstretch the cable); with ``dim``
-    3 onto the sphere around (``clamp_xy``, ``clamp_z``), ``reach`` then the 3D one.
-    ``unroll``: of the scan over the horizon (1: unrolling makes the step slower,
-    benchmarks/RESULTS.md, the node-major layout). ``grip_arc``: the cable length from the
-    gripped capsule to node 0 [m] (``controller.pose_prior_weight`` > 0 needs it: the
-    equilibrium pose's search, ``control.equilibrium``); ``pose_model``: (step, params) of
-    the model that search asks (default: ``step`` and the params given to ``init``; the
-    oracle, whose state is the simulator's, passes a learned one)."""
+def make_mppi(cfg: ControllerConfig, step: Callable, params, scene: Scene, unroll: int = 1,
+              pose_model: tuple | None = None) -> MPPI:
+    """``step(params, ModelState, tcp_next [8]) -> ModelState``: the model. ``scene``
+    (``env.scene``): the cell; commands farther than ``scene.reach`` from the clamp's
+    vertex are pulled onto that circle (the box corners would overstretch the cable),
+    with ``scene.dim`` 3 onto the ball around it. ``unroll``: of the scan over the
+    horizon (1: unrolling makes the step slower, benchmarks/RESULTS.md, the node-major
+    layout). ``controller.pose_prior_weight`` > 0 needs ``scene.grip_arc`` (the
+    equilibrium pose's search, ``control.equilibrium``); ``pose_model``: (step, params)
+    of the model that search asks (default: ``step`` and the params given to ``init``;
+    the oracle, whose state is the simulator's, passes a learned one)."""
+    n_nodes, sample_dt, tcp_height = scene.n_nodes, scene.sample_dt, scene.tcp_height
+    dim, reach, grip_arc = scene.dim, scene.reach, scene.grip_arc
     cfg.check_against(sample_dt, n_nodes)
-    if dim not in (2, 3):
-        raise ValueError(f"make_mppi: dim={dim}: 2 (xy) or 3 (xyz)")
-    spatial = dim == 3
-    if spatial and clamp_z is None:
-        raise ValueError("make_mppi: dim=3 needs clamp_z, the clamp vertex's height")
+    spatial = scene.spatial
     H = cfg.horizon
     n_sub = round(cfg.dt / sample_dt)
-    zlo, zhi = (cfg.z_bounds or (tcp_height, tcp_height)) if spatial else (tcp_height, tcp_height)
-    lo = jnp.asarray([cfg.x_bounds[0], cfg.y_bounds[0], zlo, cfg.psi_bounds[0]], jnp.float32)
-    hi = jnp.asarray([cfg.x_bounds[1], cfg.y_bounds[1], zhi, cfg.psi_bounds[1]], jnp.float32)
+    box_lo, box_hi = scene.action_box(cfg)
+    lo = jnp.asarray(box_lo, jnp.float32)
+    hi = jnp.asarray(box_hi, jnp.float32)
     q = jnp.broadcast_to(jnp.asarray(cfg.q, jnp.float32), (n_nodes,))
     r = jnp.broadcast_to(jnp.asarray(cfg.r, jnp.float32), (4,))
     hw = jnp.ones((H,), jnp.float32).at[-1].set(cfg.terminal_weight)
     track = tracking.prediction_law(cfg, sample_dt, jnp, move_z=spatial)  # controller.tcp_law
 
-    c = jnp.asarray(clamp_xy, jnp.float32)
-    c3 = jnp.asarray(tuple(clamp_xy) + (clamp_z or 0.0,), jnp.float32)
+    c = jnp.asarray(scene.clamp_xy, jnp.float32)
+    c3 = jnp.asarray(tuple(scene.clamp_xy) + (scene.clamp_z or 0.0,), jnp.float32)
 
     def clip(u):  # [..., 4]: box, then the reach disk (convex: the TCP's path stays inside)
         u = jnp.clip(u, lo, hi)
@@ -146,7 +142,7 @@ def make_mppi(cfg: ControllerConfig, step: Callable, params, n_nodes: int, sampl
     prior = cfg.pose_prior_weight > 0
     if prior and (spatial or grip_arc is None):
         raise ConfigError(f"controller.pose_prior_weight={cfg.pose_prior_weight}: the "
-                          "equilibrium pose search is planar and needs grip_arc; use 0 "
+                          "equilibrium pose search is planar and needs scene.grip_arc; use 0 "
                           "with the spatial model")
     # psi's error counts as the displacement of a point this far along the gripped end
     lever = jnp.asarray([1.0, 1.0, 0.0, cfg.pose_prior_lever], jnp.float32)
@@ -229,7 +225,13 @@ def make_mppi(cfg: ControllerConfig, step: Callable, params, n_nodes: int, sampl
         if hold and cfg.hold_reset_plan:  # on entering hold mode the plan becomes "stay
             # where the TCP is": the approach's plan would carry its wide moves on
             enter = latched & ~state.latched
-            U = jnp.where(enter, jnp.broadcast_to(clip(obs.tcp[:4]), U.shape), U)
+            here = clip(obs.tcp[:4])
+            if cfg.hold_to_ref:  # a ramp to the equilibrium pose over the horizon
+                a = (jnp.arange(1, H + 1, dtype=jnp.float32) / H)[:, None]
+                reset = clip(here[None] + a * (state.ref - here)[None])
+            else:
+                reset = jnp.broadcast_to(here, U.shape)
+            U = jnp.where(enter, reset, U)
         # in hold mode the plan is always a sample: a plan no sample beats is kept
         u, state, info = core.command(state.replace(latched=latched, U=U), obs, args, i, scale,
                                       latched if hold else None)

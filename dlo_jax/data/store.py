@@ -26,7 +26,8 @@ import numpy as np
 from dlo_jax import faults
 from dlo_jax.config import (RepresentationConfig, SimConfig, cable_values, config_hash,
                             randomized_sim)
-from dlo_jax.data.representation import model_state, node_dim
+from dlo_jax.data.representation import model_state
+from dlo_jax.sim.model import node_dim
 
 FORMAT_VERSION = 1
 MANIFEST = "manifest.json"

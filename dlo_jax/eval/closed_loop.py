@@ -35,7 +35,7 @@ import numpy as np
 from dlo_jax import sharding
 from dlo_jax.control.mppi import MPPI
 from dlo_jax.eval.observe import Observer
-from dlo_jax.eval.plant import law_state
+from dlo_jax.env.plant import law_state
 from dlo_jax.model.dynamics import ModelState
 from dlo_jax.sim import tracking
 
@@ -75,7 +75,7 @@ def make_jax_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int,
     steps, in ``chunk_length(n_steps)``-step jitted calls that carry the state on, each one
     compiled program; ``progress(fraction)`` is called after each (a long batch shows
     its progress; the traces are those of one scan). ``observe``: plant state -> the
-    controller's observation (default: the model's ``ModelState``; ``eval.oracle`` passes
+    controller's observation (default: the model's ``ModelState``; ``env.oracle`` passes
     the full plant state). ``observer`` (``eval.observe``, eval.observation.kind != exact):
     the controller runs on its estimate instead; then f(params, keys, targets,
     obs_keys [B, 2]) and the traces add ``obs_err`` [B, T, n], the estimate's node error at

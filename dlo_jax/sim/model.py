@@ -23,6 +23,15 @@ def _compile(xml: str) -> mujoco.MjModel:
     return mujoco.MjModel.from_xml_string(xml)
 
 
+NODE_DIMS = {"planar": 2, "spatial": 3}
+
+
+def node_dim(sim_model: str) -> int:
+    """Coordinates per node of the model state for ``sim.model``: 2 (xy, the cable in the
+    TCP's plane) or 3 (xyz: gravity sag, a raised clamp, the TCP moving in z)."""
+    return NODE_DIMS[sim_model]
+
+
 def grip_body_name(cfg: SimConfig) -> str:
     return "c0" if cfg.model == "planar" else "cB_last"
 

@@ -1,9 +1,10 @@
 """The ``control`` stage (``+experiment=u_shape|random_goals``): model, plant, trials, files.
 
-Model: ``checkpoint=PATH`` if given; else ``eval.model``: ``train`` (generate + train the
-configured dataset and model, both cached by config hash), ``pretrained`` (the model
-shipped in the package), or ``auto`` = train when JAX sees a GPU, the shipped model
-otherwise (it says which). Plant: the ``jax`` backend runs plant and controller as one
+Composition only: the scene, task and plant come from ``dlo_jax.env``, the trials from
+``eval.driver.evaluate``. Model: ``checkpoint=PATH`` if given; else ``eval.model``:
+``train`` (generate + train the configured dataset and model, both cached by config
+hash), ``pretrained`` (the model shipped in the package), or ``auto`` = train when JAX
+sees a GPU, the shipped model otherwise (it says which). Plant: the ``jax`` backend runs plant and controller as one
 compiled scan per batch (planar or spatial step); otherwise C MuJoCo steps the trials in
 threads. ``sim.model=spatial``: the model's nodes, targets and errors are xyz, MPPI
 commands z too (``controller.z_bounds``), and the U target is the settled 3D
@@ -14,28 +15,25 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
-import time
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from dlo_jax import sharding
 from dlo_jax.config import ConfigError, SimConfig, cable_values, n_physics_steps, to_dict
 from dlo_jax.control.mppi import make_mppi
 from dlo_jax.data.generate import content_configs
-from dlo_jax.data.representation import node_dim
-from dlo_jax.eval import closed_loop, observe, report, targets
-from dlo_jax.eval.plant import (ArmMujocoPlant, JaxArmPlant, JaxPlant, MujocoPlant,
-                                 SpatialJaxPlant)
+from dlo_jax.env import make_plant, make_task
+from dlo_jax.env.scene import Scene
+from dlo_jax.eval import closed_loop, observe, report
+from dlo_jax.eval.driver import evaluate
 from dlo_jax.eval.render import render_trials
 from dlo_jax.model import conditioning
 from dlo_jax.model.dynamics import inference_step
 from dlo_jax.model.pretrained import DEFAULT_NAME, load_pretrained, shipped_for
 from dlo_jax.model.train import load_model
-from dlo_jax.sim.backends import resolve_backend
-from dlo_jax.sim.model import build_model, cable_only, capsule_centers, chain
+from dlo_jax.sim.model import build_model
 from dlo_jax.stages.model import train_stage
 
 log = logging.getLogger(__name__)
@@ -134,173 +132,103 @@ def trial_keys(ctrl, n_trials: int):
     return jax.random.split(jax.random.PRNGKey(ctrl.seed), n_trials)
 
 
-def control_stage(cfg: dict, run_dir: Path) -> dict:
-    from tqdm.auto import tqdm
-
-    sim, ds, ctrl, ev = cfg["sim"], cfg["dataset"], cfg["controller"], cfg["eval"]
-    n_nodes = ds.representation.n_nodes
-    sample_dt = ds.record_every * sim.timestep
-    # every cheap check before the model, the targets or any trial
-    n_trials = cfg["n_trials"]  # eval.n_trials, or eval.n_trials_cpu without a GPU (parse)
-    backend = resolve_backend(sim)
-    dim = node_dim(sim.model)  # xy, or xyz for the spatial model
-    plant_kind = "jax" if backend == "jax" else "mujoco"
-    observer = None
-    if ev.observation.kind != "exact":  # (pipeline.parse has checked the camera rate)
-        observer = observe.make_observer(ev.observation, sim, ds.representation, sample_dt, dim)
-    setup, u_target, start = None, None, None
-    if ev.task != "random_goals":
-        targets.check_task_poses(ev, ctrl, sim)
-        t0 = time.perf_counter()
-        # the target shapes are the cable's own (with an arm: those of the ideal TCP)
-        if dim == 3:  # the settled 3D shape; the start (straight, taut) is its own rest
-            rest = capsule_centers(build_model(cable_only(sim)).qpos0.copy(), chain(sim))
-            u_target = targets.spatial_equilibrium(
-                cable_only(sim), ev.u_shape_pose, ds.representation, ctrl,
-                rest[np.asarray(ds.representation.node_indices())], ev.success_tol)
-        else:  # the U, or a failure mode's target and start (planar only: EvalConfig)
-            setup = targets.task_setup(cable_only(sim), ev, ds.representation)
-            u_target = setup.target
-            if setup.start is not None:  # (qpos, TCP pose) the plants start from
-                start = (setup.start.qpos, setup.start.pose[0])
-        t_u = time.perf_counter() - t0
-    model, source = load_control_model(cfg, run_dir)
-    if model.n_nodes != n_nodes or abs(model.dt - sample_dt) > 1e-9:
+def check_model(model, scene: Scene, sim: SimConfig, source: str) -> None:
+    """A clear error for a model of another representation or dimension than the run's."""
+    if model.n_nodes != scene.n_nodes or abs(model.dt - scene.sample_dt) > 1e-9:
         raise ConfigError(f"model ({source}): {model.n_nodes} nodes at {model.dt:g} s does not "
-                          f"match dataset.representation.n_nodes={n_nodes} at {sample_dt:g} s")
-    if model.dim != dim:
+                          f"match dataset.representation.n_nodes={scene.n_nodes} at "
+                          f"{scene.sample_dt:g} s")
+    if model.dim != scene.dim:
         raise ConfigError(f"model ({source}): {model.dim} coordinates per node; sim.model="
-                          f"{sim.model} needs {dim} (a model trained on a {sim.model} dataset)")
+                          f"{sim.model} needs {scene.dim} (a model trained on a {sim.model} "
+                          "dataset)")
+
+
+def observation_info(ev, observer, traces) -> dict:
+    """control.json's ``observation``: the camera's settings and its estimate's error."""
+    if observer is None:
+        return {"kind": "exact"}
+    o = ev.observation
+    info = observer.info | {
+        "n_markers": o.n_markers, "fps": o.fps, "noise_std_m": o.noise_std,
+        "latency_frames": o.latency_frames, "dropout": o.dropout, "seed": o.seed,
+        # the estimate's node error [cm] over every control step of every trial
+        "estimate_err_cm": {"mean": float(100 * traces["obs_err"].mean()),
+                            "max": float(100 * traces["obs_err"].max())}}
+    if o.kind == "markerless":
+        info |= {"n_dense": o.n_dense, "end_offset_m": o.end_offset}
+    return info
+
+
+def report_extra(cfg: dict, task, run, source: str, plant, cond_info, observer) -> dict:
+    """What control.json says beside the summary: the run's settings and provenance."""
+    sim, ctrl, ev = cfg["sim"], cfg["controller"], cfg["eval"]
+    n_steps = int(round(ev.max_time / ctrl.dt))
+    extra = {"task": ev.task, "model_source": source, "plant": plant.kind, "robot": sim.robot,
+             "device": getattr(jax.devices()[0], "device_kind", str(jax.devices()[0])),
+             "trials_wall_s": run.wall_s,
+             "n_devices": sharding.n_devices() if plant.kind == "jax" else 1,
+             "targets_wall_s": task.wall_s, "control_steps_per_trial": n_steps,
+             "n_trials_requested": ev.n_trials, "controller": to_dict(ctrl),
+             "eval": to_dict(ev), "target_tcp_poses": task.target_poses[:1].tolist(),
+             "paper": report.paper_figures(ev.task, ev.scenario), "scenario": ev.scenario}
+    # what the early stop (eval.early_stop_hold_s) saved: trial steps simulated, and with
+    # the jax plant the batch size of each call (it halves as trials finish)
+    extra["early_stop"] = {
+        "hold_s": ev.early_stop_hold_s if run.stop_tol is not None else None,
+        "simulated_fraction": float(run.traces["simulated_steps"].mean() / n_steps)}
+    if run.rows_per_call:
+        extra["early_stop"]["rows_per_call"] = run.rows_per_call
+    if cond_info is not None:
+        extra["conditioning"] = cond_info
+    extra |= task.info  # u_target; task_setup (a failure mode)
+    extra["observation"] = observation_info(ev, observer, run.traces)
+    return extra
+
+
+def render_videos(sim: SimConfig, ev, task, traces, dt: float, run_dir: Path) -> list:
+    """The first ``eval.render_trials`` trials as videos, from the plants' start."""
+    k = min(ev.render_trials, len(task.targets))
+    m0 = build_model(sim)  # the start: the keyframe (with an arm: its home posture)
+    q_start, p_start = task.start if task.start is not None else (
+        m0.key_qpos[0] if m0.nkey else m0.qpos0, np.array([0.0, 0.0, sim.tcp_height, 0.0]))
+    q0 = np.broadcast_to(q_start, (k, 1, traces["qpos"].shape[-1]))
+    p0 = np.broadcast_to(p_start, (k, 1, 4))
+    return render_trials(sim, np.concatenate([q0, traces["qpos"][:k]], 1),
+                         np.concatenate([p0, traces["tcp"][:k]], 1), task.targets[:k], dt,
+                         run_dir, k)
+
+
+def control_stage(cfg: dict, run_dir: Path) -> dict:
+    sim, ds, ctrl, ev = cfg["sim"], cfg["dataset"], cfg["controller"], cfg["eval"]
+    n_trials = cfg["n_trials"]  # eval.n_trials, or eval.n_trials_cpu without a GPU (parse)
+    scene = Scene.from_config(sim, ds)
+    observer = None  # (pipeline.parse has checked the camera rate)
+    if ev.observation.kind != "exact":
+        observer = observe.make_observer(ev.observation, sim, ds.representation,
+                                         scene.sample_dt, scene.dim)
+    # the targets before the model: every cheap check before any training or trial
+    task = make_task(sim, ds, ev, ctrl, n_trials)
+    model, source = load_control_model(cfg, run_dir)
+    check_model(model, scene, sim, source)
     log.info(f"control: model = {source}")
     cond, cond_info = eval_cond(model, sim)
     if n_trials < ev.n_trials:
         log.info(f"control: no GPU, so {n_trials} of eval.n_trials={ev.n_trials} trials "
                  "(eval.n_trials_cpu=0 runs all)")
-    t0 = time.perf_counter()
-    if u_target is not None:
-        tgt = np.repeat(u_target.nodes, n_trials, 0)
-        poses = np.repeat(u_target.pose, n_trials, 0)
-    else:
-        tgt, poses = targets.random_goals(cable_only(sim), ds, ev, n_trials)
-    targets.check_target(tgt, n_nodes, sim)
-    t_targets = time.perf_counter() - t0 + (t_u if u_target is not None else 0.0)
-
-    mppi = make_mppi(ctrl, controller_step(model, ctrl), model.params, n_nodes, model.dt, sim.tcp_height,
-                     (sim.clamp_vertex_x, 0.0),
-                     ds.reach_margin * (sim.reach if dim == 3 else sim.reach_xy),
-                     dim=dim, clamp_z=sim.clamp_vertex[1] if dim == 3 else None,
-                     grip_arc=sim.grip_arc(ds.representation))
-    n_steps = int(round(ev.max_time / ctrl.dt))
-    keys = trial_keys(ctrl, n_trials)
+    mppi = make_mppi(ctrl, controller_step(model, ctrl), model.params, scene)
+    plant = make_plant(sim, ds.representation, model.dt, task.start)
     # the camera's own stream: the controller's keys stay those of an exact run
     obs_keys = jax.random.split(jax.random.PRNGKey(ev.observation.seed), n_trials)
-
-    B = sharding.round_up(min(ev.batch, n_trials))  # trials split over all local devices
-    if plant_kind == "jax":
-
-        params = sharding.put_replicated(model.params)
-        if sim.robot == "panda":  # the one-way JAX arm (IK + servo model) drives the cable step
-            plant = JaxArmPlant(sim, ds.representation, model.dt)
-        elif dim == 3:
-            plant = SpatialJaxPlant(sim, ds.representation, model.dt)
-        else:
-            plant = JaxPlant(sim, ds.representation, model.dt, start)
-        run = closed_loop.make_jax_batch(plant, mppi, ctrl, model.dt, n_steps, observer=observer,
-                                         cond=cond)
-    else:
-
-        # with the arm: trials one after the other, mink -> servos -> mj_step per step
-        plant = (ArmMujocoPlant(sim, ds.representation, model.dt) if sim.robot == "panda"
-                 else MujocoPlant(sim, ds.representation, model.dt, start))
-    hold_steps = int(round(ev.early_stop_hold_s / ctrl.dt))
-    stop_tol = ev.success_tol if ev.early_stop_hold_s < ev.max_time else None
-    parts, rows_per_call = [], []
-    t1 = time.perf_counter()
-    bar = tqdm(total=n_trials, unit="trial", desc=f"{ev.task} ({plant_kind} plant)", disable=None)
-    quarter = [1]  # without a terminal (no bar), the log says each quarter of the way
-
-    def show():
-        bar.refresh()
-        if bar.disable and bar.n >= quarter[0] * n_trials / 4:
-            log.info("control: %d %% of the trials simulated, %.0f s", 100 * bar.n / n_trials,
-                     time.perf_counter() - t1)
-            quarter[0] = int(4 * bar.n / n_trials) + 1
-    for a in range(0, n_trials, B):
-        sl = slice(a, min(a + B, n_trials))
-        k, g, k_obs = keys[sl], tgt[sl], obs_keys[sl]
-        base = bar.n
-
-        def tick(frac, _base=base, _k=len(g)):
-            bar.n = _base + frac * _k
-            show()
-
-        if plant_kind == "jax":
-            pad = B - len(g)  # one compiled shape for every batch
-            kp = jnp.concatenate([k, jnp.repeat(k[-1:], pad, 0)]) if pad else k
-            gp = np.concatenate([g, np.repeat(g[-1:], pad, 0)]) if pad else g
-            args = (kp, jnp.asarray(gp))
-            if observer is not None:
-                args += (jnp.concatenate([k_obs, jnp.repeat(k_obs[-1:], pad, 0)]) if pad
-                         else k_obs,)
-            tr = run(params, *sharding.put_batch(args), progress=tick, stop_tol=stop_tol,
-                     hold_steps=hold_steps)
-            rows_per_call.append(tr.pop("chunk_rows").tolist())
-            tr = {key: v[:len(g)] for key, v in tr.items()}
-        else:
-            tr = closed_loop.run_mujoco_batch(plant, mppi, ctrl, model.dt, n_steps, model.params,
-                                              k, g, tick, stop_tol=stop_tol,
-                                              hold_steps=hold_steps, observer=observer,
-                                              obs_keys=k_obs, cond=cond)
-        parts.append(tr)
-        bar.n = sl.stop
-        show()
-    bar.close()
-    wall = time.perf_counter() - t1
-    traces = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
-    summary = closed_loop.summarize(traces, ctrl.dt, ev.success_tol)
-    extra = {"task": ev.task, "model_source": source, "plant": plant_kind, "robot": sim.robot,
-             "device": getattr(jax.devices()[0], "device_kind", str(jax.devices()[0])),
-             "trials_wall_s": wall, "n_devices": sharding.n_devices() if plant_kind == "jax" else 1, "targets_wall_s": t_targets,
-             "control_steps_per_trial": n_steps, "n_trials_requested": ev.n_trials,
-             "controller": to_dict(ctrl), "eval": to_dict(ev), "target_tcp_poses": poses[:1].tolist(),
-             "paper": report.paper_figures(ev.task, ev.scenario), "scenario": ev.scenario}
-    # what the early stop (eval.early_stop_hold_s) saved: trial steps simulated, and with
-    # the jax plant the batch size of each call (it halves as trials finish)
-    extra["early_stop"] = {
-        "hold_s": ev.early_stop_hold_s if stop_tol is not None else None,
-        "simulated_fraction": float(traces["simulated_steps"].mean() / n_steps)}
-    if rows_per_call:
-        extra["early_stop"]["rows_per_call"] = rows_per_call
-    if cond_info is not None:
-        extra["conditioning"] = cond_info
-    if u_target is not None:
-        extra["u_target"] = u_target.info()
-    if setup is not None and ev.task != "u_shape":
-        extra["task_setup"] = setup.info | (
-            {} if setup.start is None else {"start": setup.start.info()})
-    extra["observation"] = {"kind": "exact"} if observer is None else observer.info | {
-        "n_markers": ev.observation.n_markers, "fps": ev.observation.fps,
-        "noise_std_m": ev.observation.noise_std, "latency_frames": ev.observation.latency_frames,
-        "dropout": ev.observation.dropout, "seed": ev.observation.seed,
-        # the estimate's node error [cm] over every control step of every trial
-        "estimate_err_cm": {"mean": float(100 * traces["obs_err"].mean()),
-                            "max": float(100 * traces["obs_err"].max())}}
-    if observer is not None and ev.observation.kind == "markerless":
-        extra["observation"] |= {"n_dense": ev.observation.n_dense,
-                                 "end_offset_m": ev.observation.end_offset}
-    figures = report.write(summary, traces, tgt, run_dir, ctrl.dt, ev.success_tol, extra)
+    run = evaluate(plant, mppi, ctrl, task, model.params, trial_keys(ctrl, n_trials),
+                   batch=ev.batch, observer=observer, obs_keys=obs_keys, cond=cond)
+    summary = closed_loop.summarize(run.traces, ctrl.dt, ev.success_tol)
+    extra = report_extra(cfg, task, run, source, plant, cond_info, observer)
+    figures = report.write(summary, run.traces, task.targets, run_dir, ctrl.dt,
+                           ev.success_tol, extra)
     if ev.scenario != "none":
         figures["lab_table"] = report.write_lab_table(ev.scenario, figures, ev.max_time,
                                                       run_dir)
     if ev.render and ev.render_trials:
-
-        k = min(ev.render_trials, n_trials)
-        m0 = build_model(sim)  # the start: the keyframe (with an arm: its home posture)
-        q_start, p_start = start if start is not None else (
-            m0.key_qpos[0] if m0.nkey else m0.qpos0, np.array([0.0, 0.0, sim.tcp_height, 0.0]))
-        q0 = np.broadcast_to(q_start, (k, 1, traces["qpos"].shape[-1]))
-        p0 = np.broadcast_to(p_start, (k, 1, 4))
-        figures["videos"] = render_trials(
-            sim, np.concatenate([q0, traces["qpos"][:k]], 1),
-            np.concatenate([p0, traces["tcp"][:k]], 1), tgt[:k], ctrl.dt, run_dir, k)
+        figures["videos"] = render_videos(sim, ev, task, run.traces, ctrl.dt, run_dir)
     return figures

@@ -17,7 +17,7 @@ from dlo_jax.config import (ConfigError, ControllerConfig, DatasetConfig, EvalCo
                             SimConfig, TrainConfig, config_hash)
 from dlo_jax.data.generate import content_configs, generate
 from dlo_jax.data.store import load_dataset
-from dlo_jax.eval import targets
+from dlo_jax.env import targets
 from dlo_jax.eval.report import format_table
 from dlo_jax.model.checkpoint import CheckpointError, read_meta
 from dlo_jax.model.train import init_meta

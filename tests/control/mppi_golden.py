@@ -14,6 +14,7 @@ import numpy as np
 import dlo_jax  # noqa: F401  (CPU XLA flags first)
 from dlo_jax.config import ControllerConfig, ModelConfig
 from dlo_jax.control.mppi import make_mppi
+from dlo_jax.env.scene import Scene
 from dlo_jax.model.dynamics import ModelState, init_params, make_dynamics
 from dlo_jax.model.train import fit_normalizer
 
@@ -58,7 +59,7 @@ def run(name: str) -> dict:
     sc = SCENARIOS[name]
     c = ControllerConfig(**sc["cfg"])
     step, params = _tiny_bilstm() if sc["model"] == "bilstm" else (_rigid, {})
-    mp = make_mppi(c, step, params, N, DT, 0.15)
+    mp = make_mppi(c, step, params, Scene(N, DT, 0.15))
     target = jnp.asarray(REL) + jnp.asarray([0.03, 0.02])
     obs = _obs()
     out = {"u": [], "cost_min": []}

@@ -8,6 +8,7 @@ import pytest
 
 from dlo_jax.config import ConfigError, ControllerConfig
 from dlo_jax.control.mppi import make_mppi
+from dlo_jax.env.scene import Scene
 from dlo_jax.model.dynamics import ModelState
 from dlo_jax.sim import tracking
 from tests.toys import DT, REL, N, cfg, nan_step, obs0, rigid_step
@@ -15,7 +16,7 @@ from tests.toys import DT, REL, N, cfg, nan_step, obs0, rigid_step
 
 def test_update_is_the_cost_weighted_average_of_the_samples():
     c = cfg()
-    mp = make_mppi(c, rigid_step, {}, N, DT, 0.15)
+    mp = make_mppi(c, rigid_step, {}, Scene(N, DT, 0.15))
     st = mp.init(jax.random.PRNGKey(0))
     target = REL + jnp.asarray([0.2, 0.1])
     u0, st1, info = mp.command(st, obs0(), target)
@@ -33,7 +34,7 @@ def test_update_is_the_cost_weighted_average_of_the_samples():
 
 
 def test_zero_warm_start_fills_the_zero_pose():
-    mp = make_mppi(cfg(warm_start="zero"), rigid_step, {}, N, DT, 0.15)
+    mp = make_mppi(cfg(warm_start="zero"), rigid_step, {}, Scene(N, DT, 0.15))
     st = mp.init(jax.random.PRNGKey(1))
     _, st1, _ = mp.command(st, obs0(), REL + 0.1)
     # the zero pose, pulled inside the reach disk (the straight cable is at full reach)
@@ -47,7 +48,8 @@ def test_nominal_sample_keeps_a_plan_no_sample_beats():
     samples the command is the plan itself; without it the update moves off it."""
     moved = {}
     for nominal in (True, False):
-        mp = make_mppi(cfg(nominal_sample=nominal, temperature=1e-5), rigid_step, {}, N, DT, 0.15)
+        mp = make_mppi(cfg(nominal_sample=nominal, temperature=1e-5), rigid_step, {},
+                       Scene(N, DT, 0.15))
         st = mp.init(jax.random.PRNGKey(4))
         hold = st.U[0]
         ob = ModelState(REL, jnp.zeros_like(REL), obs0().tcp.at[:4].set(hold))
@@ -62,7 +64,7 @@ def test_nominal_sample_keeps_a_plan_no_sample_beats():
 def test_closed_loop_reaches_the_known_optimum_of_a_linear_quadratic_problem():
     """Cost = 1/2 q sum |REL + p - target|^2 is minimal at p* = (0.2, 0.1): MPPI finds it."""
     c = cfg(noise_beta=0.0)
-    mp = make_mppi(c, rigid_step, {}, N, DT, 0.15)
+    mp = make_mppi(c, rigid_step, {}, Scene(N, DT, 0.15))
     track = tracking.law(c, DT, jnp)
     target = REL + jnp.asarray([0.2, 0.1])
     st, ob = mp.init(jax.random.PRNGKey(2)), obs0()
@@ -76,7 +78,7 @@ def test_closed_loop_reaches_the_known_optimum_of_a_linear_quadratic_problem():
 
 def test_actions_stay_in_the_box_and_within_reach():
     c = cfg(noise_std=(5.0, 5.0, 1.0, 50.0), x_bounds=(0.0, 0.35), y_bounds=(-0.2, 0.2))
-    mp = make_mppi(c, rigid_step, {}, N, DT, 0.15, clamp_xy=(0.485, 0.0), reach=0.48)
+    mp = make_mppi(c, rigid_step, {}, Scene(N, DT, 0.15, clamp_xy=(0.485, 0.0), reach=0.48))
     st = mp.init(jax.random.PRNGKey(3))
     for i in range(5):
         u, st, _ = mp.command(st, obs0(), REL + jnp.asarray([-1.0, 1.0]) * i)
@@ -87,12 +89,12 @@ def test_actions_stay_in_the_box_and_within_reach():
 
 def test_nonfinite_samples_get_zero_weight_and_all_nonfinite_keeps_the_plan():
     c = cfg(noise_beta=0.0)
-    mp = make_mppi(c, nan_step, {"x": jnp.asarray(0.02)}, N, DT, 0.15)
+    mp = make_mppi(c, nan_step, {"x": jnp.asarray(0.02)}, Scene(N, DT, 0.15))
     st = mp.init(jax.random.PRNGKey(4))
     u, st1, info = mp.command(st, obs0(), REL + 0.1)
     assert 0 < int(info["n_nonfinite"]) < c.n_samples and not bool(info["all_nonfinite"])
     assert np.isfinite(np.asarray(u)).all() and np.isfinite(np.asarray(st1.U)).all()
-    mp_all = make_mppi(c, nan_step, {"x": jnp.asarray(-10.0)}, N, DT, 0.15)
+    mp_all = make_mppi(c, nan_step, {"x": jnp.asarray(-10.0)}, Scene(N, DT, 0.15))
     st = mp_all.init(jax.random.PRNGKey(4))
     u, st1, info = mp_all.command(st, obs0(), REL + 0.1)
     assert bool(info["all_nonfinite"]) and int(info["n_nonfinite"]) == c.n_samples
@@ -133,7 +135,7 @@ CFG = ControllerConfig(n_samples=64, horizon=4, dt=0.04, noise_std=(0.05, 0.05, 
 
 
 def test_clip_holds_z_in_its_bounds_and_the_tcp_in_the_reach_ball():
-    m = make_mppi(CFG, rigid_step, {}, 3, 0.02, H0, (0.4, 0.0), 0.3, dim=3, clamp_z=0.2)
+    m = make_mppi(CFG, rigid_step, {}, Scene(3, 0.02, H0, (0.4, 0.0), 0.3, dim=3, clamp_z=0.2))
     u = np.asarray(m.clip(jnp.asarray([[0.2, 0.0, 0.5, 0.0], [0.2, 0.0, 0.0, 0.0],
                                        [0.0, 0.2, 0.15, 0.0]])))
     np.testing.assert_allclose(u[:2, 2], [0.19, 0.12], atol=1e-7)
@@ -142,7 +144,7 @@ def test_clip_holds_z_in_its_bounds_and_the_tcp_in_the_reach_ball():
     d = np.array([-0.4, 0.2, -0.05])
     np.testing.assert_allclose(u[2, :3], [0.4, 0.0, 0.2] + 0.3 * d / np.linalg.norm(d), atol=1e-6)
     # planar: z stays at the TCP height whatever z_bounds says (they need sim.model=spatial)
-    p = make_mppi(CFG, rigid_step, {}, 3, 0.02, H0, (0.4, 0.0), 0.3)
+    p = make_mppi(CFG, rigid_step, {}, Scene(3, 0.02, H0, (0.4, 0.0), 0.3))
     assert float(p.clip(jnp.asarray([0.2, 0.0, 0.5, 0.0]))[2]) == pytest.approx(H0)
     with pytest.raises(ValueError, match="clamp_z"):
-        make_mppi(CFG, rigid_step, {}, 3, 0.02, H0, dim=3)
+        make_mppi(CFG, rigid_step, {}, Scene(3, 0.02, H0, dim=3))

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from dlo_jax.control.mppi import make_mppi
+from dlo_jax.env.scene import Scene
 from dlo_jax.control.noise import colored_noise, spectral_slope
 from tests.toys import DT, REL, N, cfg, obs0, rigid_step
 
@@ -19,7 +20,7 @@ def test_noise_spectrum_has_the_requested_slope(beta):
 def test_noise_buffer_is_consumed_across_calls_then_redrawn():
     """H-step windows of one long buffer: concatenated they are the buffer (1/f over L)."""
     c = cfg(horizon=4, noise_window=12, n_samples=8)
-    mp = make_mppi(c, rigid_step, {}, N, DT, 0.15)
+    mp = make_mppi(c, rigid_step, {}, Scene(N, DT, 0.15))
     st = mp.init(jax.random.PRNGKey(6))
     buf = st.noise
     for k in range(3):
@@ -35,7 +36,7 @@ def test_noise_buffer_is_drawn_once_per_window_under_vmap():
     a window is used up); from the batched per-trial counter it is a select that draws on
     every call. The schedule and every result are the same either way."""
     c = cfg(horizon=4, noise_window=12, n_samples=8)
-    mp = make_mppi(c, rigid_step, {}, N, DT, 0.15)
+    mp = make_mppi(c, rigid_step, {}, Scene(N, DT, 0.15))
     B = 3
     st = jax.vmap(mp.init)(jax.random.split(jax.random.PRNGKey(6), B))
     obs = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (B,) + x.shape), obs0())

@@ -8,6 +8,7 @@ import pytest
 
 from dlo_jax.config import ConfigError, ControllerConfig
 from dlo_jax.control.mppi import make_mppi
+from dlo_jax.env.scene import Scene
 from dlo_jax.model.dynamics import ModelState
 from dlo_jax.sim import tracking
 from tests.toys import DT, REL, N, cfg, obs0, rigid_step
@@ -21,7 +22,7 @@ def _at(offset):
 
 def test_hold_mode_latches_at_hold_enter_and_releases_only_past_hold_exit():
     c = cfg(hold_enter=0.01, hold_exit=0.03, hold_noise_scale=0.2)
-    mp = make_mppi(c, rigid_step, {}, N, DT, 0.15)
+    mp = make_mppi(c, rigid_step, {}, Scene(N, DT, 0.15))
     st = mp.init(jax.random.PRNGKey(0))
     target = REL + jnp.asarray([0.0, 0.0]) + obs0().tcp[None, :2]
     seen = []
@@ -36,7 +37,7 @@ def test_hold_mode_latches_at_hold_enter_and_releases_only_past_hold_exit():
 
 def test_annealed_noise_scales_with_the_observed_error_between_its_floor_and_one():
     c = cfg(noise_anneal_err=0.1, noise_min_scale=0.05)
-    mp = make_mppi(c, rigid_step, {}, N, DT, 0.15)
+    mp = make_mppi(c, rigid_step, {}, Scene(N, DT, 0.15))
     st = mp.init(jax.random.PRNGKey(0))
     target = REL + obs0().tcp[None, :2]
     for e, want in ((0.5, 1.0), (0.05, 0.5), (0.002, 0.05)):
@@ -47,8 +48,8 @@ def test_annealed_noise_scales_with_the_observed_error_between_its_floor_and_one
     u0 = jnp.asarray([0.15, 0.0, 0.15, 0.0])
     moves = []
     for kw in ({}, {"noise_anneal_err": 0.1, "noise_min_scale": 0.05}):
-        m = make_mppi(cfg(temperature=1e6, noise_std=(0.01, 0.01, 0.0, 0.0), **kw),
-                      rigid_step, {}, N, DT, 0.15)
+        m = make_mppi(cfg(temperature=1e6, noise_std=(0.01, 0.01, 0.0, 0.0), **kw), rigid_step, {},
+                      Scene(N, DT, 0.15))
         s0 = m.init(jax.random.PRNGKey(3), u0)
         u, _, _ = m.command(s0, _at(0.002), target)  # anneal: scale 0.05
         moves.append(np.asarray(u - u0))
@@ -60,7 +61,7 @@ def test_settle_cost_adds_the_shape_cost_of_the_last_state_rolled_on_with_its_ac
     """Hand-computed: the toy's nodes ride with the TCP, so the settled state is the TCP
     moved on by the tracking law for settle_steps model steps towards the last action."""
     c = cfg(settle_steps=7, settle_weight=2.5)
-    mp, mp0 = (make_mppi(x, rigid_step, {}, N, DT, 0.15) for x in (c, cfg()))
+    mp, mp0 = (make_mppi(x, rigid_step, {}, Scene(N, DT, 0.15)) for x in (c, cfg()))
     V = jnp.asarray(np.random.default_rng(0).uniform(0.0, 0.2, (5, c.horizon, 4)), jnp.float32)
     V = mp.clip(V)
     target = REL + jnp.asarray([0.15, 0.05])
@@ -81,7 +82,7 @@ def test_settle_cost_adds_the_shape_cost_of_the_last_state_rolled_on_with_its_ac
 
 def test_terminal_velocity_cost_is_the_shape_error_the_last_velocities_make_in_its_time():
     c = cfg(terminal_velocity_time=0.5)
-    mp, mp0 = (make_mppi(x, rigid_step, {}, N, DT, 0.15) for x in (c, cfg()))
+    mp, mp0 = (make_mppi(x, rigid_step, {}, Scene(N, DT, 0.15)) for x in (c, cfg()))
     V = mp.clip(jnp.asarray(np.random.default_rng(1).uniform(0.0, 0.2, (5, c.horizon, 4)),
                             jnp.float32))
     target = REL + 0.1
@@ -106,7 +107,7 @@ def test_more_iterations_never_leave_a_worse_plan_with_the_nominal_sample():
     costs = {}
     for n in (1, 3):
         mp = make_mppi(cfg(n_iterations=n, nominal_sample=True, temperature=1e-6,
-                           n_samples=8), rigid_step, {}, N, DT, 0.15)
+                           n_samples=8), rigid_step, {}, Scene(N, DT, 0.15))
         st = mp.init(jax.random.PRNGKey(5))
         u, st1, _ = mp.command(st, obs0(), target)
         U = jnp.concatenate([u[None], st1.U[:-1]])  # undo the shift: the updated plan

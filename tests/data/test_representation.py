@@ -7,7 +7,8 @@ import pytest
 
 from dlo_jax.config import DatasetConfig, ModelConfig, RepresentationConfig, SimConfig, TrainConfig
 from dlo_jax.data.generate import dataset_dir, generate
-from dlo_jax.data.representation import model_state, node_dim
+from dlo_jax.data.representation import model_state
+from dlo_jax.sim.model import node_dim
 from dlo_jax.data.store import load_dataset
 from dlo_jax.model.dynamics import ModelState
 from dlo_jax.model.train import load_model, train

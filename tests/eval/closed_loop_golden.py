@@ -17,13 +17,14 @@ import numpy as np
 
 try:  # today's layout
     from dlo_jax.eval import closed_loop
-    from dlo_jax.eval.plant import JaxPlant, MujocoPlant
+    from dlo_jax.env.plant import JaxPlant, MujocoPlant
 except ImportError:  # the layout the golden file was recorded with
     from dlo_jax.control import closed_loop
     from dlo_jax.control.plant import JaxPlant, MujocoPlant
 from dlo_jax.config import (CableConfig, ControllerConfig, ModelConfig, RepresentationConfig,
                             SimConfig)
 from dlo_jax.control.mppi import make_mppi
+from dlo_jax.env.scene import Scene
 from dlo_jax.model.dynamics import init_params, make_dynamics
 from dlo_jax.model.train import fit_normalizer
 
@@ -50,7 +51,8 @@ def _mlp():
 def scenarios() -> dict:
     """{plant: traces}, 2 trials on each plant."""
     step, p = _mlp()
-    mp = make_mppi(CTRL, step, p, 2, DT, SIM.tcp_height, (SIM.clamp_vertex_x, 0.0), SIM.reach)
+    mp = make_mppi(CTRL, step, p,
+                   Scene(2, DT, SIM.tcp_height, (SIM.clamp_vertex_x, 0.0), SIM.reach))
     keys = jax.random.split(jax.random.PRNGKey(7), 2)
     jp = JaxPlant(SIM, REP, DT)
     start = np.asarray(jp.absolute_nodes(jp.init()))

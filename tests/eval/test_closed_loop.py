@@ -9,13 +9,15 @@ from flax import struct
 
 from dlo_jax.config import ConfigError, ControllerConfig, EvalConfig, SimConfig
 from dlo_jax.control.mppi import make_mppi
-from dlo_jax.eval import closed_loop, targets
-from dlo_jax.eval.plant import MujocoPlant
+from dlo_jax.env.scene import Scene
+from dlo_jax.eval import closed_loop
+from dlo_jax.env import targets
+from dlo_jax.env.plant import MujocoPlant
 from dlo_jax.sim import tracking
 from tests.eval import closed_loop_golden
-from tests.eval.test_plant import DT as DT3
-from tests.eval.test_plant import REP as REP3
-from tests.eval.test_plant import SIM as SIM3
+from tests.env.test_plant import DT as DT3
+from tests.env.test_plant import REP as REP3
+from tests.env.test_plant import SIM as SIM3
 from tests.toys import DT, cfg, rigid_step
 
 
@@ -99,13 +101,14 @@ def test_u_pose_outside_the_controllers_box_is_refused():
 
 
 def test_closed_loop_is_deterministic_for_a_seed():
-    from dlo_jax.eval.plant import JaxPlant
+    from dlo_jax.env.plant import JaxPlant
     from tests.conftest import tiny_ds, tiny_sim
 
     sim, ds = tiny_sim(), tiny_ds("/tmp")
     plant = JaxPlant(sim, ds.representation, DT)
     c = cfg(n_samples=8, horizon=2, noise_window=8)
-    mp = make_mppi(c, rigid_step, {}, 2, DT, sim.tcp_height, (sim.clamp_vertex_x, 0.0), sim.reach)
+    mp = make_mppi(c, rigid_step, {},
+                   Scene(2, DT, sim.tcp_height, (sim.clamp_vertex_x, 0.0), sim.reach))
     run = closed_loop.make_jax_batch(plant, mp, c, DT, 4)
     tgt = plant.absolute_nodes(plant.init())[None] + jnp.asarray([0.004, 0.002])
     out = [jax.tree_util.tree_map(np.asarray, run({}, jax.random.split(jax.random.PRNGKey(s), 1), tgt))
@@ -125,13 +128,14 @@ def test_chunk_length_divides_the_steps_into_at_most_32_calls():
 def test_jax_batch_in_chunks_equals_one_scan_and_reports_progress(monkeypatch):
     """The chunked run (8 steps in 4 calls of 2) gives one scan's traces exactly, and its
     progress goes 1/4, 2/4, 3/4, 1."""
-    from dlo_jax.eval.plant import JaxPlant
+    from dlo_jax.env.plant import JaxPlant
     from tests.conftest import tiny_ds, tiny_sim
 
     sim, ds = tiny_sim(), tiny_ds("/tmp")
     plant = JaxPlant(sim, ds.representation, DT)
     c = cfg(n_samples=8, horizon=2, noise_window=4)
-    mp = make_mppi(c, rigid_step, {}, 2, DT, sim.tcp_height, (sim.clamp_vertex_x, 0.0), sim.reach)
+    mp = make_mppi(c, rigid_step, {},
+                   Scene(2, DT, sim.tcp_height, (sim.clamp_vertex_x, 0.0), sim.reach))
     tgt = plant.absolute_nodes(plant.init())[None] + jnp.asarray([0.004, 0.002])
     keys = jax.random.split(jax.random.PRNGKey(3), 1)
     seen = []
@@ -153,13 +157,14 @@ def test_jax_batch_early_stop_drops_finished_trials_and_halves_the_batch(monkeyp
     the stop), the batch goes on with half the rows once at most half run, and every trace
     equals the full run's up to the stop and repeats its last entry after it; the
     summary's successes and times are unchanged."""
-    from dlo_jax.eval.plant import JaxPlant
+    from dlo_jax.env.plant import JaxPlant
     from tests.conftest import tiny_ds, tiny_sim
 
     sim, ds = tiny_sim(), tiny_ds("/tmp")
     plant = JaxPlant(sim, ds.representation, DT)
     c = cfg(n_samples=8, horizon=2, noise_window=4)
-    mp = make_mppi(c, rigid_step, {}, 2, DT, sim.tcp_height, (sim.clamp_vertex_x, 0.0), sim.reach)
+    mp = make_mppi(c, rigid_step, {},
+                   Scene(2, DT, sim.tcp_height, (sim.clamp_vertex_x, 0.0), sim.reach))
     start = plant.absolute_nodes(plant.init())
     tgt = jnp.stack([start + 0.001, start + 0.002, start - 0.001, start + jnp.asarray([0.0, 0.03])])
     keys = jax.random.split(jax.random.PRNGKey(3), 4)
@@ -202,13 +207,14 @@ def test_jax_batch_early_stop_drops_finished_trials_and_halves_the_batch(monkeyp
 
 
 def test_c_plant_early_stop_leaves_the_figures_unchanged():
-    from dlo_jax.eval.plant import MujocoPlant
+    from dlo_jax.env.plant import MujocoPlant
     from tests.conftest import tiny_ds, tiny_sim
 
     sim, ds = tiny_sim(), tiny_ds("/tmp")
     plant = MujocoPlant(sim, ds.representation, DT)
     c = cfg(n_samples=8, horizon=2, noise_window=8)
-    mp = make_mppi(c, rigid_step, {}, 2, DT, sim.tcp_height, (sim.clamp_vertex_x, 0.0), sim.reach)
+    mp = make_mppi(c, rigid_step, {},
+                   Scene(2, DT, sim.tcp_height, (sim.clamp_vertex_x, 0.0), sim.reach))
     start = plant.absolute_nodes(plant.init(1))
     tgt = np.concatenate([start + [0.002, 0.0], start + [0.003, 0.001]]).astype(np.float32)
     keys = jax.random.split(jax.random.PRNGKey(0), 2)
@@ -225,8 +231,8 @@ def test_oracle_predicts_exactly_what_the_plant_then_does():
     """With the simulator as MPPI's model, the cost of a sequence is the cost of what the
     plant does when the sequence is applied (tiny 6-capsule cable, jax plant)."""
     from dlo_jax.config import RepresentationConfig
-    from dlo_jax.eval.oracle import make_oracle
-    from dlo_jax.eval.plant import JaxPlant
+    from dlo_jax.env.oracle import make_oracle
+    from dlo_jax.env.plant import JaxPlant
     from tests.conftest import tiny_sim
 
     sim = tiny_sim()
@@ -234,7 +240,7 @@ def test_oracle_predicts_exactly_what_the_plant_then_does():
     plant = JaxPlant(sim, rep, DT)
     step, observe = make_oracle(plant)
     c = cfg(horizon=3, r=(1.0,), q=(10.0,), terminal_weight=2.0)
-    mp = make_mppi(c, step, jnp.zeros(()), 2, DT, sim.tcp_height, (0.05, 0.0), 0.05)
+    mp = make_mppi(c, step, jnp.zeros(()), Scene(2, DT, sim.tcp_height, (0.05, 0.0), 0.05))
     ps = plant.init()
     target = plant.absolute_nodes(ps) + jnp.asarray([0.01, 0.005])
     V = mp.clip(jnp.asarray([[[0.01, 0.0, 0.15, 0.1], [0.02, 0.01, 0.15, 0.2],
@@ -328,8 +334,8 @@ CTRL = ControllerConfig(n_samples=32, horizon=3, dt=0.04, noise_window=6, r=(0.0
 def _mppi():
     CTRL.check_against_sim(SIM3)
     cx, cz = SIM3.clamp_vertex
-    return make_mppi(CTRL, rigid_step, {}, 2, DT3, SIM3.tcp_height, (cx, 0.0), SIM3.reach, dim=3,
-                     clamp_z=cz)
+    return make_mppi(CTRL, rigid_step, {},
+                     Scene(2, DT3, SIM3.tcp_height, (cx, 0.0), SIM3.reach, dim=3, clamp_z=cz))
 
 
 def test_3d_trials_on_the_c_plant():
@@ -401,7 +407,7 @@ class _RigidPlant2D:
     """The jax plant's interface, nodes riding rigidly with the TCP (2 nodes)."""
 
     def init(self):
-        from dlo_jax.eval.plant import PlantState
+        from dlo_jax.env.plant import PlantState
 
         rel = jnp.asarray([[0.02, 0.0], [0.04, 0.0]], jnp.float32)
         return PlantState(jnp.zeros(3), jnp.zeros(3), jnp.zeros(8).at[2].set(0.15), rel,
@@ -440,8 +446,8 @@ def test_closed_loop_tells_a_conditioned_model_the_plant_cable():
         told = jnp.all(jnp.abs(s.cond - p["expect"]) <= 1e-7 * jnp.abs(p["expect"]))
         return out.replace(pos=jnp.where(told, out.pos, jnp.nan))
 
-    mp = make_mppi(g.CTRL, spy, params, 2, g.DT, g.SIM.tcp_height, (g.SIM.clamp_vertex_x, 0.0),
-                   g.SIM.reach)
+    mp = make_mppi(g.CTRL, spy, params,
+                   Scene(2, g.DT, g.SIM.tcp_height, (g.SIM.clamp_vertex_x, 0.0), g.SIM.reach))
     cond = conditioning.cable_cond(names, g.SIM)
     np.testing.assert_allclose(cond, [g.SIM.cable.radius, g.SIM.cable.damping], rtol=1e-6)
     keys = jax.random.split(jax.random.PRNGKey(7), 2)

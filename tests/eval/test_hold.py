@@ -9,9 +9,11 @@ import pytest
 
 from dlo_jax.config import DatasetConfig, EvalConfig, SimConfig, controller_preset
 from dlo_jax.control.mppi import make_mppi
-from dlo_jax.eval import closed_loop, targets
-from dlo_jax.eval.oracle import make_oracle
-from dlo_jax.eval.plant import JaxPlant
+from dlo_jax.env.scene import Scene
+from dlo_jax.eval import closed_loop
+from dlo_jax.env import targets
+from dlo_jax.env.oracle import make_oracle
+from dlo_jax.env.plant import JaxPlant
 from dlo_jax.model.dynamics import inference_step
 from dlo_jax.model.pretrained import load_pretrained
 
@@ -32,9 +34,7 @@ def mlp():
 
 def _run(preset, step, params, plant, target, n_trials, seconds, observe=None, pose_model=None):
     cfg = controller_preset(preset)
-    mppi = make_mppi(cfg, step, params, DS.representation.n_nodes, DT, SIM.tcp_height,
-                     (SIM.clamp_vertex_x, 0.0), DS.reach_margin * SIM.reach,
-                     grip_arc=SIM.grip_arc(DS.representation), pose_model=pose_model)
+    mppi = make_mppi(cfg, step, params, Scene.from_config(SIM, DS), pose_model=pose_model)
     run = closed_loop.make_jax_batch(plant, mppi, cfg, DT, int(round(seconds / cfg.dt)), observe)
     keys = jax.random.split(jax.random.PRNGKey(0), n_trials)
     tr = run(params, keys, jnp.asarray(np.repeat(target.nodes, n_trials, 0)))

@@ -12,14 +12,15 @@ import pytest
 from dlo_jax.config import (ConfigError, ControllerConfig, EvalConfig, ObservationConfig,
                             RepresentationConfig, SimConfig)
 from dlo_jax.control.mppi import make_mppi
+from dlo_jax.env.scene import Scene
 from dlo_jax.eval import closed_loop, observe
 from dlo_jax.eval.observe import make_observer
-from dlo_jax.eval.plant import MujocoPlant
+from dlo_jax.env.plant import MujocoPlant
 from dlo_jax.sim.model import build_model, capsule_centers, chain
-from tests.eval.test_plant import DT as DT3
-from tests.eval.test_plant import REP as REP3
-from tests.eval.test_plant import SIM as SIM3
-from tests.eval.test_plant import _tcp_sequence
+from tests.env.test_plant import DT as DT3
+from tests.env.test_plant import REP as REP3
+from tests.env.test_plant import SIM as SIM3
+from tests.env.test_plant import _tcp_sequence
 from tests.toys import rigid_step
 
 SIM = SimConfig()  # the paper cable: 50 capsules of 1 cm, span 0.49 m
@@ -292,14 +293,15 @@ def test_closed_loop_trial_on_markers_is_judged_on_the_true_cable(plant_kind):
     """Tiny cable, 0.4 s, markers with 1 mm noise, latency and dropout: the trial runs,
     stays finite, the controller's estimate is off the true nodes (obs_err > 0), and the
     errors that decide success are the true cable's distances to the target."""
-    from dlo_jax.eval.plant import JaxPlant, MujocoPlant
+    from dlo_jax.env.plant import JaxPlant, MujocoPlant
     from tests.conftest import tiny_ds, tiny_sim
 
     sim, ds, dt = tiny_sim(), tiny_ds("/tmp"), 0.02
     c = ControllerConfig(n_samples=8, horizon=2, dt=0.04, noise_window=8,
                          noise_std=(0.05, 0.05, 0.0, 0.0), r=(0.0,), q=(100.0,),
                          temperature=0.01, warm_start="hold")
-    mp = make_mppi(c, rigid_step, {}, 2, dt, sim.tcp_height, (sim.clamp_vertex_x, 0.0), sim.reach)
+    mp = make_mppi(c, rigid_step, {},
+                   Scene(2, dt, sim.tcp_height, (sim.clamp_vertex_x, 0.0), sim.reach))
     ob = observe.make_observer(ObservationConfig(kind="markers", noise_std=0.001, dropout=0.1),
                                sim, ds.representation, dt)
     keys = jax.random.split(jax.random.PRNGKey(0), 2)

@@ -17,9 +17,10 @@ from dlo_jax import panda_kinematics as pk
 from dlo_jax.config import (CableConfig, ConfigError, ControllerConfig, DatasetConfig,
                             RepresentationConfig, SimConfig)
 from dlo_jax.control.mppi import make_mppi
+from dlo_jax.env.scene import Scene
 from dlo_jax.data.generate import content_configs, dataset_dir, generate
 from dlo_jax.eval import closed_loop, render
-from dlo_jax.eval.plant import ArmMujocoPlant, JaxArmPlant
+from dlo_jax.env.plant import ArmMujocoPlant, JaxArmPlant
 from dlo_jax.sim import cable_xml, ik, panda, tcp_path, tracking
 from dlo_jax.sim.arm_plant import ArmPlant
 from dlo_jax.sim.model import arm_qpos_slice, build_model, capsule_centers, chain
@@ -472,8 +473,8 @@ def test_closed_loop_through_the_arm_equals_an_independent_arm_run():
     rep = RepresentationConfig(n_nodes=2, stride=2, offset=1)
     plant = ArmMujocoPlant(sim, rep, DT)
     c = cfg(n_samples=8, horizon=2, noise_window=8, noise_std=(0.05, 0.05, 0.0, 0.5))
-    mp = make_mppi(c, rigid_step, {}, 2, DT, sim.tcp_height, (sim.clamp_vertex_x, 0.0),
-                   sim.reach)
+    mp = make_mppi(c, rigid_step, {},
+                   Scene(2, DT, sim.tcp_height, (sim.clamp_vertex_x, 0.0), sim.reach))
     start = plant.absolute_nodes(plant.init(1))
     tgt = np.concatenate([start + [0.0, 0.02], start + [0.01, -0.03]]).astype(np.float32)
     n_steps = 8

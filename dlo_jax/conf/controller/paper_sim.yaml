@@ -23,6 +23,7 @@ hold_exit: 0.0
 hold_noise_scale: 0.1  # sigma's factor in hold mode
 hold_max_speed: 0.0    # [m/s] enter hold mode only with every node slower than this; 0 any
 hold_reset_plan: true  # entering hold mode, the plan becomes "stay at the TCP's pose"
+hold_to_ref: false  # ... or a ramp from it to the equilibrium pose (pose_prior_weight > 0)
 settle_steps: 0        # model steps each sample's last state is rolled on with its last action held; 0 off
 settle_weight: 1.0     # weight of that settled shape's cost
 pose_prior_weight: 0.0 # the plan's last pose costs 1/2 w (|dxy|^2 + (lever dpsi)^2) from the target's equilibrium pose (control/equilibrium.py); 0 off

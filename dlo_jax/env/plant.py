@@ -19,7 +19,7 @@ Observations are the model's representation (``data.representation``): node posi
 relative to the TCP (xy, or xyz for the spatial model: ``dim``), node velocities as the
 difference of the last two samples over ``sample_dt``, and S_TCP. Every plant without an
 arm can start from a given rest state, ``start=(qpos, TCP pose [4])`` (e.g. a settled
-equilibrium of ``eval.targets``), instead of the straight cable.
+equilibrium of ``env.targets``), instead of the straight cable.
 """
 from __future__ import annotations
 
@@ -35,7 +35,7 @@ from mujoco import rollout
 
 from dlo_jax import panda_kinematics as pk
 from dlo_jax.config import RepresentationConfig, SimConfig
-from dlo_jax.data.representation import node_dim
+from dlo_jax.sim.model import node_dim
 from dlo_jax.sim import arm_jax, spatial_jax, tcp_path
 from dlo_jax.sim.arm_jax import make_arm_step
 from dlo_jax.sim.arm_plant import ArmPlant
@@ -56,12 +56,13 @@ class PlantState:
 
 
 class JaxPlant:
+    kind = "jax"  # one pure trial, vmapped and scanned from outside (env.registry)
     dim = 2
 
     def __init__(self, sim: SimConfig, rep: RepresentationConfig, sample_dt: float,
                  start=None):
         """``start``: None (the straight cable, the TCP at the origin) or (qpos [nq], TCP
-        pose [4]) of a settled equilibrium (``eval.targets``) the trials start from."""
+        pose [4]) of a settled equilibrium (``env.targets``) the trials start from."""
         self.sim, self.sample_dt, self.start = sim, sample_dt, start
         self.params = planar_params(sim)
         self._step = make_step(self.params)
@@ -106,6 +107,8 @@ class JaxPlant:
 
 class MujocoPlant:
     """C MuJoCo plant for a batch of B trials; numpy in, numpy out."""
+
+    kind = "mujoco"  # steps a batch host-side (env.registry)
 
     def __init__(self, sim: SimConfig, rep: RepresentationConfig, sample_dt: float,
                  start=None):
@@ -203,6 +206,7 @@ class SpatialJaxPlant:
     trials is one GPU program. ``theta``: the ball quaternions as MuJoCo's qpos [4 m],
     ``omega`` their angular velocities [m, 3]; nodes and the grip check in xyz."""
 
+    kind = "jax"  # one pure trial, vmapped and scanned from outside (env.registry)
     dim = 3
 
     def __init__(self, sim: SimConfig, rep: RepresentationConfig, sample_dt: float,
@@ -286,6 +290,8 @@ class ArmMujocoPlant:
     (mink's IK is Python), each physics step as ``sim.arm_plant.ArmPlant.step``: the
     mocap target moves linearly along the law's path inside each model interval, mink ->
     servos -> ``mj_step``. Same interface as ``MujocoPlant`` (numpy in, numpy out)."""
+
+    kind = "mujoco"  # steps a batch host-side (env.registry)
 
     def __init__(self, sim: SimConfig, rep: RepresentationConfig, sample_dt: float):
         self._mj = mujoco
@@ -382,6 +388,8 @@ class JaxArmPlant:
     frame's pose drives the planar ``jax`` cable step as its mocap TCP (the cable's load
     never reaches the arm; its error against the coupled C MuJoCo plant: docs/robot.md).
     Same interface as ``JaxPlant``: pure functions of one trial."""
+
+    kind = "jax"  # one pure trial, vmapped and scanned from outside (env.registry)
 
     def __init__(self, sim: SimConfig, rep: RepresentationConfig, sample_dt: float):
         self.sim, self.sample_dt = sim, sample_dt

@@ -33,7 +33,7 @@ import numpy as np
 
 from dlo_jax.config import (ConfigError, ControllerConfig, DatasetConfig, EvalConfig,
                             RepresentationConfig, SimConfig)
-from dlo_jax.data.representation import node_dim
+from dlo_jax.sim.model import node_dim
 from dlo_jax.sim import tcp_path
 from dlo_jax.sim.backends import make_simulator
 from dlo_jax.sim.model import build_model, capsule_centers, chain

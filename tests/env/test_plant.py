@@ -4,7 +4,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from dlo_jax.config import CableConfig, RepresentationConfig, SimConfig
-from dlo_jax.eval.plant import MujocoPlant, SpatialJaxPlant
+from dlo_jax.env.plant import MujocoPlant, SpatialJaxPlant
 from dlo_jax.sim import tracking
 from dlo_jax.sim.model import capsule_centers, chain
 

@@ -8,9 +8,10 @@ which is cheap on a CPU for the planar cable, unlike the biLSTM.
 """
 from __future__ import annotations
 
+import jax.numpy as jnp
 from flax import struct
 
-from dlo_jax.eval.plant import JaxPlant, PlantState
+from dlo_jax.env.plant import JaxPlant, PlantState
 
 
 @struct.dataclass
@@ -29,8 +30,6 @@ def make_oracle(plant: JaxPlant):
         return OracleState(ps.rel, ps.vel, ps.tcp, ps.theta, ps.omega)
 
     def step(_net, s: OracleState, tcp_next) -> OracleState:
-        import jax.numpy as jnp
-
         ps = plant.advance(PlantState(s.theta, s.omega, s.tcp, s.pos, s.vel, jnp.asarray(True)),
                            tcp_next)
         return observe(ps)

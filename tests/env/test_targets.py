@@ -13,8 +13,8 @@ import pytest
 
 from dlo_jax.config import (CableConfig, ConfigError, ControllerConfig, EvalConfig,
                             RepresentationConfig, SimConfig)
-from dlo_jax.eval import targets
-from dlo_jax.eval.plant import JaxPlant, MujocoPlant
+from dlo_jax.env import targets
+from dlo_jax.env.plant import JaxPlant, MujocoPlant
 from dlo_jax.sim import tcp_path
 from dlo_jax.sim.model import build_model, capsule_centers, chain
 from tests.conftest import tiny_sim
