@@ -59,6 +59,141 @@ class MPPI(NamedTuple):
     clip: Callable  # u [..., 4] -> u inside the box and the reach disk
 
 
+def make_clip(cfg: ControllerConfig, scene: Scene) -> Callable:
+    """-> clip(u [..., 4]): the controller's box, then the reach disk (planar) or ball
+    (spatial) around the clamp's vertex; both convex, so the TCP's path stays inside."""
+    lo, hi = (jnp.asarray(b, jnp.float32) for b in scene.action_box(cfg))
+    k = 3 if scene.spatial else 2
+    centre = jnp.asarray((tuple(scene.clamp_xy) + (scene.clamp_z or 0.0,))[:k], jnp.float32)
+
+    def clip(u):
+        u = jnp.clip(u, lo, hi)
+        d = u[..., :k] - centre
+        n = jnp.sqrt(jnp.sum(d * d, -1, keepdims=True))
+        p = centre + d * jnp.minimum(1.0, scene.reach / jnp.maximum(n, 1e-12))
+        return jnp.concatenate([p, u[..., k:]], -1)
+
+    return clip
+
+
+def _rollout(cfg: ControllerConfig, scene: Scene, step: Callable):
+    """-> (dynamics, running cost, terminal cost or None) of the generic sampler: one
+    control step = ``dt / sample_dt`` model steps through the tracking law; C_S after each
+    (the last ``terminal_weight`` times; + the settled shape's, ``settle_steps``); the
+    velocities at the horizon's end (``terminal_velocity_time``)."""
+    H, dim = cfg.horizon, scene.dim
+    n_sub = round(cfg.dt / scene.sample_dt)
+    q = jnp.broadcast_to(jnp.asarray(cfg.q, jnp.float32), (scene.n_nodes,))
+    hw = jnp.ones((H,), jnp.float32).at[-1].set(cfg.terminal_weight)
+    track = tracking.prediction_law(cfg, scene.sample_dt, jnp, move_z=scene.spatial)
+
+    def hold_at(s, u, net, n):  # n model steps with the TCP driven towards the pose u
+        def model_step(s, _):
+            return step(net, s, track(s.tcp, u)), None
+
+        return jax.lax.scan(model_step, s, None, length=n)[0]
+
+    def dynamics(s, u, args):  # one control step
+        return hold_at(s, u, args[0], n_sub)
+
+    def c_s(s, target):
+        e = s.pos + s.tcp[None, :dim] - target
+        return 0.5 * jnp.sum(q * jnp.sum(e * e, -1))
+
+    def shape_cost(s, u, h, args):  # C_S after step h; the last one weighted terminal_weight
+        return hw[h] * c_s(s, args[1])
+
+    def shape_and_settle_cost(s, u, h, args):  # + the settled shape's C_S after the last step:
+        # settle_steps more model steps with the TCP held at u (the shape the plan leaves);
+        # h is the scan's counter, unbatched by the vmap over samples: a real branch
+        tail = jax.lax.cond(
+            h == H - 1, lambda: c_s(hold_at(s, u, args[0], cfg.settle_steps), args[1]),
+            lambda: jnp.zeros((), jnp.float32))
+        return shape_cost(s, u, h, args) + cfg.settle_weight * tail
+
+    tv = jnp.asarray(cfg.terminal_velocity_time, jnp.float32)
+
+    def velocity_cost(s, args):  # C_S of the nodes' and TCP's motion at the horizon's end
+        # the absolute velocities, as a shape error: how far they would move in tv seconds
+        v = s.vel + s.tcp[None, 4:4 + dim]
+        return 0.5 * tv * tv * (jnp.sum(q * jnp.sum(v * v, -1))
+                                + jnp.sum(q) * jnp.sum(s.tcp[4:4 + dim] ** 2))
+
+    return (dynamics, shape_and_settle_cost if cfg.settle_steps else shape_cost,
+            velocity_cost if cfg.terminal_velocity_time > 0 else None)
+
+
+def _action_cost(cfg: ControllerConfig, prior: bool) -> Callable:
+    """C_R on V_h - V_{h-1} (V_{-1} = the current pose); with the pose prior, the plan's
+    last pose from the target's equilibrium pose (``args[2]``), psi's error counted as the
+    displacement of a point ``pose_prior_lever`` along the gripped end."""
+    r = jnp.broadcast_to(jnp.asarray(cfg.r, jnp.float32), (4,))
+    lever = jnp.asarray([1.0, 1.0, 0.0, cfg.pose_prior_lever], jnp.float32)
+
+    def displacement_cost(v, obs, args):
+        du = v - jnp.concatenate([obs.tcp[None, :4], v[:-1]], 0)
+        c = 0.5 * jnp.sum(r * du * du)
+        if prior:
+            d = (v[-1] - args[2]) * lever
+            c = c + 0.5 * cfg.pose_prior_weight * jnp.sum(d * d)
+        return c
+
+    return displacement_cost
+
+
+def _noise_scale(cfg: ControllerConfig, dim: int) -> Callable:
+    """-> f(state, obs, target) -> (latched, sigma's factor) from the observed max node
+    error e: annealed ``clip(e / noise_anneal_err, noise_min_scale, 1)``; latched (hold
+    mode) from e <= hold_enter (and the max node speed <= hold_max_speed, if > 0) until
+    e > hold_exit, with sigma times hold_noise_scale."""
+    def noise_scale(state: MPPIState, obs, target):
+        e = jnp.sqrt(jnp.max(jnp.sum((obs.pos + obs.tcp[None, :dim] - target) ** 2, -1)))
+        scale = jnp.ones((), jnp.float32)
+        if cfg.noise_anneal_err > 0:
+            scale = jnp.clip(e / cfg.noise_anneal_err, cfg.noise_min_scale, 1.0)
+        latched = state.latched
+        if cfg.hold_enter > 0:
+            enter = e <= cfg.hold_enter
+            if cfg.hold_max_speed > 0:  # and the cable nearly at rest (its nodes' speed)
+                v = obs.vel + obs.tcp[None, 4:4 + dim]
+                enter = enter & (jnp.sqrt(jnp.max(jnp.sum(v * v, -1))) <= cfg.hold_max_speed)
+            latched = jnp.where(state.latched, e <= cfg.hold_exit, enter)
+            scale = scale * jnp.where(latched, cfg.hold_noise_scale, 1.0)
+        return latched, scale
+
+    return noise_scale
+
+
+def _regulated(cfg: ControllerConfig, core, clip: Callable, dim: int) -> Callable:
+    """-> command(state, obs, args, i) of the regulating controller (noise annealing, the
+    hold mode) around the sampler's ``core.command``."""
+    H, hold = cfg.horizon, cfg.hold_enter > 0
+    noise_scale = _noise_scale(cfg, dim)
+
+    def command(state: MPPIState, obs, args, i):
+        latched, scale = noise_scale(state, obs, args[1])
+        U = state.U
+        if hold and cfg.hold_reset_plan:  # on entering hold mode the plan becomes "stay
+            # where the TCP is": the approach's plan would carry its wide moves on
+            enter = latched & ~state.latched
+            here = clip(obs.tcp[:4])
+            if cfg.hold_to_ref:  # a ramp to the equilibrium pose over the horizon
+                a = (jnp.arange(1, H + 1, dtype=jnp.float32) / H)[:, None]
+                reset = clip(here[None] + a * (state.ref - here)[None])
+            else:
+                reset = jnp.broadcast_to(here, U.shape)
+            U = jnp.where(enter, reset, U)
+        # in hold mode the plan is always a sample: a plan no sample beats is kept
+        u, state, info = core.command(state.replace(latched=latched, U=U), obs, args, i, scale,
+                                      latched if hold else None)
+        if hold and cfg.warm_start == "zero":  # and the shifted plan ends where it was
+            last = state.U[-2] if H > 1 else u
+            state = state.replace(U=jnp.where(latched, state.U.at[-1].set(last), state.U))
+        return u, state, info | {"latched": latched, "noise_scale": scale}
+
+    return command
+
+
 def make_mppi(cfg: ControllerConfig, step: Callable, params, scene: Scene, unroll: int = 1,
               pose_model: tuple | None = None) -> MPPI:
     """``step(params, ModelState, tcp_next [8]) -> ModelState``: the model. ``scene``
@@ -70,101 +205,22 @@ def make_mppi(cfg: ControllerConfig, step: Callable, params, scene: Scene, unrol
     equilibrium pose's search, ``control.equilibrium``); ``pose_model``: (step, params)
     of the model that search asks (default: ``step`` and the params given to ``init``;
     the oracle, whose state is the simulator's, passes a learned one)."""
-    n_nodes, sample_dt, tcp_height = scene.n_nodes, scene.sample_dt, scene.tcp_height
-    dim, reach, grip_arc = scene.dim, scene.reach, scene.grip_arc
-    cfg.check_against(sample_dt, n_nodes)
-    spatial = scene.spatial
-    H = cfg.horizon
-    n_sub = round(cfg.dt / sample_dt)
-    box_lo, box_hi = scene.action_box(cfg)
-    lo = jnp.asarray(box_lo, jnp.float32)
-    hi = jnp.asarray(box_hi, jnp.float32)
-    q = jnp.broadcast_to(jnp.asarray(cfg.q, jnp.float32), (n_nodes,))
-    r = jnp.broadcast_to(jnp.asarray(cfg.r, jnp.float32), (4,))
-    hw = jnp.ones((H,), jnp.float32).at[-1].set(cfg.terminal_weight)
-    track = tracking.prediction_law(cfg, sample_dt, jnp, move_z=spatial)  # controller.tcp_law
-
-    c = jnp.asarray(scene.clamp_xy, jnp.float32)
-    c3 = jnp.asarray(tuple(scene.clamp_xy) + (scene.clamp_z or 0.0,), jnp.float32)
-
-    def clip(u):  # [..., 4]: box, then the reach disk (convex: the TCP's path stays inside)
-        u = jnp.clip(u, lo, hi)
-        if spatial:  # the reach ball
-            d = u[..., :3] - c3
-            n = jnp.sqrt(jnp.sum(d * d, -1, keepdims=True))
-            xyz = c3 + d * jnp.minimum(1.0, reach / jnp.maximum(n, 1e-12))
-            return jnp.concatenate([xyz, u[..., 3:]], -1)
-        d = u[..., :2] - c
-        n = jnp.sqrt(jnp.sum(d * d, -1, keepdims=True))
-        xy = c + d * jnp.minimum(1.0, reach / jnp.maximum(n, 1e-12))
-        return jnp.concatenate([xy, u[..., 2:]], -1)
-
-    def dynamics(s, u, args):  # one control step: n_sub model steps towards the pose u
-        net = args[0]
-
-        def model_step(s, _):
-            return step(net, s, track(s.tcp, u)), None
-
-        s, _ = jax.lax.scan(model_step, s, None, length=n_sub)
-        return s
-
-    def c_s(s, target):
-        e = s.pos + s.tcp[None, :dim] - target
-        return 0.5 * jnp.sum(q * jnp.sum(e * e, -1))
-
-    def shape_cost(s, u, h, args):  # C_S after step h; the last one weighted terminal_weight
-        return hw[h] * c_s(s, args[1])
-
-    n_settle = cfg.settle_steps
-
-    def settled(s, u, args):
-        """The state ``settle_steps`` model steps on with the TCP held at ``u``: where the
-        cable goes once the plan stops (the shape the last action leaves it in)."""
-        def model_step(s, _):
-            return step(args[0], s, track(s.tcp, u)), None
-
-        return jax.lax.scan(model_step, s, None, length=n_settle)[0]
-
-    def shape_and_settle_cost(s, u, h, args):  # + the settled shape's C_S after the last step
-        # h is the scan's counter, unbatched by the vmap over samples: a real branch
-        tail = jax.lax.cond(h == H - 1, lambda: c_s(settled(s, u, args), args[1]),
-                            lambda: jnp.zeros((), jnp.float32))
-        return shape_cost(s, u, h, args) + cfg.settle_weight * tail
-
-    tv = jnp.asarray(cfg.terminal_velocity_time, jnp.float32)
-
-    def velocity_cost(s, args):  # C_S of the nodes' and TCP's motion at the horizon's end
-        # the absolute velocities, as a shape error: how far they would move in tv seconds
-        v = s.vel + s.tcp[None, 4:4 + dim]
-        return 0.5 * tv * tv * (jnp.sum(q * jnp.sum(v * v, -1))
-                                + jnp.sum(q) * jnp.sum(s.tcp[4:4 + dim] ** 2))
-
+    cfg.check_against(scene.sample_dt, scene.n_nodes)
     prior = cfg.pose_prior_weight > 0
-    if prior and (spatial or grip_arc is None):
+    if prior and (scene.spatial or scene.grip_arc is None):
         raise ConfigError(f"controller.pose_prior_weight={cfg.pose_prior_weight}: the "
                           "equilibrium pose search is planar and needs scene.grip_arc; use 0 "
                           "with the spatial model")
-    # psi's error counts as the displacement of a point this far along the gripped end
-    lever = jnp.asarray([1.0, 1.0, 0.0, cfg.pose_prior_lever], jnp.float32)
-
-    def displacement_cost(v, obs, args):  # C_R on V_h - V_{h-1}, V_{-1} = the current pose
-        du = v - jnp.concatenate([obs.tcp[None, :4], v[:-1]], 0)
-        c = 0.5 * jnp.sum(r * du * du)
-        if prior:  # the plan's last pose near the target's equilibrium pose (args[2])
-            d = (v[-1] - args[2]) * lever
-            c = c + 0.5 * cfg.pose_prior_weight * jnp.sum(d * d)
-        return c
-
+    clip = make_clip(cfg, scene)
     # the rest action: the TCP's start pose (its z the TCP height: a spatial z_bounds must
     # not pull the rest plan to its lower bound; planar, the box sets z there anyway)
-    u_rest = jnp.asarray([0.0, 0.0, tcp_height, 0.0], jnp.float32)
-    core = make_generic_mppi(dynamics, shape_and_settle_cost if n_settle else shape_cost,
-                             velocity_cost if cfg.terminal_velocity_time > 0 else None,
-                             MPPIConfig.from_controller(cfg), u_rest, clip, displacement_cost,
-                             unroll)
-
-    estimate = (make_pose_estimator(step if pose_model is None else pose_model[0], tcp_height,
-                                    cfg.psi_bounds, grip_arc) if prior else None)
+    u_rest = jnp.asarray([0.0, 0.0, scene.tcp_height, 0.0], jnp.float32)
+    dynamics, running, terminal = _rollout(cfg, scene, step)
+    core = make_generic_mppi(dynamics, running, terminal, MPPIConfig.from_controller(cfg),
+                             u_rest, clip, _action_cost(cfg, prior), unroll)
+    estimate = (make_pose_estimator(step if pose_model is None else pose_model[0],
+                                    scene.tcp_height, cfg.psi_bounds, scene.grip_arc)
+                if prior else None)
 
     def init(key, u0=None, target=None, net=None, cond=None) -> MPPIState:
         """``u0 [4]``: the plan's start (the TCP's pose; default the rest pose);
@@ -190,54 +246,14 @@ def make_mppi(cfg: ControllerConfig, step: Callable, params, scene: Scene, unrol
             raise ValueError("mppi.costs: controller.pose_prior_weight > 0 needs state")
         return core.costs(obs, _args(state, target, net), V)
 
-    anneal = cfg.noise_anneal_err > 0
-    hold = cfg.hold_enter > 0
-
-    def noise_scale(state: MPPIState, obs, target):
-        """-> (latched, sigma's factor) from the observed max node error e: annealed
-        ``clip(e / noise_anneal_err, noise_min_scale, 1)``; latched (hold mode) from
-        e <= hold_enter (and the max node speed <= hold_max_speed, if > 0) until
-        e > hold_exit, with sigma times hold_noise_scale."""
-        e = jnp.sqrt(jnp.max(jnp.sum((obs.pos + obs.tcp[None, :dim] - target) ** 2, -1)))
-        scale = jnp.ones((), jnp.float32)
-        if anneal:
-            scale = jnp.clip(e / cfg.noise_anneal_err, cfg.noise_min_scale, 1.0)
-        latched = state.latched
-        if hold:
-            enter = e <= cfg.hold_enter
-            if cfg.hold_max_speed > 0:  # and the cable nearly at rest (its nodes' speed)
-                v = obs.vel + obs.tcp[None, 4:4 + dim]
-                enter = enter & (jnp.sqrt(jnp.max(jnp.sum(v * v, -1))) <= cfg.hold_max_speed)
-            latched = jnp.where(state.latched, e <= cfg.hold_exit, enter)
-            scale = scale * jnp.where(latched, cfg.hold_noise_scale, 1.0)
-        return latched, scale
+    regulated = (_regulated(cfg, core, clip, scene.dim)
+                 if cfg.noise_anneal_err > 0 or cfg.hold_enter > 0 else core.command)
 
     def command(state: MPPIState, obs, target, net=None, i=None):
         """``net``: the model params; pass them (jit argument, vmap axis None) rather than
         let the closure bake 15 MB of weights into the program as constants. ``i``: this
-        call's index in the episode (see ``generic.make_generic_mppi``). The info adds
-        ``latched`` (hold mode) and ``noise_scale`` (sigma's factor this call)."""
-        args = _args(state, target, net)
-        if not (anneal or hold):
-            return core.command(state, obs, args, i)
-        latched, scale = noise_scale(state, obs, target)
-        U = state.U
-        if hold and cfg.hold_reset_plan:  # on entering hold mode the plan becomes "stay
-            # where the TCP is": the approach's plan would carry its wide moves on
-            enter = latched & ~state.latched
-            here = clip(obs.tcp[:4])
-            if cfg.hold_to_ref:  # a ramp to the equilibrium pose over the horizon
-                a = (jnp.arange(1, H + 1, dtype=jnp.float32) / H)[:, None]
-                reset = clip(here[None] + a * (state.ref - here)[None])
-            else:
-                reset = jnp.broadcast_to(here, U.shape)
-            U = jnp.where(enter, reset, U)
-        # in hold mode the plan is always a sample: a plan no sample beats is kept
-        u, state, info = core.command(state.replace(latched=latched, U=U), obs, args, i, scale,
-                                      latched if hold else None)
-        if hold and cfg.warm_start == "zero":  # and the shifted plan ends where it was
-            last = state.U[-2] if H > 1 else u
-            state = state.replace(U=jnp.where(latched, state.U.at[-1].set(last), state.U))
-        return u, state, info | {"latched": latched, "noise_scale": scale}
+        call's index in the episode (see ``generic.make_generic_mppi``). With regulation
+        the info adds ``latched`` (hold mode) and ``noise_scale`` (sigma's factor)."""
+        return regulated(state, obs, _args(state, target, net), i)
 
     return MPPI(init, command, costs, clip)
