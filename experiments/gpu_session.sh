@@ -11,6 +11,9 @@
 #          with bilstm_tracking, 100 U-shapes and 200 random goals each
 #   hold2  issue 29, ~9 min: the main command's 1000 random goals, then the simulator as
 #          the model (100 U, 100 random goals) in what time is left
+#   hold3  issue 29, ~9.5 min: the main command's 1000 random goals with
+#          controller.hold_to_ref=true, then hold vs hold_to_ref with the oracle (100 random
+#          goals) and bilstm_tracking (100 U) in the time left
 #   quick  the Pallas cell's MPPI step and the two training layers (bf16), ~3 min
 #   perf   paper-config training throughput (batch-major vs node-major layer) and device
 #          traces (profile_step.py), the biLSTM MPPI step's roofline (K 1024/4096, bf16/f32,
@@ -128,7 +131,7 @@ if [ "$part" = perf ]; then
       | grep '^{\|Error' | cut -c1-600 | tee -a $log
   exit
 fi
-if [ "$part" = hold ] || [ "$part" = hold2 ] || [ "$part" = hold_sweep ]; then
+if [ "$part" = hold ] || [ "$part" = hold2 ] || [ "$part" = hold_sweep ] || [ "$part" = hold3 ]; then
   # issue 29, most important first. hold: the main command with its default controller=hold
   # and the shipped bilstm_tracking (100 U-shapes, then 1000 random goals), then hold's
   # candidates side by side on the U (tune_controller, experiments/hold_variants.json);
@@ -152,6 +155,14 @@ if [ "$part" = hold ] || [ "$part" = hold2 ] || [ "$part" = hold_sweep ]; then
     tune 300 8 --model pretrained:bilstm_tracking --preset hold --trials 200 --max-time 20 \
         --task random_goals --variants @experiments/hold_variants2.json --out $K/tune_rg
     keep
+  elif [ "$part" = hold3 ]; then  # controller.hold_to_ref beside hold
+    main_run random_goals_to_ref 300 +experiment=random_goals controller.hold_to_ref=true
+    V='[{"name": "hold"}, {"name": "to_ref", "hold_to_ref": true}]'
+    [ $SECONDS -lt 400 ] && tune $((520 - SECONDS)) 4 --model oracle --preset hold --task random_goals \
+        --trials 100 --max-time 20 --variants "$V" --out $K/tune_or
+    keep
+    [ $SECONDS -lt 480 ] && tune $((570 - SECONDS)) 4 --model pretrained:bilstm_tracking --preset hold \
+        --trials 100 --max-time 20 --variants "$V" --out $K/tune_u
   elif [ "$part" = hold ]; then
     main_run u_shape 200 +experiment=u_shape
     main_run random_goals 330 +experiment=random_goals
