@@ -14,6 +14,8 @@
 #   hold3  issue 29, ~9.5 min: the main command's 1000 random goals with
 #          controller.hold_to_ref=true, then hold vs hold_to_ref with the oracle (100 random
 #          goals) and bilstm_tracking (100 U) in the time left
+#   hold4  issue 29, ~9.5 min: 100 U-shapes through the main command with
+#          controller.hold_to_ref=true and without, the oracle with it on 100 random goals
 #   quick  the Pallas cell's MPPI step and the two training layers (bf16), ~3 min
 #   perf   paper-config training throughput (batch-major vs node-major layer) and device
 #          traces (profile_step.py), the biLSTM MPPI step's roofline (K 1024/4096, bf16/f32,
@@ -131,7 +133,7 @@ if [ "$part" = perf ]; then
       | grep '^{\|Error' | cut -c1-600 | tee -a $log
   exit
 fi
-if [ "$part" = hold ] || [ "$part" = hold2 ] || [ "$part" = hold_sweep ] || [ "$part" = hold3 ]; then
+if [ "$part" = hold ] || [ "$part" = hold2 ] || [ "$part" = hold_sweep ] || [ "$part" = hold3 ] || [ "$part" = hold4 ]; then
   # issue 29, most important first. hold: the main command with its default controller=hold
   # and the shipped bilstm_tracking (100 U-shapes, then 1000 random goals), then hold's
   # candidates side by side on the U (tune_controller, experiments/hold_variants.json);
@@ -163,6 +165,11 @@ if [ "$part" = hold ] || [ "$part" = hold2 ] || [ "$part" = hold_sweep ] || [ "$
     keep
     [ $SECONDS -lt 480 ] && tune $((570 - SECONDS)) 4 --model pretrained:bilstm_tracking --preset hold \
         --trials 100 --max-time 20 --variants "$V" --out $K/tune_u
+  elif [ "$part" = hold4 ]; then  # the U through the main command with and without it
+    main_run u_shape_to_ref 170 +experiment=u_shape controller.hold_to_ref=true
+    main_run u_shape 170 +experiment=u_shape
+    [ $SECONDS -lt 420 ] && tune $((570 - SECONDS)) 4 --model oracle --preset hold --task random_goals \
+        --trials 100 --max-time 20 --variants '[{"name": "to_ref", "hold_to_ref": true}]' --out $K/tune_or
   elif [ "$part" = hold ]; then
     main_run u_shape 200 +experiment=u_shape
     main_run random_goals 330 +experiment=random_goals
