@@ -8,7 +8,8 @@
 # * a hold mode with hysteresis: from a max node error of hold_enter the plan becomes
 #   "stay where the TCP is", the current plan is always one of the samples (kept unless a
 #   sample is predicted better) and sigma shrinks to hold_noise_scale x; past hold_exit the
-#   approach resumes;
+#   approach resumes; entering, the plan becomes a ramp over the horizon from the TCP's
+#   pose to the equilibrium pose (hold_to_ref): the shape is held where it stays;
 # * the plan's last pose is kept after each shift (warm_start hold), never the rest pose.
 defaults:
   - paper_sim
@@ -20,3 +21,4 @@ hold_enter: 0.02
 hold_exit: 0.03
 hold_noise_scale: 0.005
 pose_prior_weight: 100.0
+hold_to_ref: true
