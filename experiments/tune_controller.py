@@ -11,6 +11,7 @@ success rate, times, final errors, wall time) and prints a table as it goes.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -26,17 +27,16 @@ import jax.numpy as jnp  # noqa: E402
 
 from dlo_jax.config import (ControllerConfig, DatasetConfig, EvalConfig, SimConfig,  # noqa: E402
                             controller_preset, to_dict)
-from dlo_jax.eval import closed_loop  # noqa: E402
-from dlo_jax.env import targets  # noqa: E402
 from dlo_jax.control.mppi import make_mppi  # noqa: E402
-from dlo_jax.env.scene import Scene  # noqa: E402
-from dlo_jax.stages.control import controller_step  # noqa: E402
-from dlo_jax.env.plant import JaxPlant  # noqa: E402
+from dlo_jax.env import make_plant, make_task, targets  # noqa: E402
 from dlo_jax.env.oracle import make_oracle  # noqa: E402
+from dlo_jax.env.scene import Scene  # noqa: E402
+from dlo_jax.eval import closed_loop  # noqa: E402
+from dlo_jax.eval.driver import evaluate  # noqa: E402
 from dlo_jax.model.dynamics import inference_step  # noqa: E402
 from dlo_jax.model.pretrained import DEFAULT_NAME, load_pretrained  # noqa: E402
 from dlo_jax.model.train import load_model  # noqa: E402
-
+from dlo_jax.stages.control import controller_step  # noqa: E402
 
 def main():
     ap = argparse.ArgumentParser()
@@ -80,20 +80,18 @@ def main():
         for k, v in plant_over.items():
             base_sim[k] = {**base_sim[k], **v} if isinstance(v, dict) else v
         sim = SimConfig.from_dict(base_sim)
-    ev = EvalConfig(task=args.task, n_trials=args.trials, max_time=args.max_time)
-    sample_dt = ds.record_every * sim.timestep
-    start = None
-    if args.task == "u_shape":
-        targets.check_u_pose(ev, controller_preset(args.preset), sim)
-        u = targets.u_shape_equilibrium(sim, ev, ds.representation)
-        tgt = np.repeat(u.nodes, args.trials, 0)
-        if args.start == "target":
-            start = (u.qpos, u.pose[0])
-    elif args.start == "target":
+    # whole trials (no early stop): "held" is judged to each trial's end
+    ev = EvalConfig(task=args.task, n_trials=args.trials, max_time=args.max_time,
+                    early_stop_hold_s=args.max_time)
+    if args.start == "target" and args.task != "u_shape":
         raise SystemExit("--start target: only with --task u_shape")
-    else:
-        tgt, _ = targets.random_goals(sim, ds, ev, args.trials)
-    plant = JaxPlant(sim, ds.representation, sample_dt, start)
+    task = make_task(sim, ds, ev, controller_preset(args.preset), args.trials)
+    if args.start == "target":  # the plants start at rest in the U, the TCP on its pose
+        u = targets.u_shape_equilibrium(sim, ev, ds.representation)
+        task = dataclasses.replace(task, start=(u.qpos, u.pose[0]))
+    scene = Scene.from_config(sim, ds)
+    plant = make_plant(dataclasses.replace(sim, backend="jax"), ds.representation,
+                       scene.sample_dt, task.start)
     observe, m = None, None
     if args.model == "oracle":
         step, observe = make_oracle(plant)
@@ -123,12 +121,10 @@ def main():
         cfg = ControllerConfig.from_dict({**base, **v})
         vstep = step if m is None else controller_step(m, cfg)  # in controller.model_dtype
         # the equilibrium pose's search asks a learned model (with the oracle: --pose-model)
-        mppi = make_mppi(cfg, vstep, params, Scene.from_config(sim, ds), pose_model=pose_model)
-        n_steps = int(round(args.max_time / cfg.dt))
-        run = closed_loop.make_jax_batch(plant, mppi, cfg, sample_dt, n_steps, observe)
-        t0 = time.perf_counter()
-        tr = jax.tree_util.tree_map(np.asarray, run(params, keys, jnp.asarray(tgt)))
-        wall = time.perf_counter() - t0
+        mppi = make_mppi(cfg, vstep, params, scene, pose_model=pose_model)
+        run = evaluate(plant, mppi, cfg, task, params, keys, batch=args.trials,
+                       observe=observe, desc=name)
+        tr, wall = run.traces, run.wall_s
         s = closed_loop.summarize(tr, cfg.dt, ev.success_tol)
         pt = s["per_trial"]
         # the worst node error from each trial's first success on (the whole trial when

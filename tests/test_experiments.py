@@ -1,4 +1,9 @@
-"""The benchmark scripts' own arithmetic: the FLOP count, the trace summary, the variants."""
+"""The benchmark scripts' own arithmetic: the FLOP count, the trace summary, the variants;
+and the controller-tuning script run as a user runs it."""
+import json
+import subprocess
+import sys
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -11,6 +16,7 @@ from dlo_jax.model.dynamics import ModelState, init_params, make_dynamics
 from dlo_jax.model.networks import BiLSTM
 from dlo_jax.model.train import fit_normalizer
 from experiments import bench_model, pallas_cell, profile_step, roofline
+from tests.conftest import ROOT
 
 
 def test_dot_counts_scan_and_batch():
@@ -94,3 +100,20 @@ def test_pallas_cell_lowers_to_one_triton_kernel_for_cuda():
     assert txt.count("@" + triton) == 1
     bk, bh = pallas_cell.BLOCK_K, pallas_cell.BLOCK_H
     assert f"grid_x = 2 : i32, grid_y = {R // bk} : i32, grid_z = {H // bh} : i32" in txt
+
+
+def test_tune_controller_runs_a_task_through_the_env_layer(tmp_path):
+    """experiments/tune_controller.py as a user runs it (two trials started at rest in the
+    U with the shipped MLP): its JSON row, and the shape kept for the 2 s."""
+    r = subprocess.run([sys.executable, str(ROOT / "experiments" / "tune_controller.py"),
+                        "--out", str(tmp_path), "--model", "pretrained:mlp_tracking",
+                        "--trials", "2", "--max-time", "2", "--start", "target",
+                        "--preset", "hold"], capture_output=True, text=True, timeout=300,
+                       cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-2000:]
+    res = json.loads((tmp_path / "tune_u_shape_from_target_pretrained_mlp_tracking.json")
+                     .read_text())
+    (row,) = res["rows"]
+    assert row["controller"]["hold_to_ref"] is True and row["n_trials"] == 2
+    assert row["held_per_trial"] == [True, True]
+    assert max(row["max_err_after_first_success_cm"]) < 2.0
