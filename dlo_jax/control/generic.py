@@ -125,6 +125,57 @@ def box(lo, hi) -> Callable:
     return lambda u: jnp.clip(u, lo, hi)
 
 
+def _batch_cost(dynamics, running_cost, terminal_cost, action_cost, H: int,
+                unroll: int) -> Callable:
+    """-> costs(x0, args, V [K, H, nu]) -> [K]: each sequence rolled out (lax.scan over the
+    horizon, vmap over the samples), sum_h running_cost + terminal_cost + action_cost."""
+    def sequence_cost(x0, args, v):  # v [H, nu] -> scalar
+        def body(x, hu):
+            h, u = hu
+            x = dynamics(x, u, args)
+            return x, running_cost(x, u, h, args)
+
+        xH, stage = jax.lax.scan(body, x0, (jnp.arange(H), v), unroll=unroll)
+        s = jnp.sum(stage)
+        if terminal_cost is not None:
+            s = s + terminal_cost(xH, args)
+        if action_cost is not None:
+            s = s + action_cost(v, x0, args)
+        return s
+
+    return jax.vmap(sequence_cost, in_axes=(None, None, 0))
+
+
+def _update(cfg: MPPIConfig, clip: Callable, costs: Callable, U, eps, x0, args,
+            nominal=None):
+    """One MPPI update of the plan ``U [H, nu]`` from the perturbations ``eps [K, H, nu]``
+    -> (U', info); ``nominal``: a traced bool, sample 0 the plan itself where it is true
+    (besides where ``nominal_sample`` makes it so on every call)."""
+    if cfg.nominal_sample:
+        eps = eps.at[0].set(0.0)
+    elif nominal is not None:
+        eps = eps.at[0].set(jnp.where(nominal, 0.0, eps[0]))
+    V = clip(U[None] + eps)
+    s = costs(x0, args, V)
+    finite = jnp.isfinite(s)
+    any_finite = finite.any()
+    s_min = jnp.min(jnp.where(finite, s, jnp.inf))
+    n_ok = jnp.maximum(finite.sum(), 1)
+    s_mean = jnp.sum(jnp.where(finite, s, 0.0)) / n_ok
+    if cfg.temperature_mode == "adaptive":
+        lam = jnp.maximum(cfg.adaptive_scale * (s_mean - s_min), 1e-12)
+    else:
+        lam = jnp.asarray(cfg.temperature, jnp.float32)
+    w = jnp.where(finite, jnp.exp(-(jnp.where(finite, s, s_min) - s_min) / lam), 0.0)
+    w = w / jnp.maximum(w.sum(), 1e-30)
+    U_new = clip(U + jnp.einsum("k,khd->hd", w, V - U[None]))
+    U_new = jnp.where(any_finite, U_new, U)
+    info = {"cost_min": jnp.where(any_finite, s_min, jnp.nan), "cost_mean": s_mean,
+            "n_nonfinite": V.shape[0] - finite.sum(), "all_nonfinite": ~any_finite,
+            "temperature": lam}
+    return U_new, info
+
+
 def make_generic_mppi(dynamics: Callable, running_cost: Callable,
                       terminal_cost: Callable | None, cfg: MPPIConfig, u_rest,
                       clip: Callable | None = None, action_cost: Callable | None = None,
@@ -156,50 +207,10 @@ def make_generic_mppi(dynamics: Callable, running_cost: Callable,
                          t=jnp.zeros((), jnp.int32), key=key,
                          latched=jnp.zeros((), bool), ref=u_rest)
 
-    def sequence_cost(x0, args, v):  # v [H, nu] -> scalar
-        def body(x, hu):
-            h, u = hu
-            x = dynamics(x, u, args)
-            return x, running_cost(x, u, h, args)
-
-        xH, stage = jax.lax.scan(body, x0, (jnp.arange(H), v), unroll=unroll)
-        s = jnp.sum(stage)
-        if terminal_cost is not None:
-            s = s + terminal_cost(xH, args)
-        if action_cost is not None:
-            s = s + action_cost(v, x0, args)
-        return s
-
-    def costs(x0, args, V):
-        return jax.vmap(sequence_cost, in_axes=(None, None, 0))(x0, args, V)
+    costs = _batch_cost(dynamics, running_cost, terminal_cost, action_cost, H, unroll)
 
     def update(U, eps, x0, args, nominal=None):
-        """One MPPI update of the plan ``U [H, nu]`` from the perturbations ``eps [K, H, nu]``
-        -> (U', info); ``nominal``: a traced bool, sample 0 the plan itself where it is true
-        (besides where ``nominal_sample`` makes it so on every call)."""
-        if cfg.nominal_sample:
-            eps = eps.at[0].set(0.0)
-        elif nominal is not None:
-            eps = eps.at[0].set(jnp.where(nominal, 0.0, eps[0]))
-        V = clip(U[None] + eps)
-        s = costs(x0, args, V)
-        finite = jnp.isfinite(s)
-        any_finite = finite.any()
-        s_min = jnp.min(jnp.where(finite, s, jnp.inf))
-        n_ok = jnp.maximum(finite.sum(), 1)
-        s_mean = jnp.sum(jnp.where(finite, s, 0.0)) / n_ok
-        if cfg.temperature_mode == "adaptive":
-            lam = jnp.maximum(cfg.adaptive_scale * (s_mean - s_min), 1e-12)
-        else:
-            lam = jnp.asarray(cfg.temperature, jnp.float32)
-        w = jnp.where(finite, jnp.exp(-(jnp.where(finite, s, s_min) - s_min) / lam), 0.0)
-        w = w / jnp.maximum(w.sum(), 1e-30)
-        U_new = clip(U + jnp.einsum("k,khd->hd", w, V - U[None]))
-        U_new = jnp.where(any_finite, U_new, U)
-        info = {"cost_min": jnp.where(any_finite, s_min, jnp.nan), "cost_mean": s_mean,
-                "n_nonfinite": K - finite.sum(), "all_nonfinite": ~any_finite,
-                "temperature": lam}
-        return U_new, info
+        return _update(cfg, clip, costs, U, eps, x0, args, nominal)
 
     def command(state: MPPIState, x0, args, i=None, scale=None, nominal=None):
         """``i``: this call's index in the episode (0, 1, ...), the same for every trial:

@@ -161,6 +161,49 @@ def _make_jax_batch_observed(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_st
     return _chunked(init, chunk, plant, n_steps)
 
 
+def _empty_traces(tr: dict, B: int, n_steps: int) -> dict:
+    """The batch's trace arrays [B, n_steps (+1 for err), ...] shaped like a call's."""
+    out = {k: np.empty((B, n_steps + (k == "err")) + v.shape[2:], v.dtype)
+           for k, v in tr.items() if k != "nodes"}
+    out["final_nodes"] = np.empty((B,) + tr["nodes"].shape[2:], tr["nodes"].dtype)
+    return out
+
+
+def _stops(ok, err, held, t, i0: int, i1: int, n_steps: int, stop_tol: float,
+           hold_steps: int):
+    """-> the check [rows] each running row stops at within this call (-1: none), from
+    its health ``ok [rows, T]`` and errors ``err [rows, L+1, n]`` of checks i0..i1; the
+    counts ``held`` of trials ``t`` carry on. Check i0 was the last call's final one; no
+    stop at check 0 or at the end."""
+    at = np.full(len(t), -1)
+    for c in range(i0 + (i0 > 0), i1 + 1):
+        healthy = ok[:, c - 1] if c > 0 else np.ones(len(t), bool)
+        held[t], stops = _hold(held[t], err[:, c - i0], healthy, stop_tol, hold_steps)
+        if 0 < c < n_steps:
+            at[(at < 0) & stops] = c
+    return at
+
+
+def _freeze(out: dict, tr: dict, d: int, j: int, c: int, i0: int) -> None:
+    """Trial ``d`` (row ``j`` of this call) stopped at check ``c``: its traces from there
+    repeat that check's entries, its final nodes are those of the check."""
+    out["err"][d, c + 1:] = out["err"][d, c]
+    for k in out:
+        if k not in ("err", "final_nodes"):
+            out[k][d, c:] = out[k][d, c - 1]
+    out["final_nodes"][d] = tr["nodes"][j, c - i0]
+
+
+def _shrunk(live, B: int) -> int:
+    """The batch size for the running rows ``live``: halved while at most half run, at
+    most three times (each size is one more compile), a multiple of the devices."""
+    size = len(live)
+    while (live.sum() <= size // 2 and size // 2 >= B // 8
+           and sharding.round_up(size // 2) < size):
+        size = sharding.round_up(size // 2)
+    return size
+
+
 def _chunked(init, chunk, plant, n_steps: int):
     """The driver of ``make_jax_batch``: ``init`` (params, then per trial: key, target[,
     obs key]) ->
@@ -207,43 +250,25 @@ def _chunked(init, chunk, plant, n_steps: int):
             tr = {k: v[live] for k, v in jax.device_get(tr).items()}
             rows.append(len(live))
             t = trial[live]
-            if not out:
-                out = {k: np.empty((B, n_steps + (k == "err")) + v.shape[2:], v.dtype)
-                       for k, v in tr.items() if k != "nodes"}
-                out["final_nodes"] = np.empty((B,) + tr["nodes"].shape[2:], tr["nodes"].dtype)
+            out = out or _empty_traces(tr, B, n_steps)
             for k, v in tr.items():
                 if k != "nodes":
                     out[k][t, i0:i0 + v.shape[1]] = v
             out["final_nodes"][t] = tr["nodes"][:, -1]
             at = np.full(len(t), -1)  # the check each trial stops at, as run_mujoco_batch
             if stop_tol is not None:
-                ok = out["ok"][t]
-                # the checks of this call (check i0 was the last call's final one), held
-                # counted on from there; no stop at check 0 or at the end
-                for c in range(i0 + (i0 > 0), i1 + 1):
-                    healthy = ok[:, c - 1] if c > 0 else np.ones(len(t), bool)
-                    held[t], stops = _hold(held[t], tr["err"][:, c - i0], healthy, stop_tol,
-                                           hold_steps)
-                    if 0 < c < n_steps:
-                        at[(at < 0) & stops] = c
+                at = _stops(out["ok"][t], tr["err"], held, t, i0, i1, n_steps, stop_tol,
+                            hold_steps)
             done = at >= 0
             for j in np.flatnonzero(done):
-                d, c = t[j], at[j]
-                stop[d] = c
-                out["err"][d, c + 1:] = out["err"][d, c]
-                for k in out:
-                    if k not in ("err", "final_nodes"):
-                        out[k][d, c:] = out[k][d, c - 1]
-                out["final_nodes"][d] = tr["nodes"][j, c - i0]
+                _freeze(out, tr, t[j], j, at[j], i0)
+                stop[t[j]] = at[j]
             live[np.flatnonzero(live)[done]] = False
             if progress is not None:
                 progress(1.0 if not live.any() else i1 / n_steps)
             if not live.any():
                 break
-            size = len(live)  # halved at most three times: each size is one more compile
-            while (live.sum() <= size // 2 and size // 2 >= B // 8
-                   and sharding.round_up(size // 2) < size):
-                size = sharding.round_up(size // 2)
+            size = _shrunk(live, B)
             if size < len(live):  # the running trials, padded with the first of them
                 keep = np.flatnonzero(live)
                 keep = np.concatenate([keep, np.repeat(keep[:1], size - len(keep))])
@@ -255,6 +280,24 @@ def _chunked(init, chunk, plant, n_steps: int):
         return out
 
     return run
+
+
+def _batched_observer(observer: Observer):
+    """-> (estimate, see) of a batch: the jitted, vmapped estimate, and ``see(os, caps
+    [B, S, N, 3], tcp [B, S, 8], j0)``: the observer through S model intervals."""
+    estimate = jax.jit(jax.vmap(observer.estimate))
+
+    @jax.jit
+    def see(os_, caps, tcp, j0):
+        def one(o, x):
+            c, t, j = x
+            return jax.vmap(observer.interval, in_axes=(0, 0, 0, None))(o, c, t, j), None
+
+        js = j0 + jnp.arange(caps.shape[1])
+        return jax.lax.scan(one, os_, (jnp.swapaxes(caps, 0, 1), jnp.swapaxes(tcp, 0, 1),
+                                       js))[0]
+
+    return estimate, see
 
 
 def run_mujoco_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int, params,
@@ -287,17 +330,7 @@ def run_mujoco_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int
     if observer is not None:
         names += ("obs_err",)
         os_ = jax.jit(jax.vmap(observer.init))(obs_keys, plant.capsules(ps), ps.tcp)
-        estimate = jax.jit(jax.vmap(observer.estimate))
-
-        @jax.jit
-        def see(os_, caps, tcp, j0):  # caps [B, S, N, 3], tcp [B, S, 8]: S model intervals
-            def one(o, x):
-                c, t, j = x
-                return jax.vmap(observer.interval, in_axes=(0, 0, 0, None))(o, c, t, j), None
-
-            js = j0 + jnp.arange(caps.shape[1])
-            return jax.lax.scan(one, os_, (jnp.swapaxes(caps, 0, 1), jnp.swapaxes(tcp, 0, 1),
-                                           js))[0]
+        estimate, see = _batched_observer(observer)
     out = {k: [] for k in names}
     held = np.zeros(B, int)  # consecutive checks within stop_tol
     simulated = n_steps
@@ -332,12 +365,11 @@ def run_mujoco_batch(plant, mppi: MPPI, ctrl_cfg, sample_dt: float, n_steps: int
             tcps = np.where(ps.ok[:, None, None], np.stack(seq, 1), ps.tcp[:, None])
             os_ = see(os_, jnp.asarray(caps, jnp.float32), jnp.asarray(tcps, jnp.float32),
                       jnp.int32(i * n_sub))
-        out["action"].append(u)
-        out["ok"].append(ps.ok.copy())
-        out["tcp"].append(ps.tcp[:, :4].copy())
-        out["qpos"].append(ps.theta[:, 1:1 + plant.nq].copy())
-        out["all_nonfinite"].append(np.asarray(info["all_nonfinite"]))
-        out["n_nonfinite"].append(np.asarray(info["n_nonfinite"]))
+        for k, v in (("action", u), ("ok", ps.ok.copy()), ("tcp", ps.tcp[:, :4].copy()),
+                     ("qpos", ps.theta[:, 1:1 + plant.nq].copy()),
+                     ("all_nonfinite", np.asarray(info["all_nonfinite"])),
+                     ("n_nonfinite", np.asarray(info["n_nonfinite"]))):
+            out[k].append(v)
         if progress is not None:
             progress((i + 1) / n_steps)
     out["err"].append(np.linalg.norm(plant.absolute_nodes(ps) - targets, axis=-1))

@@ -217,6 +217,15 @@ def frame_schedule(fps: float, sample_dt: float, key: str = "eval.observation.fp
     return frame_ratio(fps, sample_dt, key)
 
 
+def _measure(cfg: ObservationConfig, key, caps, s_m, seg: float, span: float):
+    """One frame of ``eval.observation.kind``: markers at arc ``s_m`` or a markerless
+    detection resampled to ``n_markers`` points -> (points [M, D], visible [M])."""
+    if cfg.kind == "markers":
+        return observe_markers(key, caps, s_m, seg, cfg.noise_std, cfg.dropout)
+    return observe_markerless(key, caps, span, seg, cfg.n_markers, cfg.n_dense,
+                              cfg.noise_std, cfg.end_offset, cfg.dropout)
+
+
 def make_observer(cfg: ObservationConfig, sim: SimConfig, rep: RepresentationConfig,
                   sample_dt: float, dim: int = 2) -> Observer:
     """``dim``: coordinates observed and estimated, 2 (xy, the planar model) or 3 (xyz,
@@ -242,11 +251,8 @@ def make_observer(cfg: ObservationConfig, sim: SimConfig, rep: RepresentationCon
     T = 1.0 / cfg.fps
     L = cfg.latency_frames
 
-    def measure(key, caps):
-        if cfg.kind == "markers":
-            return observe_markers(key, caps, s_m, seg, cfg.noise_std, cfg.dropout)
-        return observe_markerless(key, caps, span, seg, cfg.n_markers, cfg.n_dense,
-                                  cfg.noise_std, cfg.end_offset, cfg.dropout)
+    def measure(key, caps):  # -> (markers [M, D], visible [M]) of one frame
+        return _measure(cfg, key, caps, s_m, seg, span)
 
     def nodes_rel(held, tcp, clamp):
         """TCP-relative nodes [n, D] from (held) markers and the TCP at capture."""
@@ -297,9 +303,14 @@ def make_observer(cfg: ObservationConfig, sim: SimConfig, rep: RepresentationCon
         pos = st.pos + st.age * st.vel if cfg.predict else st.pos
         return ModelState(pos, st.vel, jnp.asarray(tcp_now, jnp.float32))
 
-    info = {"kind": cfg.kind, "marker_arc_m": s_m.tolist(), "node_arc_m": s_nodes.tolist(),
-            "frame_period_s": T, "frames_per_model_step": p / q,
-            "latency_s": L * T, "interpolation": cfg.interpolation,
+    return Observer(init, interval, estimate, _info(cfg, s_m, s_nodes, p / q, dim))
+
+
+def _info(cfg: ObservationConfig, s_m, s_nodes, frames_per_step: float, dim: int) -> dict:
+    """What control.json says about the camera and the estimator."""
+    T = 1.0 / cfg.fps
+    return {"kind": cfg.kind, "marker_arc_m": s_m.tolist(), "node_arc_m": s_nodes.tolist(),
+            "frame_period_s": T, "frames_per_model_step": frames_per_step,
+            "latency_s": cfg.latency_frames * T, "interpolation": cfg.interpolation,
             "filter_alpha": cfg.filter_alpha, "filter_beta": cfg.filter_beta,
             "predict": cfg.predict} | ({"dim": 3} if dim == 3 else {})
-    return Observer(init, interval, estimate, info)

@@ -248,6 +248,28 @@ def train(model_cfg: ModelConfig, train_cfg: TrainConfig, state: dict, dt: float
         return _train(model_cfg, train_cfg, state, dt, Path(ckpt_dir), run_dir, meta, progress)
 
 
+def _figures(info: dict, ckpt_dir, train_cfg, trainer, net, resumed, start: int,
+             t_train: float, t_rest: float) -> dict:
+    """train.json's figures: the checkpoint's best and last losses, this run's times."""
+    last = info["history"][-1] if info["history"] else {}
+    return {
+        "checkpoint_dir": str(ckpt_dir),
+        "epochs": train_cfg.epochs,
+        "val_loss": info["best_val_loss"],
+        "final_val_loss": last.get("val_loss"),
+        "final_train_loss": last.get("train_loss"),
+        "resumed_from_epoch": resumed,
+        "reused": start >= train_cfg.epochs,
+        "train_seconds_this_run": t_train,
+        "val_and_checkpoint_seconds_this_run": t_rest,
+        "samples_per_s": float(np.median([h["samples_per_s"] for h in info["history"]]))
+        if info["history"] else None,
+        "n_train_trajectories": int(len(trainer.tr_idx)),
+        "n_val_trajectories": int(len(trainer.va_idx)),
+        "n_parameters": int(sum(x.size for x in jax.tree_util.tree_leaves(net))),
+    }
+
+
 def _train(model_cfg, train_cfg, state, dt, ckpt_dir, run_dir, meta, progress) -> dict:
     from tqdm.auto import tqdm
 
@@ -313,24 +335,8 @@ def _train(model_cfg, train_cfg, state, dt, ckpt_dir, run_dir, meta, progress) -
     bar.close()
     if writer is not None:
         writer.close()
-    info = ckpt.info()
-    last = info["history"][-1] if info["history"] else {}
-    return {
-        "checkpoint_dir": str(ckpt_dir),
-        "epochs": train_cfg.epochs,
-        "val_loss": info["best_val_loss"],
-        "final_val_loss": last.get("val_loss"),
-        "final_train_loss": last.get("train_loss"),
-        "resumed_from_epoch": resumed,
-        "reused": start >= train_cfg.epochs,
-        "train_seconds_this_run": t_train,
-        "val_and_checkpoint_seconds_this_run": t_rest,
-        "samples_per_s": float(np.median([h["samples_per_s"] for h in info["history"]]))
-        if info["history"] else None,
-        "n_train_trajectories": int(len(trainer.tr_idx)),
-        "n_val_trajectories": int(len(trainer.va_idx)),
-        "n_parameters": int(sum(x.size for x in jax.tree_util.tree_leaves(net))),
-    }
+    return _figures(ckpt.info(), ckpt_dir, train_cfg, trainer, net, resumed, start,
+                    t_train, t_rest)
 
 
 def _continue_metrics(path: Path, history: list, writer) -> None:

@@ -179,47 +179,48 @@ def ball_chain_solve(S, Ib, d, rhs):
     return sweep(forward, jnp.zeros_like(pA), (Us, Dis, us, S))[1]
 
 
+def _kinematics(p: SpatialParams, q):
+    """-> world quaternions Q [m, 4], rotations R [m, 3, 3], origins X [m, 3]."""
+    dtype = q.dtype
+    base = jnp.asarray(p.base_quat, dtype)
+    qs = q.at[0].set(_quat_mul(jnp, base, q[0]))
+    Q = jax.lax.associative_scan(lambda a, b: _quat_mul(jnp, a, b), qs, axis=0)
+    R = quat_to_mat(Q, jnp)
+    R_all = jnp.concatenate([quat_to_mat(base, jnp)[None], R[:-1]], 0)
+    off = jnp.asarray(p.offset, dtype)
+    X = jnp.asarray(p.base_pos, dtype) + jnp.cumsum(jnp.einsum("kij,kj->ki", R_all, off), 0)
+    return Q, R, X
+
+def _weld_error(p: SpatialParams, q, tcp):
+    """MuJoCo's weld error [6]: TCP point minus grip point, vec(neg(Q_grip) Q_tcp relq)."""
+    dtype = q.dtype
+    Q, R, X = _kinematics(p, q)
+    qt = tcp_path.mocap_quat(tcp[3], jnp).astype(dtype)
+    pos0 = tcp[:3] + quat_to_mat(qt, jnp) @ jnp.asarray(p.relpos, dtype)
+    pos1 = X[-1] + R[-1] @ jnp.asarray(p.anchor, dtype)
+    qr = _quat_mul(jnp, qt, jnp.asarray(p.relquat, dtype))
+    rot = _quat_mul(jnp, _quat_conj(jnp, Q[-1]), qr)[1:]
+    return jnp.concatenate([pos0 - pos1, rot]), (Q, R, X, pos1, qr)
+
+def _along(q, w, t):
+    """The zero-acceleration motion q(t) = q exp(w t / 2) to second order in t."""
+    h = 0.5 * t * w
+    dq = jnp.concatenate([1.0 - 0.5 * jnp.sum(h * h, -1, keepdims=True), h], -1)
+    return _quat_mul(jnp, q, dq)
+
+
 def make_step(p: SpatialParams):
     """step(qpos [m, 4], qvel [m, 3], tcp [4] = (x, y, z, psi)) -> (qpos, qvel)."""
     m, dt = p.m, p.dt
     dmin, dmax, width, mid, power = p.solimp
 
-    def kinematics(q):
-        """-> world quaternions Q [m, 4], rotations R [m, 3, 3], origins X [m, 3]."""
-        dtype = q.dtype
-        base = jnp.asarray(p.base_quat, dtype)
-        qs = q.at[0].set(_quat_mul(jnp, base, q[0]))
-        Q = jax.lax.associative_scan(lambda a, b: _quat_mul(jnp, a, b), qs, axis=0)
-        R = quat_to_mat(Q, jnp)
-        R_all = jnp.concatenate([quat_to_mat(base, jnp)[None], R[:-1]], 0)
-        off = jnp.asarray(p.offset, dtype)
-        X = jnp.asarray(p.base_pos, dtype) + jnp.cumsum(jnp.einsum("kij,kj->ki", R_all, off), 0)
-        return Q, R, X
-
-    def weld_error(q, tcp):
-        """MuJoCo's weld error [6]: TCP point minus grip point, vec(neg(Q_grip) Q_tcp relq)."""
-        dtype = q.dtype
-        Q, R, X = kinematics(q)
-        qt = tcp_path.mocap_quat(tcp[3], jnp).astype(dtype)
-        pos0 = tcp[:3] + quat_to_mat(qt, jnp) @ jnp.asarray(p.relpos, dtype)
-        pos1 = X[-1] + R[-1] @ jnp.asarray(p.anchor, dtype)
-        qr = _quat_mul(jnp, qt, jnp.asarray(p.relquat, dtype))
-        rot = _quat_mul(jnp, _quat_conj(jnp, Q[-1]), qr)[1:]
-        return jnp.concatenate([pos0 - pos1, rot]), (Q, R, X, pos1, qr)
-
-    def along(q, w, t):
-        """The zero-acceleration motion q(t) = q exp(w t / 2) to second order in t."""
-        h = 0.5 * t * w
-        dq = jnp.concatenate([1.0 - 0.5 * jnp.sum(h * h, -1, keepdims=True), h], -1)
-        return _quat_mul(jnp, q, dq)
-
     def terms(q, w, tcp):
         """The step's intermediate quantities, each comparable with an mjData field."""
         dtype = q.dtype
-        pos, (Q, R, X, pos1, qr) = weld_error(q, tcp)
+        pos, (Q, R, X, pos1, qr) = _weld_error(p, q, tcp)
 
         def err_rate(t):
-            return jax.jvp(lambda s: weld_error(along(q, w, s), tcp)[0],
+            return jax.jvp(lambda s: _weld_error(p, _along(q, w, s), tcp)[0],
                            (t,), (jnp.ones((), dtype),))[1]
 
         _, jdot_v = jax.jvp(err_rate, (jnp.zeros((), dtype),), (jnp.ones((), dtype),))

@@ -30,27 +30,9 @@ log = logging.getLogger(__name__)
 STAGES = ("generate", "train", "eval_model", "control")
 
 
-def parse(raw: dict, gpu: bool | None = None) -> dict:
-    """Validates the whole config before any work; raises ConfigError naming the key.
-
-    ``gpu``: whether the run will see a GPU (what the control stage's training and trial
-    count depend on); None asks JAX, which starts its backend in this process."""
-    known = {"stage", "sim", "dataset", "model", "train", "checkpoint", "controller", "eval",
-             "distributed"}
-    for k in raw:
-        if k not in known:
-            raise ConfigError(f"{k}={raw[k]!r}: unknown top-level key (known: {sorted(known)})")
-    stage = raw.get("stage", "generate")
-    if stage not in STAGES:
-        raise ConfigError(f"stage={stage!r}: allowed: {', '.join(STAGES)}")
-    distributed = _distributed(raw.get("distributed"), stage)
-    sim = SimConfig.from_dict(raw.get("sim"))
-    ds = DatasetConfig.from_dict(raw.get("dataset"), sim)
-    model = ModelConfig.from_dict(raw.get("model"))
-    model.check_against_sim(sim)
-    train = TrainConfig.from_dict(raw.get("train"))
-    controller = ControllerConfig.from_dict(raw.get("controller"))
-    ev = EvalConfig.from_dict(raw.get("eval"), sim)
+def _check_robot(stage: str, sim: SimConfig, controller: ControllerConfig,
+                 ev: EvalConfig) -> None:
+    """What the arm (``sim.robot``) and its fitted law allow, per stage."""
     if stage != "control" and sim.robot != "none" and sim.backend == "jax":
         raise ConfigError(f"sim.backend={sim.backend!r}: with sim.robot={sim.robot} the jax "
                           "backend is the closed loop's one-way plant; datasets through the "
@@ -72,15 +54,44 @@ def parse(raw: dict, gpu: bool | None = None) -> dict:
             sim.robot == "none" or sim.model == "spatial"):
         raise ConfigError(f"controller.tcp_law={controller.tcp_law!r}: fitted to the Panda "
                           "holding the planar cable; needs sim.robot=panda and sim.model=planar")
+
+
+def _check_checkpoint_path(ckpt) -> None:
+    """``checkpoint``: null, or a path to a model directory (its config.json)."""
+    if ckpt is not None and not isinstance(ckpt, str):
+        raise ConfigError(f"checkpoint={ckpt!r}: expected a path or null")
+    if ckpt is not None and not (Path(ckpt).expanduser() / "config.json").is_file():
+        raise ConfigError(f"checkpoint={ckpt!r}: no model checkpoint there (no config.json)")
+
+
+def parse(raw: dict, gpu: bool | None = None) -> dict:
+    """Validates the whole config before any work; raises ConfigError naming the key.
+
+    ``gpu``: whether the run will see a GPU (what the control stage's training and trial
+    count depend on); None asks JAX, which starts its backend in this process."""
+    known = {"stage", "sim", "dataset", "model", "train", "checkpoint", "controller", "eval",
+             "distributed"}
+    for k in raw:
+        if k not in known:
+            raise ConfigError(f"{k}={raw[k]!r}: unknown top-level key (known: {sorted(known)})")
+    stage = raw.get("stage", "generate")
+    if stage not in STAGES:
+        raise ConfigError(f"stage={stage!r}: allowed: {', '.join(STAGES)}")
+    distributed = _distributed(raw.get("distributed"), stage)
+    sim = SimConfig.from_dict(raw.get("sim"))
+    ds = DatasetConfig.from_dict(raw.get("dataset"), sim)
+    model = ModelConfig.from_dict(raw.get("model"))
+    model.check_against_sim(sim)
+    train = TrainConfig.from_dict(raw.get("train"))
+    controller = ControllerConfig.from_dict(raw.get("controller"))
+    ev = EvalConfig.from_dict(raw.get("eval"), sim)
+    _check_robot(stage, sim, controller, ev)
     sample_dt = ds.record_every * sim.timestep
     controller.check_against(sample_dt, ds.representation.n_nodes)
     controller.check_against_sim(sim)
     ev.observation.check_against(sample_dt)
     ckpt = raw.get("checkpoint")
-    if ckpt is not None and not isinstance(ckpt, str):
-        raise ConfigError(f"checkpoint={ckpt!r}: expected a path or null")
-    if ckpt is not None and not (Path(ckpt).expanduser() / "config.json").is_file():
-        raise ConfigError(f"checkpoint={ckpt!r}: no model checkpoint there (no config.json)")
+    _check_checkpoint_path(ckpt)
     cfg = {"stage": stage, "sim": sim, "dataset": ds, "model": model, "train": train,
            "checkpoint": ckpt, "controller": controller, "eval": ev, "distributed": distributed}
     # the control stage trains its own model unless it is given one; auto: on a GPU, as
