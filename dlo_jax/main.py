@@ -9,10 +9,12 @@ plain dict to ``dlo_jax.stages.pipeline``.
 """
 from __future__ import annotations
 
+import hashlib
 import itertools
 import logging
 import os
 import shutil
+import subprocess
 import sys
 from importlib import resources
 from pathlib import Path
@@ -27,7 +29,7 @@ from omegaconf import DictConfig, OmegaConf
 from dlo_jax.config import ConfigError
 from dlo_jax.data.store import DatasetError
 from dlo_jax.model.checkpoint import CheckpointError
-from dlo_jax.stages import pipeline
+from dlo_jax.stages import pipeline, preflight
 
 CONF_MODULE = "dlo_jax.conf"
 # Hydra's own flags that print or change the config source instead of running: these
@@ -234,6 +236,55 @@ def _job_config(job: list[str], cache: dict) -> dict:
         raise ConfigError(f"override: {_one_line(e)}") from None
 
 
+def _check_xla_flags() -> None:
+    """An unknown flag in ``XLA_FLAGS`` aborts the process when JAX starts its backend (a
+    fatal log, no exception): a child process tries the flags first, once per value (an
+    accepted value is remembered under the user's cache)."""
+    flags = os.environ.get("XLA_FLAGS", "").strip()
+    if not flags:
+        return
+    cache = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "dlo_jax" / "xla_flags"
+    mark = cache / hashlib.sha256(flags.encode()).hexdigest()[:16]
+    if mark.is_file():
+        return
+    r = subprocess.run([sys.executable, "-c", "import jax; jax.devices()"],
+                       capture_output=True, text=True, timeout=300)
+    if r.returncode != 0:
+        lines = [ln for ln in r.stderr.splitlines() if "XLA_FLAGS" in ln] or r.stderr.splitlines()[-1:]
+        why = lines[-1].split("] ", 1)[-1] if lines else f"exit status {r.returncode}"
+        raise ConfigError(f"XLA_FLAGS: {why} (JAX aborts on it; the flags: {flags!r})")
+    try:
+        cache.mkdir(parents=True, exist_ok=True)
+        mark.write_text(flags + "\n")
+    except OSError:
+        pass  # not remembered: the next call tries again
+
+
+def _check_hydra(overrides: list[str], multirun: bool) -> None:
+    """Hydra's own settings that would otherwise fail inside Hydra: the run (sweep)
+    directory and the log levels of ``hydra.job_logging``."""
+    hcfg = _compose(overrides, return_hydra_config=True)
+    key = "hydra.sweep.dir" if multirun else "hydra.run.dir"
+    try:
+        d = OmegaConf.select(hcfg, key)
+    except Exception:  # noqa: BLE001 - an interpolation only Hydra's run can resolve
+        d = None
+    if d is not None:  # Hydra makes it before any check of ours could run in it
+        if not isinstance(d, str) or not d:
+            raise ConfigError(f"{key}={d!r}: expected a directory path")
+        preflight.check_dir(key, d, Path(d).expanduser())
+    logging_cfg = OmegaConf.to_container(OmegaConf.select(hcfg, "hydra.job_logging") or {},
+                                         resolve=False)
+    levels = logging.getLevelNamesMapping()
+    for where in ("root", *(f"loggers.{n}" for n in (logging_cfg.get("loggers") or {})),
+                  *(f"handlers.{n}" for n in (logging_cfg.get("handlers") or {}))):
+        node = OmegaConf.select(OmegaConf.create(logging_cfg), where) or {}
+        level = node.get("level") if hasattr(node, "get") else None
+        if level is not None and not (isinstance(level, int) or str(level).upper() in levels):
+            raise ConfigError(f"hydra.job_logging.{where}.level={level!r}: allowed: "
+                              f"{', '.join(sorted(levels, key=levels.get))}")
+
+
 def validate(args: list[str]) -> int:
     """Composes and validates every job of the call; the number of jobs checked."""
     multirun = any(a in _MULTIRUN_FLAGS for a in args)
@@ -246,6 +297,7 @@ def validate(args: list[str]) -> int:
     try:
         with initialize_config_module(config_module=CONF_MODULE, version_base=None):
             jobs = _jobs(overrides, multirun)
+            _check_hydra(jobs[0] if multirun else overrides, multirun)
             for job in jobs:
                 try:
                     raw = _job_config(job, cache)
@@ -268,6 +320,7 @@ def cli(argv: list[str] | None = None) -> None:
         sys.exit(0)
     if not any(a.split("=")[0] in _HYDRA_FLAGS for a in args):
         try:
+            _check_xla_flags()  # before anything here starts JAX's backend
             validate(args)
         except (ConfigError, DatasetError, CheckpointError) as e:
             print(f"error: {e}", file=sys.stderr)

@@ -19,6 +19,7 @@
 #   hold5  the main command's 1000 random goals with controller.hold_to_ref=false (~4.5 min)
 #   hold6  hold (with hold_to_ref) vs hold-mode sigma x0.02 vs hold_exit 4 cm, bilstm, 100
 #          random goals of 20 s each (~6.5 min)
+#   hold7  the oracle, 100 U-shapes of 20 s with the preset (~3 min)
 #   quick  the Pallas cell's MPPI step and the two training layers (bf16), ~3 min
 #   perf   paper-config training throughput (batch-major vs node-major layer) and device
 #          traces (profile_step.py), the biLSTM MPPI step's roofline (K 1024/4096, bf16/f32,
@@ -136,7 +137,7 @@ if [ "$part" = perf ]; then
       | grep '^{\|Error' | cut -c1-600 | tee -a $log
   exit
 fi
-if [ "$part" = hold ] || [ "$part" = hold2 ] || [ "$part" = hold_sweep ] || [ "$part" = hold3 ] || [ "$part" = hold4 ] || [ "$part" = hold5 ] || [ "$part" = hold6 ]; then
+if [ "$part" = hold ] || [ "$part" = hold2 ] || [ "$part" = hold_sweep ] || [ "$part" = hold3 ] || [ "$part" = hold4 ] || [ "$part" = hold5 ] || [ "$part" = hold6 ] || [ "$part" = hold7 ]; then
   # issue 29, most important first. hold: the main command with its default controller=hold
   # and the shipped bilstm_tracking (100 U-shapes, then 1000 random goals), then hold's
   # candidates side by side on the U (tune_controller, experiments/hold_variants.json);
@@ -168,6 +169,8 @@ if [ "$part" = hold ] || [ "$part" = hold2 ] || [ "$part" = hold_sweep ] || [ "$
     keep
     [ $SECONDS -lt 480 ] && tune $((570 - SECONDS)) 4 --model pretrained:bilstm_tracking --preset hold \
         --trials 100 --max-time 20 --variants "$V" --out $K/tune_u
+  elif [ "$part" = hold7 ]; then  # the oracle on the U with the preset (hold_to_ref on)
+    tune 230 4 --model oracle --preset hold --trials 100 --max-time 20 --out $K/tune_ou
   elif [ "$part" = hold6 ]; then  # the ramp's hold with more noise, or a later exit
     V='[{"name": "to_ref"}, {"name": "noise x0.02", "hold_noise_scale": 0.02}, {"name": "exit 4 cm", "hold_exit": 0.04}]'
     tune 400 6 --model pretrained:bilstm_tracking --preset hold --task random_goals \

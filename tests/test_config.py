@@ -256,6 +256,9 @@ BAD_SIZES = [
     ({"stage": "control", "controller": {"noise_window": 10**9}}, "controller.noise_window"),
     ({"sim": {"backend": "jax", "mjx_batch": 10**8}}, "sim.mjx_batch"),
     ({"dataset": {"shard_size": 10**8, "n_trajectories": 10**8}}, "dataset.shard_size"),
+    # the open-loop evaluation after training holds every rollout at once
+    ({"stage": "train", "train": {"eval_rollouts": 10**8}}, "train.eval_rollouts"),
+    ({"stage": "eval_model", "train": {"eval_rollouts": 10**8}}, "train.eval_rollouts"),
 ]
 BAD_MORE += [
     # a horizon longer than the trial (it hung planning 10^6 steps ahead)
@@ -285,6 +288,7 @@ BAD_MORE += [
     ({"dataset": {"cache_dir": "   "}}, "dataset.cache_dir"),
     ({"dataset": {"cache_dir": "/proc/dlo_cache"}}, "dataset.cache_dir"),
     ({"dataset": {"cache_dir": "/sys/x"}}, "dataset.cache_dir"),
+    ({"dataset": {"cache_dir": "/tmp/" + "n" * 256}}, "dataset.cache_dir"),
     ({"dataset": {"name": "../../../x"}}, "dataset.name"),
     ({"dataset": {"name": "a/b"}}, "dataset.name"),
     ({"dataset": {"name": ""}}, "dataset.name"),

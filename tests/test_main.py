@@ -210,3 +210,21 @@ def test_bad_input_exits_2_with_one_line_before_any_work(tmp_path, args, key):
     err = [line for line in r.stderr.splitlines() if line.strip()]
     assert r.returncode == 2 and len(err) == 1 and err[0].startswith(f"error: {key}="), r.stderr
     assert not cache.exists() and not run.exists()  # nothing generated, no run directory
+
+
+@pytest.mark.parametrize("args, env, key", [
+    (["hydra.job_logging.root.level=NOPE"], {}, "hydra.job_logging.root.level"),
+    (["hydra.run.dir=/proc/dlo_jax_run"], {}, "hydra.run.dir"),
+    ([f"hydra.run.dir=/tmp/{'a' * 260}"], {}, "hydra.run.dir"),
+    (["-m", "hydra.sweep.dir=/proc/dlo_jax_sweep", "train.lr=1e-3,1e-4"], {}, "hydra.sweep.dir"),
+    ([], {"XLA_FLAGS": "--xla_no_such_flag=1"}, "XLA_FLAGS"),
+], ids=["log-level", "run-dir-proc", "run-dir-long-name", "sweep-dir-proc", "xla-flags"])
+def test_hydras_own_settings_exit_2_before_hydra_runs(tmp_path, args, env, key):
+    """What Hydra would meet first (its run directory, its logging) and what would abort
+    JAX (an unknown XLA flag) end in one line naming it, not a traceback or an abort."""
+    cache = tmp_path / "c"
+    r = run_cli(["+experiment=train_cpu", f"dataset.cache_dir={cache}", *args], cwd=tmp_path,
+                env_extra=env)
+    err = [line for line in r.stderr.splitlines() if line.strip()]
+    assert r.returncode == 2 and len(err) == 1 and err[0].startswith(f"error: {key}"), r.stderr
+    assert not cache.exists() and not (tmp_path / "outputs").exists()

@@ -19,6 +19,7 @@ from pathlib import Path
 from dlo_jax.config import (ConfigError, ControllerConfig, DatasetConfig, EvalConfig,
                             ModelConfig, SimConfig, n_samples)
 from dlo_jax.data.store import DatasetError, read_manifest
+from dlo_jax.sim.model import node_dim
 
 # pseudo-filesystems: writing a cache there fails late or does something else entirely
 _SYSTEM_ROOTS = ("/proc", "/sys", "/dev")
@@ -46,6 +47,10 @@ def _existing_ancestor(path: Path) -> Path:
 def check_dir(key: str, value, path: Path) -> None:
     """``path`` is (or can be made) a writable directory outside the pseudo-filesystems."""
     path = Path(os.path.abspath(path))
+    long = [part for part in path.parts if len(part.encode()) > 255]
+    if long:  # NAME_MAX of every common file system
+        raise ConfigError(f"{key}={value!r}: a name of {len(long[0].encode())} bytes, longer "
+                          "than a file system allows (255)")
     if any(path == Path(r) or Path(r) in path.parents for r in _SYSTEM_ROOTS):
         raise ConfigError(f"{key}={value!r}: {path} lies under a system pseudo-filesystem "
                           f"({', '.join(_SYSTEM_ROOTS)})")
@@ -104,6 +109,14 @@ def control_bytes(ctrl: ControllerConfig, ev: EvalConfig, sim: SimConfig, n_node
     return float(n_trials) * n_steps * per_step + float(batch) * per_trial
 
 
+def open_loop_bytes(t, model: ModelConfig, n_nodes: int, dim: int) -> float:
+    """The open-loop evaluation after training (``train.eval_rollouts`` rollouts of
+    ``train.eval_horizon`` steps in one call): the true and predicted positions and
+    velocities [R, H, n, D] and the network's activations along the rollout, float32."""
+    per_step = 4 * (4 * n_nodes * dim + 8 + 4 * model.hidden * model.layers)
+    return float(t.eval_rollouts) * t.eval_horizon * per_step
+
+
 def check_sizes(cfg: dict, trains: bool, n_trials: int) -> None:
     """``n_trials``: the closed-loop trials this machine would run (eval.n_trials_cpu
     without a GPU)."""
@@ -136,6 +149,15 @@ def check_sizes(cfg: dict, trains: bool, n_trials: int) -> None:
             raise ConfigError(f"{key}={getattr(model, key.split('.')[1])}: {p:.3g} parameters "
                               f"need ~{_gb(need)} with their gradients and optimizer state, "
                               f"more than the {_gb(mem)} of memory here")
+    # after the network's own size, which would also make every rollout large
+    if trains or cfg["stage"] == "eval_model":
+        t = cfg["train"]
+        o = open_loop_bytes(t, model, ds.representation.n_nodes, node_dim(sim.model))
+        if o > mem:
+            raise ConfigError(f"train.eval_rollouts={t.eval_rollouts}: the open-loop evaluation "
+                              f"({t.eval_rollouts} rollouts x train.eval_horizon="
+                              f"{t.eval_horizon} steps) would hold ~{_gb(o)}, more than the "
+                              f"{_gb(mem)} of memory here")
     if cfg["stage"] == "control":
         c = control_bytes(cfg["controller"], cfg["eval"], sim, ds.representation.n_nodes,
                           n_trials)
