@@ -38,7 +38,8 @@ _HYDRA_FLAGS = ("--cfg", "-c", "--info", "-i", "--hydra-help", "--shell-completi
                 "--config-path", "-cp", "--config-name", "-cn", "--config-dir", "-cd",
                 "--experimental-rerun", "--version", "--package", "-p", "--resolve")
 _MULTIRUN_FLAGS = ("--multirun", "-m")
-# a basic-sweeper multirun larger than this is validated on its first jobs only
+# a basic-sweeper multirun larger than this is validated on its first jobs and on one job
+# per value of each swept key
 MAX_VALIDATED_JOBS = 2000
 log = logging.getLogger("dlo_jax")
 
@@ -192,7 +193,14 @@ def _jobs(overrides: list[str], multirun: bool) -> list[list[str]]:
     for k, v in (OmegaConf.select(hcfg, "hydra.sweeper.params", default=None) or {}).items():
         if k not in keys:  # the sweeper's own grammar: a,b / range(...) / choice(...) / glob(...)
             axes.append(_sweep_values(_parse([f"{k}={v}"])[0]))
-    return [base + list(c) for c in itertools.islice(itertools.product(*axes), MAX_VALIDATED_JOBS)]
+    jobs = [list(c) for c in itertools.islice(itertools.product(*axes), MAX_VALIDATED_JOBS)]
+    # past the first MAX_VALIDATED_JOBS, still every value of every axis once (the others
+    # at their first): a bad value late in a long grid is found before the first job
+    seen = {(i, v) for c in jobs for i, v in enumerate(c)}
+    for i, axis in enumerate(axes):
+        jobs += [[v if j == i else a[0] for j, a in enumerate(axes)]
+                 for v in axis if (i, v) not in seen]
+    return [base + c for c in jobs]
 
 
 def _sweep_values(override) -> list[str]:
@@ -325,7 +333,10 @@ def cli(argv: list[str] | None = None) -> None:
         except (ConfigError, DatasetError, CheckpointError) as e:
             print(f"error: {e}", file=sys.stderr)
             sys.exit(2)
-    sys.argv = [sys.argv[0], *args]
+    # Hydra's parser takes -m/--multirun only before the overrides (argparse stops at
+    # the first flag after positionals): where the user put it does not matter here
+    flags = [a for a in args if a in _MULTIRUN_FLAGS]
+    sys.argv = [sys.argv[0], *flags, *(a for a in args if a not in _MULTIRUN_FLAGS)]
     main()
 
 

@@ -113,3 +113,26 @@ def test_help_lists_every_stage_and_experiment():
     for name in ("generate", "train", "eval_model", "control", "u_shape", "random_goals",
                  "sweep_bilstm", "generate_cpu"):
         assert f"  {name} " in text
+
+
+def test_a_grid_past_the_validated_jobs_still_has_each_value_checked(monkeypatch):
+    """Beyond MAX_VALIDATED_JOBS the product is cut, but each swept value is still
+    validated once: the bad -5 of the slowest axis is found before any job runs."""
+    monkeypatch.setattr(cli_main, "MAX_VALIDATED_JOBS", 3)
+    args = ["+experiment=generate", "--multirun", "dataset.n_trajectories=500,-5",
+            "dataset.seed=range(0,10)"]
+    with pytest.raises(cli_main.ConfigError, match=r"dataset.n_trajectories=-5"):
+        cli_main.validate(args)
+    # 3 of the product, then the values not yet seen: -5, and seeds 3..9
+    assert cli_main.validate(args[:-2] + ["dataset.n_trajectories=500,600",
+                                          "dataset.seed=range(0,10)"]) == 3 + 1 + 7
+
+
+def test_multirun_flag_may_come_after_the_overrides(monkeypatch):
+    """Hydra's parser accepts -m only before the overrides; the CLI puts it there."""
+    seen = {}
+    monkeypatch.setattr(cli_main, "validate", lambda args: 1)
+    monkeypatch.setattr(cli_main, "main", lambda: seen.setdefault("argv", list(sys.argv)))
+    monkeypatch.setattr(cli_main, "_check_xla_flags", lambda: None)
+    cli_main.cli(["+experiment=generate", "-m", "dataset.seed=0,1"])
+    assert seen["argv"][1:] == ["-m", "+experiment=generate", "dataset.seed=0,1"]
