@@ -59,23 +59,6 @@ class MPPI(NamedTuple):
     clip: Callable  # u [..., 4] -> u inside the box and the reach disk
 
 
-def make_clip(cfg: ControllerConfig, scene: Scene) -> Callable:
-    """-> clip(u [..., 4]): the controller's box, then the reach disk (planar) or ball
-    (spatial) around the clamp's vertex; both convex, so the TCP's path stays inside."""
-    lo, hi = (jnp.asarray(b, jnp.float32) for b in scene.action_box(cfg))
-    k = 3 if scene.spatial else 2
-    centre = jnp.asarray((tuple(scene.clamp_xy) + (scene.clamp_z or 0.0,))[:k], jnp.float32)
-
-    def clip(u):
-        u = jnp.clip(u, lo, hi)
-        d = u[..., :k] - centre
-        n = jnp.sqrt(jnp.sum(d * d, -1, keepdims=True))
-        p = centre + d * jnp.minimum(1.0, scene.reach / jnp.maximum(n, 1e-12))
-        return jnp.concatenate([p, u[..., k:]], -1)
-
-    return clip
-
-
 def _rollout(cfg: ControllerConfig, scene: Scene, step: Callable):
     """-> (dynamics, running cost, terminal cost or None) of the generic sampler: one
     control step = ``dt / sample_dt`` model steps through the tracking law; C_S after each
@@ -211,7 +194,7 @@ def make_mppi(cfg: ControllerConfig, step: Callable, params, scene: Scene, unrol
         raise ConfigError(f"controller.pose_prior_weight={cfg.pose_prior_weight}: the "
                           "equilibrium pose search is planar and needs scene.grip_arc; use 0 "
                           "with the spatial model")
-    clip = make_clip(cfg, scene)
+    clip = scene.clipper(cfg)
     # the rest action: the TCP's start pose (its z the TCP height: a spatial z_bounds must
     # not pull the rest plan to its lower bound; planar, the box sets z there anyway)
     u_rest = jnp.asarray([0.0, 0.0, scene.tcp_height, 0.0], jnp.float32)

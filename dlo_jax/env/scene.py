@@ -3,6 +3,7 @@ report reads about the geometry, instead of each deriving it from ``SimConfig`` 
 
     scene = Scene.from_config(sim, dataset)
     lo, hi = scene.action_box(controller)      # [4] (x, y, z, psi) bounds of a TCP command
+    clip = scene.clipper(controller)           # u [..., 4] -> inside the box and the reach
 
 * ``dim``: coordinates per node, 2 (planar: xy, z held at the TCP height) or 3 (spatial);
 * ``n_nodes``, ``sample_dt``: the model state's node count and interval [s];
@@ -16,6 +17,9 @@ report reads about the geometry, instead of each deriving it from ``SimConfig`` 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
+
+import jax.numpy as jnp
 
 from dlo_jax.config import ControllerConfig, DatasetConfig, SimConfig
 from dlo_jax.sim.model import node_dim
@@ -64,3 +68,21 @@ class Scene:
                     else (self.tcp_height,) * 2)
         return ((ctrl.x_bounds[0], ctrl.y_bounds[0], zlo, ctrl.psi_bounds[0]),
                 (ctrl.x_bounds[1], ctrl.y_bounds[1], zhi, ctrl.psi_bounds[1]))
+
+    def clipper(self, ctrl: ControllerConfig) -> Callable:
+        """-> clip(u [..., 4]): the controller's box, then the reach disk (planar) or
+        ball (spatial) around the clamp's vertex; both convex, so a TCP path between two
+        admissible commands stays admissible."""
+        lo, hi = (jnp.asarray(b, jnp.float32) for b in self.action_box(ctrl))
+        k = 3 if self.spatial else 2
+        centre = jnp.asarray((tuple(self.clamp_xy) + (self.clamp_z or 0.0,))[:k], jnp.float32)
+        reach = self.reach
+
+        def clip(u):
+            u = jnp.clip(u, lo, hi)
+            d = u[..., :k] - centre
+            n = jnp.sqrt(jnp.sum(d * d, -1, keepdims=True))
+            p = centre + d * jnp.minimum(1.0, reach / jnp.maximum(n, 1e-12))
+            return jnp.concatenate([p, u[..., k:]], -1)
+
+        return clip
