@@ -35,7 +35,7 @@ CONF_MODULE = "dlo_jax.conf"
 # Hydra's own flags that print or change the config source instead of running: these
 # calls go to Hydra untouched
 _HYDRA_FLAGS = ("--cfg", "-c", "--info", "-i", "--hydra-help", "--shell-completion", "-sc",
-                "--config-path", "-cp", "--config-name", "-cn", "--config-dir", "-cd",
+                "--config-path", "-cp", "--config-dir", "-cd",
                 "--experimental-rerun", "--version", "--package", "-p", "--resolve")
 _MULTIRUN_FLAGS = ("--multirun", "-m")
 # a basic-sweeper multirun larger than this is validated on its first jobs and on one job
@@ -49,7 +49,7 @@ def main(cfg: DictConfig):
     # Orbax and JAX log every checkpoint operation at INFO; keep the run log readable
     for name in ("absl", "jax._src.xla_bridge", "orbax", "matplotlib"):
         logging.getLogger(name).setLevel(logging.WARNING)
-    raw = OmegaConf.to_container(cfg, resolve=True)
+    raw = _anchored(OmegaConf.to_container(cfg, resolve=True), HydraConfig.get().runtime.cwd)
     _one_gpu_per_job()
     out = HydraConfig.get().runtime.output_dir
     try:
@@ -61,6 +61,25 @@ def main(cfg: DictConfig):
         sys.exit(2)
     # sweepers minimise the returned value
     return figures.get("val_loss")
+
+
+def _anchored(raw: dict, launch: str) -> dict:
+    """Relative paths (``dataset.cache_dir``, ``checkpoint``, ``train.init_from``) taken
+    from the directory the command was started in, as they were validated there: with
+    ``hydra.job.chdir=true`` the job runs in its run directory."""
+    def anchor(v):
+        if isinstance(v, str) and v and not Path(v).expanduser().is_absolute():
+            return str(Path(launch) / v)
+        return v
+
+    ds, tr = raw.get("dataset") or {}, raw.get("train") or {}
+    if "cache_dir" in ds:
+        ds["cache_dir"] = anchor(ds["cache_dir"])
+    if tr.get("init_from") not in (None, "pretrained"):
+        tr["init_from"] = anchor(tr["init_from"])
+    if raw.get("checkpoint") is not None:
+        raw["checkpoint"] = anchor(raw["checkpoint"])
+    return raw
 
 
 def _require_stage(raw: dict) -> None:
@@ -165,9 +184,9 @@ def _parse(overrides: list[str]) -> list:
         raise ConfigError(f"override: {_one_line(e)}") from None
 
 
-def _compose(overrides: list[str], **kw) -> DictConfig:
+def _compose(overrides: list[str], name: str = "config", **kw) -> DictConfig:
     try:
-        return compose(config_name="config", overrides=overrides, **kw)
+        return compose(config_name=name, overrides=overrides, **kw)
     except Exception as e:  # noqa: BLE001 - composition errors have many types
         raise ConfigError(f"override: {_one_line(e)}") from None
 
@@ -178,7 +197,7 @@ def _is_group(override) -> bool:
     return "." not in key and resources.files(CONF_MODULE).joinpath(key).is_dir()
 
 
-def _jobs(overrides: list[str], multirun: bool) -> list[list[str]]:
+def _jobs(overrides: list[str], multirun: bool, name: str = "config") -> list[list[str]]:
     """The override lists of the call's jobs: one, or a basic sweeper's product (its
     ``hydra.sweeper.params`` included). Raises ConfigError on a malformed override."""
     parsed = _parse(overrides)
@@ -186,7 +205,7 @@ def _jobs(overrides: list[str], multirun: bool) -> list[list[str]]:
         return [overrides]
     base = [o.input_line for o in parsed if not o.is_sweep_override()]
     axes = [_sweep_values(o) for o in parsed if o.is_sweep_override()]
-    hcfg = _compose(base, return_hydra_config=True)
+    hcfg = _compose(base, name, return_hydra_config=True)
     if "basic" not in str(OmegaConf.select(hcfg, "hydra.sweeper._target_", default="basic")).lower():
         return [base]  # Optuna & co. draw their jobs later: validate the fixed part
     keys = {o.get_key_element() for o in parsed}
@@ -217,7 +236,7 @@ def _parallel_launcher(args: list[str]) -> bool:
                for a in args)
 
 
-def _job_config(job: list[str], cache: dict) -> dict:
+def _job_config(job: list[str], cache: dict, name: str = "config") -> dict:
     """The resolved config of one job. Jobs differing only in plain values share one
     composition (the values are set on a copy, as Hydra sets them after composing), so a
     270-job grid costs one compose per group choice, not 270."""
@@ -225,7 +244,7 @@ def _job_config(job: list[str], cache: dict) -> dict:
     groups = tuple(o.input_line for o in parsed
                    if _is_group(o) or o.key_or_group.split(".")[0] == "hydra")
     if groups not in cache:
-        cache[groups] = _compose(list(groups))
+        cache[groups] = _compose(list(groups), name)
     cfg = cache[groups].copy()
     try:
         for o in parsed:
@@ -237,7 +256,7 @@ def _job_config(job: list[str], cache: dict) -> dict:
                              force_add=o.is_force_add() or o.is_add())
         return OmegaConf.to_container(cfg, resolve=True)
     except Exception:  # noqa: BLE001 - Hydra's own composition gives the message users know
-        cfg = _compose(job)
+        cfg = _compose(job, name)
     try:
         return OmegaConf.to_container(cfg, resolve=True)
     except Exception as e:  # noqa: BLE001 - interpolation errors have several types
@@ -268,10 +287,10 @@ def _check_xla_flags() -> None:
         pass  # not remembered: the next call tries again
 
 
-def _check_hydra(overrides: list[str], multirun: bool) -> None:
+def _check_hydra(overrides: list[str], multirun: bool, name: str = "config") -> None:
     """Hydra's own settings that would otherwise fail inside Hydra: the run (sweep)
     directory and the log levels of ``hydra.job_logging``."""
-    hcfg = _compose(overrides, return_hydra_config=True)
+    hcfg = _compose(overrides, name, return_hydra_config=True)
     key = "hydra.sweep.dir" if multirun else "hydra.run.dir"
     try:
         d = OmegaConf.select(hcfg, key)
@@ -293,8 +312,28 @@ def _check_hydra(overrides: list[str], multirun: bool) -> None:
                               f"{', '.join(sorted(levels, key=levels.get))}")
 
 
+def _config_name(args: list[str]) -> tuple[str, list[str]]:
+    """-> (the root config's name, the arguments without -cn/--config-name)."""
+    name, rest, i = "config", [], 0
+    while i < len(args):
+        a = args[i]
+        key, eq, value = a.partition("=")
+        if key in ("-cn", "--config-name"):
+            if not eq:
+                if i + 1 >= len(args):
+                    raise ConfigError(f"{a}: needs a config name")
+                value, i = args[i + 1], i + 1
+            name = value
+        else:
+            rest.append(a)
+        i += 1
+    return name, rest
+
+
 def validate(args: list[str]) -> int:
-    """Composes and validates every job of the call; the number of jobs checked."""
+    """Composes and validates every job of the call (``-cn NAME`` picks the root config
+    of ``dlo_jax/conf/``, as Hydra does); the number of jobs checked."""
+    name, args = _config_name(args)
     multirun = any(a in _MULTIRUN_FLAGS for a in args)
     overrides = [a for a in args if a not in _MULTIRUN_FLAGS]
     # the jobs of a parallel launcher see this machine's GPUs if it has any (a Slurm
@@ -304,11 +343,11 @@ def validate(args: list[str]) -> int:
     cache: dict = {}
     try:
         with initialize_config_module(config_module=CONF_MODULE, version_base=None):
-            jobs = _jobs(overrides, multirun)
-            _check_hydra(jobs[0] if multirun else overrides, multirun)
+            jobs = _jobs(overrides, multirun, name)
+            _check_hydra(jobs[0] if multirun else overrides, multirun, name)
             for job in jobs:
                 try:
-                    raw = _job_config(job, cache)
+                    raw = _job_config(job, cache, name)
                     _require_stage(raw)
                     pipeline.parse(raw, gpu=gpu)
                 except ConfigError as e:
@@ -333,10 +372,15 @@ def cli(argv: list[str] | None = None) -> None:
         except (ConfigError, DatasetError, CheckpointError) as e:
             print(f"error: {e}", file=sys.stderr)
             sys.exit(2)
-    # Hydra's parser takes -m/--multirun only before the overrides (argparse stops at
-    # the first flag after positionals): where the user put it does not matter here
+    # Hydra's parser takes its flags only before the overrides (argparse stops at the
+    # first flag after positionals): where the user put -m or -cn does not matter here
     flags = [a for a in args if a in _MULTIRUN_FLAGS]
-    sys.argv = [sys.argv[0], *flags, *(a for a in args if a not in _MULTIRUN_FLAGS)]
+    if any(a.partition("=")[0] in _HYDRA_FLAGS for a in args):
+        sys.argv = [sys.argv[0], *args]  # Hydra's own flags: its parser, as given
+    else:
+        name, rest = _config_name([a for a in args if a not in _MULTIRUN_FLAGS])
+        named = ["--config-name", name] if len(rest) < len(args) - len(flags) else []
+        sys.argv = [sys.argv[0], *flags, *named, *rest]
     main()
 
 

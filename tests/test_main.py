@@ -228,3 +228,13 @@ def test_hydras_own_settings_exit_2_before_hydra_runs(tmp_path, args, env, key):
     err = [line for line in r.stderr.splitlines() if line.strip()]
     assert r.returncode == 2 and len(err) == 1 and err[0].startswith(f"error: {key}"), r.stderr
     assert not cache.exists() and not (tmp_path / "outputs").exists()
+
+
+def test_a_relative_cache_stays_in_the_launch_directory_with_chdir(tmp_path):
+    """hydra.job.chdir=true runs the job in its run directory; a relative
+    dataset.cache_dir still means the directory the command was started in."""
+    run = tmp_path / "run"
+    r = run_cli(["+experiment=generate", *TINY_OVERRIDES, "dataset.cache_dir=relcache",
+                 "hydra.job.chdir=true", f"hydra.run.dir={run}"], cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert (tmp_path / "relcache" / "datasets").is_dir() and not (run / "relcache").exists()

@@ -136,3 +136,24 @@ def test_multirun_flag_may_come_after_the_overrides(monkeypatch):
     monkeypatch.setattr(cli_main, "_check_xla_flags", lambda: None)
     cli_main.cli(["+experiment=generate", "-m", "dataset.seed=0,1"])
     assert seen["argv"][1:] == ["-m", "+experiment=generate", "dataset.seed=0,1"]
+
+
+def test_a_named_root_config_is_validated_too():
+    """-cn/--config-name no longer skips the validation (job 0 ran before job 1 was
+    refused); the flag may sit anywhere, as -m may."""
+    for args in (["--multirun", "-cn", "config", "+experiment=generate", "sim.backend=mujoco,cuda"],
+                 ["+experiment=generate", "sim.backend=mujoco,cuda", "--config-name=config", "-m"]):
+        with pytest.raises(cli_main.ConfigError, match="sim.backend='cuda'"):
+            cli_main.validate(args)
+    with pytest.raises(cli_main.ConfigError, match="nope"):
+        cli_main.validate(["-cn", "nope", "+experiment=generate"])
+
+
+def test_relative_paths_are_the_launch_directorys():
+    raw = {"dataset": {"cache_dir": "c"}, "train": {"init_from": "ck"}, "checkpoint": "m"}
+    out = cli_main._anchored(raw, "/launch")
+    assert (out["dataset"]["cache_dir"], out["train"]["init_from"], out["checkpoint"]) == (
+        "/launch/c", "/launch/ck", "/launch/m")
+    keep = {"dataset": {"cache_dir": "~/x"}, "train": {"init_from": "pretrained"},
+            "checkpoint": None}
+    assert cli_main._anchored(keep, "/launch") == keep
