@@ -428,3 +428,22 @@ def test_cable_values_invert_randomized_sim():
                                                               rel=1e-12)
     with pytest.raises(ValueError, match="unknown keys"):
         cable_values(lab, ["stiffness"])
+
+
+def test_a_dataset_beyond_the_free_disk_is_refused_unless_it_is_cached(tmp_path, monkeypatch):
+    """Free space, not the disk's total, bounds a new dataset; bytes already cached under
+    the dataset's name count as available (a resumed or reused dataset)."""
+    import collections
+
+    from dlo_jax.stages import preflight
+
+    usage = collections.namedtuple("usage", "total used free")
+    monkeypatch.setattr(preflight.shutil, "disk_usage",
+                        lambda p: usage(10**13, 10**13 - 10**6, 10**6))
+    msg = _parse_writes_nothing({"stage": "generate"}, tmp_path)
+    assert msg.startswith("dataset.n_trajectories=") and "free on the disk" in msg, msg
+    cached = tmp_path / "cache" / "datasets" / "paper-0123456789abcdef"
+    cached.mkdir(parents=True)
+    with open(cached / "shard_00000.npz", "wb") as f:  # sparse: no real bytes written
+        f.truncate(int(preflight.dataset_bytes(SimConfig(), DatasetConfig())))
+    parse({"stage": "generate", "dataset": {"cache_dir": str(tmp_path / "cache")}})

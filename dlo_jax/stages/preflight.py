@@ -117,6 +117,16 @@ def open_loop_bytes(t, model: ModelConfig, n_nodes: int, dim: int) -> float:
     return float(t.eval_rollouts) * t.eval_horizon * per_step
 
 
+def _cached_bytes(ds: DatasetConfig) -> int:
+    """Bytes already in the cache under this dataset's name (any config hash): an
+    existing or half-written dataset of this config is among them."""
+    root = Path(ds.cache_dir).expanduser() / "datasets"
+    if not root.is_dir():
+        return 0
+    return sum(f.stat().st_size for d in root.glob(f"{ds.name}-*") if d.is_dir()
+               for f in d.rglob("*") if f.is_file() and not f.is_symlink())
+
+
 def check_sizes(cfg: dict, trains: bool, n_trials: int) -> None:
     """``n_trials``: the closed-loop trials this machine would run (eval.n_trials_cpu
     without a GPU)."""
@@ -132,11 +142,15 @@ def check_sizes(cfg: dict, trains: bool, n_trials: int) -> None:
                           f"samples would hold ~{_gb(b)}, more than the {_gb(mem)} of memory "
                           "here")
     disk_root = _existing_ancestor(Path(os.path.abspath(Path(ds.cache_dir).expanduser())))
-    disk = shutil.disk_usage(disk_root).total
+    usage = shutil.disk_usage(disk_root)
     d = dataset_bytes(sim, ds)
-    if d > disk:
+    if d > usage.total:
         raise ConfigError(f"dataset.n_trajectories={ds.n_trajectories}: the dataset would take "
-                          f"~{_gb(d)}, more than the whole {_gb(disk)} disk of {disk_root}")
+                          f"~{_gb(d)}, more than the whole {_gb(usage.total)} disk of {disk_root}")
+    if d > usage.free + _cached_bytes(ds):  # what is cached of this name may be reused
+        raise ConfigError(f"dataset.n_trajectories={ds.n_trajectories}: the dataset would take "
+                          f"~{_gb(d)}, more than the {_gb(usage.free)} free on the disk of "
+                          f"{disk_root}")
     if trains or cfg["stage"] == "eval_model":
         if d > mem:  # training and evaluation load every trajectory
             raise ConfigError(f"dataset.n_trajectories={ds.n_trajectories}: the loaded dataset "
