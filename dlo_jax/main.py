@@ -212,6 +212,9 @@ def _jobs(overrides: list[str], multirun: bool, name: str = "config") -> list[li
     for k, v in (OmegaConf.select(hcfg, "hydra.sweeper.params", default=None) or {}).items():
         if k not in keys:  # the sweeper's own grammar: a,b / range(...) / choice(...) / glob(...)
             axes.append(_sweep_values(_parse([f"{k}={v}"])[0]))
+    if not all(axes):
+        raise ConfigError("--multirun: a swept key has no values (e.g. range(1,1)): the grid "
+                          "has no jobs")
     jobs = [list(c) for c in itertools.islice(itertools.product(*axes), MAX_VALIDATED_JOBS)]
     # past the first MAX_VALIDATED_JOBS, still every value of every axis once (the others
     # at their first): a bad value late in a long grid is found before the first job
@@ -274,11 +277,16 @@ def _check_xla_flags() -> None:
     mark = cache / hashlib.sha256(flags.encode()).hexdigest()[:16]
     if mark.is_file():
         return
-    r = subprocess.run([sys.executable, "-c", "import jax; jax.devices()"],
-                       capture_output=True, text=True, timeout=300)
+    try:
+        r = subprocess.run([sys.executable, "-c", "import jax; jax.devices()"],
+                           capture_output=True, text=True, timeout=300)
+    except subprocess.TimeoutExpired:
+        return  # a slow backend start is not the flags' fault: JAX will say more itself
     if r.returncode != 0:
         lines = [ln for ln in r.stderr.splitlines() if "XLA_FLAGS" in ln] or r.stderr.splitlines()[-1:]
         why = lines[-1].split("] ", 1)[-1] if lines else f"exit status {r.returncode}"
+        if "XLA_FLAGS" not in why:
+            return  # JAX fails to start for another reason: it says so itself, in the run
         raise ConfigError(f"XLA_FLAGS: {why} (JAX aborts on it; the flags: {flags!r})")
     try:
         cache.mkdir(parents=True, exist_ok=True)

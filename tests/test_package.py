@@ -157,3 +157,9 @@ def test_relative_paths_are_the_launch_directorys():
     keep = {"dataset": {"cache_dir": "~/x"}, "train": {"init_from": "pretrained"},
             "checkpoint": None}
     assert cli_main._anchored(keep, "/launch") == keep
+
+
+def test_a_sweep_axis_without_values_is_one_line():
+    with pytest.raises(cli_main.ConfigError, match="no values"):
+        cli_main.validate(["+experiment=generate", "-m", "dataset.seed=range(1,1)",
+                           "dataset.n_trajectories=4,8"])

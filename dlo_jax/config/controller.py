@@ -138,10 +138,11 @@ class ControllerConfig:
         for k in ("nominal_sample", "hold_reset_plan", "hold_to_ref"):
             if not isinstance(getattr(self, k), bool):
                 _fail(f"{p}.{k}", getattr(self, k), "must be true or false")
-        if self.hold_to_ref and not (self.pose_prior_weight > 0 and self.hold_enter > 0):
+        if self.hold_to_ref and not (self.pose_prior_weight > 0 and self.hold_enter > 0
+                                     and self.hold_reset_plan):
             _fail(f"{p}.hold_to_ref", self.hold_to_ref,
-                  "needs the hold mode and the equilibrium pose (controller.hold_enter > 0 "
-                  "and controller.pose_prior_weight > 0)")
+                  "needs the hold mode, its plan reset and the equilibrium pose "
+                  "(controller.hold_enter > 0, hold_reset_plan true, pose_prior_weight > 0)")
         if self.model_dtype not in MODEL_DTYPES:
             _fail(f"{p}.model_dtype", self.model_dtype, f"allowed: {', '.join(MODEL_DTYPES)}")
         if len(self.noise_std) != 4 or not all(is_number(s) and math.isfinite(s) and 0 <= s <= 1e3

@@ -2,7 +2,7 @@
 
 * nodes: every ``stride``-th capsule (``RepresentationConfig.node_indices``); the gripped
   capsule is given by the TCP and the clamped one never moves, so neither is a node;
-* X_DLO [..., T, n, D]: node positions relative to the TCP's, D = ``sim.model.node_dim(sim.model)``:
+* X_DLO [..., T, n, D]: node positions relative to the TCP's, D = ``dlo_jax.sim.model.node_dim(sim.model)``:
   xy (D = 2) for the planar model, the paper's; xyz (D = 3) for the spatial one, whose
   cable leaves the TCP's plane (gravity sag, a raised clamp, TCP moves in z);
 * dX_DLO [..., T, n, D]: difference of consecutive relative positions divided by the

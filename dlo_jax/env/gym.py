@@ -7,7 +7,8 @@ control libraries can be scored on them.
 
 Both run the planar ``jax`` plant (``env.registry.make_plant``), jitted; the vector env
 steps all its trials in one vmapped call. One ``step`` is one control interval
-(``controller.dt``, 0.1 s in ``controller=hold``): the TCP follows the commanded pose
+(``controller.dt``: 0.2 s with the default ``ControllerConfig()``, the paper's; pass
+``controller=controller_preset("hold")`` for 0.1 s): the TCP follows the commanded pose
 through the tracking law, ``dt / sample_dt`` model intervals.
 
 * action [3]: the TCP's target pose (x, y, psi) inside the controller's box
@@ -24,7 +25,9 @@ through the tracking law, ``dt / sample_dt`` model intervals.
   targets, drawn with the env's ``np_random`` (the U: always the same).
 
 The vector env resets a finished trial in the same step (``AutoresetMode.SAME_STEP``):
-the observation returned is its new start, the last one is in ``infos["final_obs"]``.
+the observation returned is its new start; as Gymnasium's own vector envs do, its last
+observation and info are in ``infos["final_obs"]`` and ``infos["final_info"]`` (masks
+``_final_obs``, ``_final_info``), its new target in ``infos["target_index"]``.
 """
 from __future__ import annotations
 
@@ -87,9 +90,9 @@ class _Batch:
 
 
 class DLOEnv(gym.Env):
-    """One trial of a task (``dlo_jax.env.make``'s names but the lab scenarios), see the
-    module docstring. ``n_targets``: random goals drawn at construction (reset picks one).
-    ``sim``, ``eval``, ``controller``: config objects (defaults: the dataclasses')."""
+    """One trial of a task (one of ``config.TASKS``), see the module docstring.
+    ``n_targets``: random goals drawn at construction (reset picks one). ``sim``,
+    ``dataset``, ``eval``, ``controller``: config objects (defaults: the dataclasses')."""
 
     metadata = {"render_modes": []}
 
@@ -105,7 +108,7 @@ class DLOEnv(gym.Env):
         i = int(self.np_random.integers(len(self._b.targets)))
         self._target = jnp.asarray(self._b.targets[i:i + 1])
         self._ps, self._t = self._b.init(jnp.zeros(1)), 0
-        obs = np.asarray(self._b.observe(self._ps, self._target)[0])
+        obs = np.array(self._b.observe(self._ps, self._target)[0])
         return obs, {"target_index": i}
 
     def step(self, action):
@@ -113,7 +116,7 @@ class DLOEnv(gym.Env):
         self._ps, obs, r, dead, err, ok = self._b.step(self._ps, a, self._target)
         self._t += 1
         info = {"max_err": float(err[0]), "success": bool(ok[0])}
-        return (np.asarray(obs[0]), float(r[0]), bool(dead[0]), self._t >= self._b.max_steps,
+        return (np.array(obs[0]), float(r[0]), bool(dead[0]), self._t >= self._b.max_steps,
                 info)
 
 
@@ -147,19 +150,25 @@ class DLOVectorEnv(VectorEnv):
         self._target = jnp.asarray(self._b.targets[idx])
         self._ps = self._b.init(jnp.zeros(self.num_envs))
         self._t[:] = 0
-        return np.asarray(self._b.observe(self._ps, self._target)), {"target_index": idx}
+        return np.array(self._b.observe(self._ps, self._target)), {"target_index": idx}
 
     def step(self, actions):
         a = jnp.asarray(np.asarray(actions, np.float32).reshape(self.num_envs, 3))
         self._ps, obs, r, dead, err, ok = self._b.step(self._ps, a, self._target)
         self._t += 1
         term, trunc = np.asarray(dead), self._t >= self._b.max_steps
-        obs = np.asarray(obs)
-        infos = {"max_err": np.asarray(err), "success": np.asarray(ok)}
+        obs = np.array(obs)
+        err, ok = np.asarray(err), np.asarray(ok)
+        infos: dict = {}
+        for i in range(self.num_envs):  # Gymnasium's layout: each key with its _key mask
+            infos = self._add_info(infos, {"max_err": float(err[i]), "success": bool(ok[i])}, i)
         done = term | trunc
         if done.any():  # SAME_STEP: the finished trials start again now
-            infos["final_obs"] = np.where(done[:, None], obs, np.nan)
             idx = self._draw(self.num_envs)
+            for i in np.flatnonzero(done):
+                infos = self._add_info(infos, {"final_obs": obs[i].copy(), "final_info": {
+                    "max_err": float(err[i]), "success": bool(ok[i])},
+                    "target_index": int(idx[i])}, i)
             target = jnp.where(jnp.asarray(done)[:, None, None],
                                jnp.asarray(self._b.targets[idx]), self._target)
             fresh = self._b.init(jnp.zeros(self.num_envs))
@@ -169,5 +178,5 @@ class DLOVectorEnv(VectorEnv):
                 fresh, self._ps)
             self._target = target
             self._t[done] = 0
-            obs = np.asarray(self._b.observe(self._ps, self._target))
-        return obs, np.asarray(r, np.float64), term, trunc, infos
+            obs = np.array(self._b.observe(self._ps, self._target))
+        return obs, np.array(r, np.float64), term, trunc, infos

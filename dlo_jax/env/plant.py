@@ -35,11 +35,10 @@ from mujoco import rollout
 
 from dlo_jax import panda_kinematics as pk
 from dlo_jax.config import RepresentationConfig, SimConfig
-from dlo_jax.sim.model import node_dim
 from dlo_jax.sim import arm_jax, spatial_jax, tcp_path
 from dlo_jax.sim.arm_jax import make_arm_step
 from dlo_jax.sim.arm_plant import ArmPlant
-from dlo_jax.sim.model import build_model, cable_only, capsule_centers, chain
+from dlo_jax.sim.model import build_model, cable_only, capsule_centers, chain, node_dim
 from dlo_jax.sim.planar_jax import make_step, planar_params
 
 GRIP_LOST = 0.005  # [m] the gripped capsule this far from the TCP: the plant diverged

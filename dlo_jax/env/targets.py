@@ -306,7 +306,7 @@ def random_goals(sim: SimConfig, ds: DatasetConfig, ev: EvalConfig, n: int):
 
 def check_target(target: np.ndarray, n_nodes: int, sim: SimConfig, what: str = "target") -> None:
     """A clear error for a target the cable cannot take: shape, finiteness, reach (xy, or
-    xyz for the spatial model, ``data.representation.node_dim``)."""
+    xyz for the spatial model, ``sim.model.node_dim``)."""
     t = np.asarray(target)
     D = node_dim(sim.model)
     if t.ndim != 3 or t.shape[1:] != (n_nodes, D):

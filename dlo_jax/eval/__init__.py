@@ -1,3 +1,3 @@
-"""Evaluation: plants (the jax step, C MuJoCo), targets (U-shape, random goals), the camera
-and state estimator (observe), batched closed-loop trials, the oracle (the simulator as
-MPPI's model), open-loop rollout metrics, reports and videos."""
+"""Evaluation: the driver (a task's trials on either kind of plant), batched closed-loop
+trials (closed_loop), the camera and state estimator (observe), open-loop rollout metrics
+(open_loop), reports and videos. The plants, targets and the oracle: ``dlo_jax.env``."""

@@ -72,12 +72,15 @@ def evaluate(plant, mppi: MPPI, ctrl, task: Task, params, keys, *, batch: int = 
     stop_tol = task.success_tol if task.hold_s < task.max_time else None
     B = sharding.round_up(min(batch, n_trials))  # trials split over all local devices
     jax_plant = plant.kind == "jax"
+    if observer is not None and obs_keys is None:
+        raise ValueError("evaluate: an observer needs obs_keys [B, 2], its noise stream")
     if jax_plant:
         run = closed_loop.make_jax_batch(plant, mppi, ctrl, dt, n_steps, observe,
                                          observer=observer, cond=cond)
+        # on every local device (weights restored by Orbax sit on device 0 only)
+        params = sharding.put_replicated(params)
     elif observe is not None:
         raise ValueError("evaluate: observe needs a jax plant (sim.backend=jax)")
-        params = sharding.put_replicated(params)
     parts, rows_per_call = [], []
     prog = _Progress(n_trials, desc or f"{task.name} ({plant.kind} plant)")
     for a in range(0, n_trials, B):

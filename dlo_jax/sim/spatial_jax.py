@@ -191,6 +191,7 @@ def _kinematics(p: SpatialParams, q):
     X = jnp.asarray(p.base_pos, dtype) + jnp.cumsum(jnp.einsum("kij,kj->ki", R_all, off), 0)
     return Q, R, X
 
+
 def _weld_error(p: SpatialParams, q, tcp):
     """MuJoCo's weld error [6]: TCP point minus grip point, vec(neg(Q_grip) Q_tcp relq)."""
     dtype = q.dtype
@@ -201,6 +202,7 @@ def _weld_error(p: SpatialParams, q, tcp):
     qr = _quat_mul(jnp, qt, jnp.asarray(p.relquat, dtype))
     rot = _quat_mul(jnp, _quat_conj(jnp, Q[-1]), qr)[1:]
     return jnp.concatenate([pos0 - pos1, rot]), (Q, R, X, pos1, qr)
+
 
 def _along(q, w, t):
     """The zero-acceleration motion q(t) = q exp(w t / 2) to second order in t."""

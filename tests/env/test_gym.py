@@ -78,7 +78,10 @@ def test_the_vector_env_steps_trials_as_the_single_env_does():
     steps = v._b.max_steps
     for _ in range(steps - 1):
         vo, vr, vt, vtr, vi = v.step(a)
-    assert vtr.all() and "final_obs" in vi  # every trial ends at max_time and starts again
+    assert vtr.all()  # every trial ends at max_time and starts again, in Gymnasium's layout
+    assert vi["_final_obs"].all() and vi["final_obs"][0].shape == obs.shape[1:]
+    assert vi["final_info"]["_max_err"].all() and vi["_target_index"].all()
+    assert vi["max_err"].shape == (3,) and vi["_max_err"].all()
     n = v._b.targets.shape[1]
     assert np.allclose(vo[:, :2 * n], vo[0, :2 * n])  # all back at the straight start
 

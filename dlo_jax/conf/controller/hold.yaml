@@ -5,11 +5,11 @@
 #   equilibrium is the target, as the learned model finds it once per episode
 #   (control/equilibrium.py): the plan ends where the cable would stay, in the basin the
 #   target buckles into;
-# * a hold mode with hysteresis: from a max node error of hold_enter the plan becomes
-#   "stay where the TCP is", the current plan is always one of the samples (kept unless a
-#   sample is predicted better) and sigma shrinks to hold_noise_scale x; past hold_exit the
-#   approach resumes; entering, the plan becomes a ramp over the horizon from the TCP's
-#   pose to the equilibrium pose (hold_to_ref): the shape is held where it stays;
+# * a hold mode with hysteresis: from a max node error of hold_enter the plan becomes a
+#   ramp over the horizon from the TCP's pose to the equilibrium pose (hold_to_ref; the
+#   shape is held where it stays), the current plan is always one of the samples (kept
+#   unless a sample is predicted better) and sigma shrinks to hold_noise_scale x; past
+#   hold_exit the approach resumes;
 # * the plan's last pose is kept after each shift (warm_start hold), never the rest pose.
 defaults:
   - paper_sim
