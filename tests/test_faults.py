@@ -224,6 +224,24 @@ def _rename(man, root):
     man["shards"][1]["name"] = "00000"
 
 
+def _retyped(field, make):
+    """Shard 0's ``field`` replaced by ``make(array)`` (its checksum recomputed)."""
+    def edit(man, root):
+        from dlo_jax.data.store import sha256
+
+        p = root / "shards" / "00000" / f"{field}.npy"
+        np.save(p, make(np.load(p)))
+        man["shards"][0]["sha256"][field] = sha256(p)
+    return edit
+
+
+def _device_link(man, root):
+    """Shard 0's tcp_vel a link to /dev/zero (its hash would be read forever)."""
+    p = root / "shards" / "00000" / "tcp_vel.npy"
+    p.unlink()
+    p.symlink_to("/dev/zero")
+
+
 MANIFEST_EDITS = [
     (lambda man, root: man.__setitem__("n_rejected", 5), "checksum mismatch"),  # not resealed
     (lambda man, root: man["shards"][0].__setitem__("n", 3), "checksum mismatch"),
@@ -235,6 +253,11 @@ MANIFEST_EDITS = [
     (_resealed(_rename), "is named '00000'"),
     (_resealed(_copy_shard), "outside shard 1's"),
     (_resealed(_nan_waypoint), "waypoints holds non-finite"),
+    # shards of another precision or cable than the manifest's config declares (issue 34)
+    (_resealed(_retyped("capsule_pos", lambda a: a.astype(np.float16))), "capsule_pos.npy: float16"),
+    (_resealed(_retyped("capsule_pos", lambda a: a[:, :, :-1])), "capsule_pos.npy: float32"),
+    (_resealed(_retyped("tcp_pose", lambda a: a.astype(np.float64))), "declares [N, 21, 4] float32"),
+    (_resealed(_device_link), "not a regular file"),
 ]
 
 

@@ -286,6 +286,32 @@ class Dataset:
         return len(self.traj_id)
 
 
+def _n_samples(c: dict) -> int:
+    """Samples per trajectory of the manifest's config ``c``."""
+    steps = int(round(c["dataset"]["duration"] / c["sim"]["timestep"]))
+    return steps // c["dataset"]["record_every"] + 1
+
+
+def _check_field(p: Path, k: str, a: np.ndarray, man: dict) -> None:
+    """A shard array against what the manifest's config declares: its dtype and the
+    shape of one trajectory (another cable's or precision's shard would load silently)."""
+    c = man["config"]
+    S, n = _n_samples(c), c["sim"]["cable"]["n_capsules"]
+    want = {"capsule_pos": ((S, n, 3), np.float32), "tcp_pose": ((S, 4), np.float32),
+            "tcp_vel": ((S, 4), np.float32),
+            "params": ((len(man.get("param_names", ())),), np.float64)}.get(k)
+    if k == "traj_id":
+        ok = a.ndim == 1 and np.issubdtype(a.dtype, np.integer)
+    elif k == "waypoints":
+        ok = a.ndim == 3 and a.shape[2] == 4 and a.dtype == np.float32
+    else:
+        ok = want is not None and a.shape[1:] == want[0] and a.dtype == want[1]
+    if not ok:
+        what = f"[N, {', '.join(map(str, want[0]))}] {np.dtype(want[1])}" if want else "as written"
+        raise DatasetError(f"{p}: {a.dtype} {list(a.shape)}, the manifest's config declares "
+                           f"{what}")
+
+
 def load_dataset(path, verify: bool = True, mmap: bool = True) -> Dataset:
     """Loads a complete dataset directory in one call.
 
@@ -317,6 +343,8 @@ def load_dataset(path, verify: bool = True, mmap: bool = True) -> Dataset:
             p = root / "shards" / entry["name"] / f"{k}.npy"
             if not p.exists():
                 raise DatasetError(f"{p}: missing shard file")
+            if p.is_symlink() or not p.is_file():  # a link to a device would be read forever
+                raise DatasetError(f"{p}: not a regular file (a link or a device)")
             if verify and sha256(p) != entry["sha256"][k]:
                 raise DatasetError(f"{p}: checksum mismatch (file altered or truncated)")
             try:
@@ -326,6 +354,7 @@ def load_dataset(path, verify: bool = True, mmap: bool = True) -> Dataset:
             if len(a) != entry["n"]:
                 raise DatasetError(f"{p}: holds {len(a)} trajectories, the manifest lists "
                                    f"{entry['n']}")
+            _check_field(p, k, a, man)
             parts[k].append(a)
         # a shard's ids lie in its own range: a copy of another shard (checksums and all)
         # holds the other's ids
@@ -341,9 +370,7 @@ def load_dataset(path, verify: bool = True, mmap: bool = True) -> Dataset:
     for k in ("waypoints", "capsule_pos", "tcp_pose", "tcp_vel") + fields[len(FIELDS):]:
         if not np.isfinite(arrays[k]).all():
             raise DatasetError(f"{root}: field {k} holds non-finite values")
-    c = man["config"]
-    steps = int(round(c["dataset"]["duration"] / c["sim"]["timestep"]))
-    S = steps // c["dataset"]["record_every"] + 1
+    S = _n_samples(man["config"])
     if arrays["tcp_pose"].shape[1:2] != (S,):
         raise DatasetError(f"{root}: trajectories of {arrays['tcp_pose'].shape[1]} samples, "
                            f"the manifest's config records {S}")
