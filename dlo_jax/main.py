@@ -311,18 +311,20 @@ def _check_hydra(overrides: list[str], multirun: bool, name: str = "config") -> 
     logging_cfg = OmegaConf.to_container(OmegaConf.select(hcfg, "hydra.job_logging") or {},
                                          resolve=False)
     levels = logging.getLevelNamesMapping()
-    for where in ("root", *(f"loggers.{n}" for n in (logging_cfg.get("loggers") or {})),
-                  *(f"handlers.{n}" for n in (logging_cfg.get("handlers") or {}))):
-        node = OmegaConf.select(OmegaConf.create(logging_cfg), where) or {}
-        level = node.get("level") if hasattr(node, "get") else None
+    nodes = {"root": logging_cfg.get("root")} | {
+        f"{group}.{n}": v for group in ("loggers", "handlers")
+        for n, v in (logging_cfg.get(group) or {}).items()}
+    for where, node in nodes.items():
+        level = node.get("level") if isinstance(node, dict) else None
         if level is not None and not (isinstance(level, int) or str(level).upper() in levels):
             raise ConfigError(f"hydra.job_logging.{where}.level={level!r}: allowed: "
                               f"{', '.join(sorted(levels, key=levels.get))}")
 
 
-def _config_name(args: list[str]) -> tuple[str, list[str]]:
-    """-> (the root config's name, the arguments without -cn/--config-name)."""
-    name, rest, i = "config", [], 0
+def _config_name(args: list[str]) -> tuple[str | None, list[str]]:
+    """-> (the root config's name, None where not given; the arguments without
+    -cn/--config-name)."""
+    name, rest, i = None, [], 0
     while i < len(args):
         a = args[i]
         key, eq, value = a.partition("=")
@@ -342,6 +344,7 @@ def validate(args: list[str]) -> int:
     """Composes and validates every job of the call (``-cn NAME`` picks the root config
     of ``dlo_jax/conf/``, as Hydra does); the number of jobs checked."""
     name, args = _config_name(args)
+    name = name or "config"
     multirun = any(a in _MULTIRUN_FLAGS for a in args)
     overrides = [a for a in args if a not in _MULTIRUN_FLAGS]
     # the jobs of a parallel launcher see this machine's GPUs if it has any (a Slurm
@@ -387,7 +390,7 @@ def cli(argv: list[str] | None = None) -> None:
         sys.argv = [sys.argv[0], *args]  # Hydra's own flags: its parser, as given
     else:
         name, rest = _config_name([a for a in args if a not in _MULTIRUN_FLAGS])
-        named = ["--config-name", name] if len(rest) < len(args) - len(flags) else []
+        named = ["--config-name", name] if name is not None else []
         sys.argv = [sys.argv[0], *flags, *named, *rest]
     main()
 

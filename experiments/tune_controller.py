@@ -28,7 +28,7 @@ import jax.numpy as jnp  # noqa: E402
 from dlo_jax.config import (ControllerConfig, DatasetConfig, EvalConfig, SimConfig,  # noqa: E402
                             controller_preset, to_dict)
 from dlo_jax.control.mppi import make_mppi  # noqa: E402
-from dlo_jax.env import make_plant, make_task, targets  # noqa: E402
+from dlo_jax.env import make_plant, make_task  # noqa: E402
 from dlo_jax.env.oracle import make_oracle  # noqa: E402
 from dlo_jax.env.scene import Scene  # noqa: E402
 from dlo_jax.eval import closed_loop  # noqa: E402
@@ -87,7 +87,7 @@ def main():
         raise SystemExit("--start target: only with --task u_shape")
     task = make_task(sim, ds, ev, controller_preset(args.preset), args.trials)
     if args.start == "target":  # the plants start at rest in the U, the TCP on its pose
-        u = targets.u_shape_equilibrium(sim, ev, ds.representation)
+        u = task.equilibrium
         task = dataclasses.replace(task, start=(u.qpos, u.pose[0]))
     scene = Scene.from_config(sim, ds)
     plant = make_plant(dataclasses.replace(sim, backend="jax"), ds.representation,

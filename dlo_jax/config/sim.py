@@ -6,15 +6,12 @@ import logging
 import math
 import os
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Mapping
+from typing import Mapping
 
 # The arm's kinematics (numpy only, imports nothing of the project): whether a base
 # placement reaches the TCP box is a config rule, checked before any work.
 from dlo_jax import panda_kinematics
 from dlo_jax.config.base import _fail, _finite_list, _from_dict, _positive, is_number
-
-if TYPE_CHECKING:  # an annotation only: the dataset's configs build on these
-    from dlo_jax.config.data import RepresentationConfig
 
 log = logging.getLogger(__name__)
 
@@ -272,8 +269,3 @@ class SimConfig:
         than ``reach`` when the clamp is raised."""
         dz = self.clamp_vertex[1] - self.tcp_height
         return math.sqrt(self.reach**2 - dz * dz)
-
-    def grip_arc(self, rep: "RepresentationConfig") -> float:
-        """[m] the cable from the gripped capsule's centre to the first tracked node
-        (capsule ``rep.offset``): where the equilibrium pose search puts the TCP."""
-        return rep.offset * self.cable.length / self.cable.n_capsules

@@ -74,7 +74,6 @@ class _Batch:
             return jnp.concatenate([ps.rel.ravel(), ps.vel.ravel(), ps.tcp, target.ravel()])
 
         def step(ps, a, target):  # one control interval towards the pose a = (x, y, psi)
-            a = jnp.clip(a, self.action_space.low, self.action_space.high)
             u = clip(jnp.stack([a[0], a[1], jnp.asarray(z, jnp.float32), a[2]]))
 
             def interval(ps, _):
@@ -84,7 +83,10 @@ class _Batch:
             err = jnp.max(jnp.linalg.norm(plant.absolute_nodes(ps) - target, axis=-1))
             return ps, observe(ps, target), -err, ~ps.ok, err, err <= tol
 
-        self.init = jax.jit(jax.vmap(lambda _: plant.init()))
+        # the trials' start state, built once and broadcast to a batch of n
+        start = plant.init()
+        self.init = lambda n: jax.tree_util.tree_map(
+            lambda x: jnp.broadcast_to(x, (n,) + x.shape), start)
         self.observe = jax.jit(jax.vmap(observe))
         self.step = jax.jit(jax.vmap(step))
 
@@ -107,7 +109,7 @@ class DLOEnv(gym.Env):
         super().reset(seed=seed)
         i = int(self.np_random.integers(len(self._b.targets)))
         self._target = jnp.asarray(self._b.targets[i:i + 1])
-        self._ps, self._t = self._b.init(jnp.zeros(1)), 0
+        self._ps, self._t = self._b.init(1), 0
         obs = np.array(self._b.observe(self._ps, self._target)[0])
         return obs, {"target_index": i}
 
@@ -148,7 +150,7 @@ class DLOVectorEnv(VectorEnv):
         super().reset(seed=seed)
         idx = self._draw(self.num_envs)
         self._target = jnp.asarray(self._b.targets[idx])
-        self._ps = self._b.init(jnp.zeros(self.num_envs))
+        self._ps = self._b.init(self.num_envs)
         self._t[:] = 0
         return np.array(self._b.observe(self._ps, self._target)), {"target_index": idx}
 
@@ -171,7 +173,7 @@ class DLOVectorEnv(VectorEnv):
                     "target_index": int(idx[i])}, i)
             target = jnp.where(jnp.asarray(done)[:, None, None],
                                jnp.asarray(self._b.targets[idx]), self._target)
-            fresh = self._b.init(jnp.zeros(self.num_envs))
+            fresh = self._b.init(self.num_envs)
             mask = jnp.asarray(done)
             self._ps = jax.tree_util.tree_map(
                 lambda f, o: jnp.where(mask.reshape((-1,) + (1,) * (o.ndim - 1)), f, o),

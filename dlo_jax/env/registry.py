@@ -25,7 +25,8 @@ import numpy as np
 
 from dlo_jax.config import (TASKS, ConfigError, ControllerConfig, DatasetConfig, EvalConfig,
                             RepresentationConfig, SimConfig)
-from dlo_jax.env import targets
+from dlo_jax.env.targets import (check_target, check_task_poses, random_goals,
+                                 spatial_equilibrium, task_setup)
 from dlo_jax.env.plant import (ArmMujocoPlant, JaxArmPlant, JaxPlant, MujocoPlant,
                                SpatialJaxPlant)
 from dlo_jax.env.scene import Scene
@@ -64,19 +65,22 @@ class Task:
     hold_s: float  # [s] held this long, a trial stops early (>= max_time: never)
     wall_s: float  # [s] building the targets took
     info: dict[str, Any] = field(default_factory=dict)  # for control.json
+    # the fixed target's settled equilibrium (``env.targets.UTarget``: qpos, TCP pose);
+    # None for random goals
+    equilibrium: Any = None
 
 
 def _fixed_target(sim, ds, ev, ctrl):
     """The U (or a failure mode's target and start; planar) -> (UTarget, TaskSetup | None,
     info). The target shapes are the cable's own (with an arm: those of the ideal TCP)."""
-    targets.check_task_poses(ev, ctrl, sim)
+    check_task_poses(ev, ctrl, sim)
     if sim.model == "spatial":  # the settled 3D shape; the start (straight, taut) its own rest
         rest = capsule_centers(build_model(cable_only(sim)).qpos0.copy(), chain(sim))
-        u = targets.spatial_equilibrium(
+        u = spatial_equilibrium(
             cable_only(sim), ev.u_shape_pose, ds.representation, ctrl,
             rest[np.asarray(ds.representation.node_indices())], ev.success_tol)
         return u, None, {"u_target": u.info()}
-    setup = targets.task_setup(cable_only(sim), ev, ds.representation)
+    setup = task_setup(cable_only(sim), ev, ds.representation)
     info = {"u_target": setup.target.info()}
     if ev.task != "u_shape":
         info["task_setup"] = setup.info | (
@@ -89,17 +93,17 @@ def make_task(sim: SimConfig, ds: DatasetConfig, ev: EvalConfig, ctrl: Controlle
     """``eval.task``'s ``n_trials`` targets (the U and the failure modes: one shape for all;
     random_goals: held-out goals from ``eval.goal_seed``), checked against the cable."""
     t0 = time.perf_counter()
-    start, info = None, {}
+    start, info, u = None, {}, None
     if ev.task == "random_goals":
-        tgt, poses = targets.random_goals(cable_only(sim), ds, ev, n_trials)
+        tgt, poses = random_goals(cable_only(sim), ds, ev, n_trials)
     else:
         u, setup, info = _fixed_target(sim, ds, ev, ctrl)
         tgt, poses = np.repeat(u.nodes, n_trials, 0), np.repeat(u.pose, n_trials, 0)
         if setup is not None and setup.start is not None:
             start = (setup.start.qpos, setup.start.pose[0])
-    targets.check_target(tgt, ds.representation.n_nodes, sim)
+    check_target(tgt, ds.representation.n_nodes, sim)
     return Task(ev.task, tgt, poses, start, ev.success_tol, ev.max_time, ev.early_stop_hold_s,
-                time.perf_counter() - t0, info)
+                time.perf_counter() - t0, info, u)
 
 
 class Env(NamedTuple):

@@ -59,7 +59,9 @@ class Scene:
                    clamp_xy=(x, 0.0),
                    reach=ds.reach_margin * (sim.reach if dim == 3 else sim.reach_xy),
                    dim=dim, clamp_z=z if dim == 3 else None,
-                   grip_arc=sim.grip_arc(ds.representation))
+                   # the gripped capsule's centre to the first tracked node (capsule
+                   # representation.offset): where the pose search puts the TCP
+                   grip_arc=ds.representation.offset * sim.cable.length / sim.cable.n_capsules)
 
     def action_box(self, ctrl: ControllerConfig) -> tuple[tuple, tuple]:
         """-> (lo [4], hi [4]): the controller's box on (x, y, z, psi); z is the TCP

@@ -147,7 +147,8 @@ def check_sizes(cfg: dict, trains: bool, n_trials: int) -> None:
     if d > usage.total:
         raise ConfigError(f"dataset.n_trajectories={ds.n_trajectories}: the dataset would take "
                           f"~{_gb(d)}, more than the whole {_gb(usage.total)} disk of {disk_root}")
-    if d > usage.free + _cached_bytes(ds):  # what is cached of this name may be reused
+    # what is cached under this name may be reused (the cache walked only when needed)
+    if d > usage.free and d > usage.free + _cached_bytes(ds):
         raise ConfigError(f"dataset.n_trajectories={ds.n_trajectories}: the dataset would take "
                           f"~{_gb(d)}, more than the {_gb(usage.free)} free on the disk of "
                           f"{disk_root}")
