@@ -17,6 +17,10 @@
 #   hold4  issue 29, ~9.5 min: 100 U-shapes through the main command with
 #          controller.hold_to_ref=true and without, the oracle with it on 100 random goals
 #   hold5  the main command's 1000 random goals with controller.hold_to_ref=false (~4.5 min)
+#   hold8  issue 29, ~10 min: the preset with its plan library (controller.hold_ramps):
+#          the main command's 1000 random goals and 100 U-shapes, the oracle on 100 U
+#   hold9  issue 29, ~10 min: the oracle on 100 random goals, then the main command's 1000
+#          random goals with controller.hold_ramps=[] (the preset before it, same machine)
 #   hold6  hold (with hold_to_ref) vs hold-mode sigma x0.02 vs hold_exit 4 cm, bilstm, 100
 #          random goals of 20 s each (~6.5 min)
 #   hold7  the oracle, 100 U-shapes of 20 s with the preset (~3 min)
@@ -137,7 +141,7 @@ if [ "$part" = perf ]; then
       | grep '^{\|Error' | cut -c1-600 | tee -a $log
   exit
 fi
-if [ "$part" = hold ] || [ "$part" = hold2 ] || [ "$part" = hold_sweep ] || [ "$part" = hold3 ] || [ "$part" = hold4 ] || [ "$part" = hold5 ] || [ "$part" = hold6 ] || [ "$part" = hold7 ]; then
+if [ "$part" = hold ] || [ "$part" = hold2 ] || [ "$part" = hold_sweep ] || [ "$part" = hold3 ] || [ "$part" = hold4 ] || [ "$part" = hold5 ] || [ "$part" = hold6 ] || [ "$part" = hold7 ] || [ "$part" = hold8 ] || [ "$part" = hold9 ]; then
   # issue 29, most important first. hold: the main command with its default controller=hold
   # and the shipped bilstm_tracking (100 U-shapes, then 1000 random goals), then hold's
   # candidates side by side on the U (tune_controller, experiments/hold_variants.json);
@@ -169,6 +173,17 @@ if [ "$part" = hold ] || [ "$part" = hold2 ] || [ "$part" = hold_sweep ] || [ "$
     keep
     [ $SECONDS -lt 480 ] && tune $((570 - SECONDS)) 4 --model pretrained:bilstm_tracking --preset hold \
         --trials 100 --max-time 20 --variants "$V" --out $K/tune_u
+  elif [ "$part" = hold8 ]; then  # the plan library: the main commands, the oracle on the U
+    main_run random_goals 330 +experiment=random_goals
+    main_run u_shape 170 +experiment=u_shape
+    [ $SECONDS -lt 400 ] && tune $((585 - SECONDS)) 4 --model oracle --preset hold --trials 100 \
+        --max-time 20 --out $K/tune_ou
+  elif [ "$part" = hold9 ]; then  # the oracle's random goals; the preset without the library
+    tune 230 4 --model oracle --preset hold --task random_goals --trials 100 --max-time 20 \
+        --out $K/tune_org
+    keep
+    [ $SECONDS -lt 260 ] && main_run random_goals_no_ramps $((585 - SECONDS)) \
+        +experiment=random_goals 'controller.hold_ramps=[]'
   elif [ "$part" = hold7 ]; then  # the oracle on the U with the preset (hold_to_ref on)
     tune 230 4 --model oracle --preset hold --trials 100 --max-time 20 --out $K/tune_ou
   elif [ "$part" = hold6 ]; then  # the ramp's hold with more noise, or a later exit

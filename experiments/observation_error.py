@@ -88,7 +88,9 @@ def main():
     a = ap.parse_args()
     ds = dlo_jax.load_dataset(a.dataset)
     sim, rep = SimConfig(), RepresentationConfig()
-    base = ObservationConfig(kind="markers")
+    # the first estimator's measurement (its filter constants below); the Kalman one:
+    # experiments/bench_estimator.py
+    base = ObservationConfig(kind="markers", estimator="alpha_beta")
     settings = [
         ("interpolation only (50 fps, no noise, latency 0, alpha 1)",
          dict(noise_std=0.0, latency_frames=0, filter_alpha=1.0, fps=50.0)),

@@ -47,6 +47,14 @@ def _from_dict(cls, data: Mapping[str, Any] | None, prefix: str):
             if bad:
                 _fail(key, v, f"expected a list of names ({bad[0]!r} is not one)")
             v = tuple(v)
+        elif typing.get_origin(t) is tuple and typing.get_args(t)[0] is int:
+            if isinstance(v, (str, bytes, Mapping)) or not hasattr(v, "__iter__"):
+                _fail(key, v, "expected a list of integers")
+            v = list(v)
+            bad = [x for x in v if isinstance(x, bool) or not isinstance(x, int)]
+            if bad:
+                _fail(key, v, f"expected a list of integers ({bad[0]!r} is not one)")
+            v = tuple(v)
         elif typing.get_origin(t) is tuple:
             if isinstance(v, (str, bytes, Mapping)) or not hasattr(v, "__iter__"):
                 _fail(key, v, "expected a list")

@@ -61,6 +61,16 @@ class ControllerConfig:
     # entering hold mode, the plan becomes a ramp from the TCP's pose to the equilibrium
     # pose (pose_prior_weight > 0): the hold walks the TCP to where the shape stays
     hold_to_ref: bool = False
+    # hold mode's plan library: on every call in hold mode the last len(hold_ramps) samples
+    # are ramps from the TCP's pose to the equilibrium pose over these many control steps
+    # (then held there), judged by the model beside the noisy samples: the hold picks how
+    # fast to walk to where the shape stays; empty: off
+    hold_ramps: tuple[int, ...] = ()
+    # in hold mode every predicted step's max node error past hold_tol [m] costs
+    # 1/2 hold_tol_weight (e - hold_tol)^2: the sum of squares above spreads an error the
+    # tolerance counts at its worst node; 0: off
+    hold_tol_weight: float = 0.0
+    hold_tol: float = 0.015
     # [s] the horizon's last state costs its node and TCP velocities as the shape error
     # they would make in this time (an arrival at rest); 0: off
     terminal_velocity_time: float = 0.0
@@ -104,7 +114,7 @@ class ControllerConfig:
             _fail(f"{p}.settle_steps", self.settle_steps, "must be an integer in [0, 10000]")
         for k in ("noise_anneal_err", "hold_enter", "hold_exit", "hold_max_speed",
                   "terminal_velocity_time", "settle_weight", "pose_prior_weight",
-                  "pose_prior_lever"):
+                  "pose_prior_lever", "hold_tol_weight", "hold_tol"):
             v = getattr(self, k)
             if not (is_number(v) and math.isfinite(v) and v >= 0):
                 _fail(f"{p}.{k}", v, "must be a finite number >= 0 (0: off)")
@@ -143,6 +153,7 @@ class ControllerConfig:
             _fail(f"{p}.hold_to_ref", self.hold_to_ref,
                   "needs the hold mode, its plan reset and the equilibrium pose "
                   "(controller.hold_enter > 0, hold_reset_plan true, pose_prior_weight > 0)")
+        self._check_hold_library(p)
         if self.model_dtype not in MODEL_DTYPES:
             _fail(f"{p}.model_dtype", self.model_dtype, f"allowed: {', '.join(MODEL_DTYPES)}")
         if len(self.noise_std) != 4 or not all(is_number(s) and math.isfinite(s) and 0 <= s <= 1e3
@@ -167,6 +178,22 @@ class ControllerConfig:
         _range(f"{p}.psi_bounds", self.psi_bounds, -math.pi, math.pi)
         if self.z_bounds:
             _range(f"{p}.z_bounds", self.z_bounds)
+
+    def _check_hold_library(self, p: str) -> None:
+        """hold_ramps and hold_tol_weight act in hold mode only (the ramps end at the
+        equilibrium pose)."""
+        if self.hold_ramps and not (self.pose_prior_weight > 0 and self.hold_enter > 0):
+            _fail(f"{p}.hold_ramps", list(self.hold_ramps),
+                  "needs the hold mode and the equilibrium pose (controller.hold_enter > 0, "
+                  "pose_prior_weight > 0); use []")
+        if not all(isinstance(d, int) and not isinstance(d, bool) and 1 <= d <= 10_000
+                   for d in self.hold_ramps) or len(self.hold_ramps) >= self.n_samples:
+            _fail(f"{p}.hold_ramps", list(self.hold_ramps),
+                  f"must be fewer than controller.n_samples={self.n_samples} integers in "
+                  "[1, 10000] (control steps)")
+        if self.hold_tol_weight > 0 and self.hold_enter <= 0:
+            _fail(f"{p}.hold_tol_weight", self.hold_tol_weight,
+                  "counts in hold mode only: needs controller.hold_enter > 0")
 
     def check_against_sim(self, sim: "SimConfig", p: str = "controller") -> None:
         """Cross-field rules against the scene: z actions need the spatial model, the

@@ -14,6 +14,8 @@ from dlo_jax.config.sim import SimConfig
 OBSERVATION_KINDS = ("exact", "markers", "markerless")
 MAX_FRAMES_PER_STEP = 20  # each frame is simulated, observed and filtered
 INTERPOLATIONS = ("cubic", "linear")
+ESTIMATORS = ("alpha_beta", "kalman")
+KALMAN_PRIORS = ("tcp", "none")
 
 
 @dataclass(frozen=True)
@@ -38,12 +40,23 @@ class ObservationConfig:
     # frame); the estimator keeps its last seen position
     dropout: float = 0.0
     interpolation: str = "cubic"  # nodes from the markers along the arc: cubic | linear
-    # alpha-beta filter per frame on the TCP-relative node positions (velocities from it)
+    # estimator=alpha_beta: its filter per frame on the TCP-relative node positions
     filter_alpha: float = 0.5
     filter_beta: float = 0.1
     # false: the estimate is held between frames (the last delivered frame, its age
     # ignored); true: extrapolated to the present with the filter's velocity
     predict: bool = False
+    # the state estimator: kalman (per marker, the TCP's motion as its known input,
+    # predicted to now) | alpha_beta (per node, held between frames: the first one)
+    estimator: str = "kalman"
+    kalman_accel: float = 0.3  # [m/s^2/sqrt(Hz)] white acceleration of the cable's own motion
+    kalman_prior_err: float = 0.5  # relative error of the TCP prior's displacement
+    # [s] the residual velocity's decay time (inf: constant velocity)
+    kalman_tau: float = 0.05
+    # the residual velocity projected on this many sine modes along the cable (0: not)
+    kalman_modes: int = 3
+    kalman_prior: str = "tcp"  # tcp: the TCP's motion as known input | none: constant velocity
+    kalman_predict: bool = True  # predict to now (latency compensation); false: at the capture
     n_dense: int = 50  # markerless: points of the detected polyline
     end_offset: float = 0.01  # [m] markerless: each end of the detection falls short by U(0, this)
     seed: int = 0
@@ -71,6 +84,18 @@ class ObservationConfig:
             _fail(f"{p}.filter_beta", self.filter_beta,
                   f"must be in (0, 4 - 2 filter_alpha) = (0, {4 - 2 * self.filter_alpha:g}): "
                   "outside, the alpha-beta filter is unstable")
+        if self.estimator not in ESTIMATORS:
+            _fail(f"{p}.estimator", self.estimator, f"allowed: {', '.join(ESTIMATORS)}")
+        if self.kalman_prior not in KALMAN_PRIORS:
+            _fail(f"{p}.kalman_prior", self.kalman_prior, f"allowed: {', '.join(KALMAN_PRIORS)}")
+        if not (math.isfinite(self.kalman_accel) and self.kalman_accel > 0):
+            _fail(f"{p}.kalman_accel", self.kalman_accel, "must be a finite number > 0 [m/s^2]")
+        if not (is_number(self.kalman_tau) and self.kalman_tau > 0):
+            _fail(f"{p}.kalman_tau", self.kalman_tau, "must be > 0 [s] (inf: no decay)")
+        if not (isinstance(self.kalman_modes, int) and self.kalman_modes >= 0):
+            _fail(f"{p}.kalman_modes", self.kalman_modes, "must be an integer >= 0 (0: none)")
+        if not (math.isfinite(self.kalman_prior_err) and self.kalman_prior_err >= 0):
+            _fail(f"{p}.kalman_prior_err", self.kalman_prior_err, "must be a finite number >= 0")
         if self.n_dense < 2:
             _fail(f"{p}.n_dense", self.n_dense, "must be an integer >= 2")
         if not (math.isfinite(self.end_offset) and 0 <= self.end_offset < span / 4):

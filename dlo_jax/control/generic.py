@@ -147,14 +147,20 @@ def _batch_cost(dynamics, running_cost, terminal_cost, action_cost, H: int,
 
 
 def _update(cfg: MPPIConfig, clip: Callable, costs: Callable, U, eps, x0, args,
-            nominal=None):
+            nominal=None, candidates=None):
     """One MPPI update of the plan ``U [H, nu]`` from the perturbations ``eps [K, H, nu]``
     -> (U', info); ``nominal``: a traced bool, sample 0 the plan itself where it is true
-    (besides where ``nominal_sample`` makes it so on every call)."""
+    (besides where ``nominal_sample`` makes it so on every call); ``candidates``:
+    (V_c [M, H, nu], use: traced bool), the last M samples are these sequences where
+    ``use`` is true."""
     if cfg.nominal_sample:
         eps = eps.at[0].set(0.0)
     elif nominal is not None:
         eps = eps.at[0].set(jnp.where(nominal, 0.0, eps[0]))
+    if candidates is not None:
+        Vc, use = candidates
+        m = Vc.shape[0]
+        eps = eps.at[-m:].set(jnp.where(use, Vc - U[None], eps[-m:]))
     V = clip(U[None] + eps)
     s = costs(x0, args, V)
     finite = jnp.isfinite(s)
@@ -174,6 +180,12 @@ def _update(cfg: MPPIConfig, clip: Callable, costs: Callable, U, eps, x0, args,
             "n_nonfinite": V.shape[0] - finite.sum(), "all_nonfinite": ~any_finite,
             "temperature": lam}
     return U_new, info
+
+
+def _check_candidates(candidates, K: int) -> None:
+    if candidates is not None and not 0 < candidates[0].shape[0] < K:
+        raise ConfigError(f"candidates: {candidates[0].shape[0]} sequences, need 1 .. "
+                          f"{K - 1} (mppi.n_samples={K})")
 
 
 def make_generic_mppi(dynamics: Callable, running_cost: Callable,
@@ -209,18 +221,21 @@ def make_generic_mppi(dynamics: Callable, running_cost: Callable,
 
     costs = _batch_cost(dynamics, running_cost, terminal_cost, action_cost, H, unroll)
 
-    def update(U, eps, x0, args, nominal=None):
-        return _update(cfg, clip, costs, U, eps, x0, args, nominal)
+    def update(U, eps, x0, args, nominal=None, candidates=None):
+        return _update(cfg, clip, costs, U, eps, x0, args, nominal, candidates)
 
-    def command(state: MPPIState, x0, args, i=None, scale=None, nominal=None):
+    def command(state: MPPIState, x0, args, i=None, scale=None, nominal=None, candidates=None):
         """``i``: this call's index in the episode (0, 1, ...), the same for every trial:
         pass it unbatched (vmap axis None) and the noise buffer is redrawn only when a
         window is used up. The per-trial ``state.t`` gives the same schedule, but vmapped
         over trials its cond becomes a select that draws a fresh window on every call.
         ``scale``: a factor on sigma for this call (scalar or [nu]; None = 1), e.g. the
         cable's noise annealing and hold mode. ``nominal``: a traced bool, the plan itself
-        is sample 0 this call where true (the cable's hold mode). With ``n_iterations`` > 1
-        the info is the last update's (``all_nonfinite``: every update's samples were)."""
+        is sample 0 this call where true (the cable's hold mode). ``candidates``:
+        (V_c [M, H, nu], use), M < K given sequences that take the last M samples' place
+        where ``use`` (a traced bool) is true: a plan library judged beside the noise (the
+        cable's hold ramps). With ``n_iterations`` > 1 the info is the last update's
+        (``all_nonfinite``: every update's samples were)."""
         key, k_noise = jax.random.split(state.key)
         if i is None:
             fresh = state.t + H > L
@@ -233,13 +248,14 @@ def make_generic_mppi(dynamics: Callable, running_cost: Callable,
                              lambda: state.noise)
         sig = sigma if scale is None else sigma * jnp.asarray(scale, jnp.float32)
         eps = jax.lax.dynamic_slice_in_dim(noise, t, H, axis=1) * sig  # [K, H, nu]
-        U_new, info = update(state.U, eps, x0, args, nominal)
+        _check_candidates(candidates, K)
+        U_new, info = update(state.U, eps, x0, args, nominal, candidates)
         if cfg.n_iterations > 1:
             key, k_iter = jax.random.split(key)
 
             def again(U, k):
                 e = colored_noise(k, cfg.noise_beta, (K, H, nu)) * sig
-                U, inf = update(U, e, x0, args, nominal)
+                U, inf = update(U, e, x0, args, nominal, candidates)
                 return U, inf
 
             U_new, infos = jax.lax.scan(again, U_new,

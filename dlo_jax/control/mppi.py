@@ -102,8 +102,16 @@ def _rollout(cfg: ControllerConfig, scene: Scene, step: Callable):
         return 0.5 * tv * tv * (jnp.sum(q * jnp.sum(v * v, -1))
                                 + jnp.sum(q) * jnp.sum(s.tcp[4:4 + dim] ** 2))
 
-    return (dynamics, shape_and_settle_cost if cfg.settle_steps else shape_cost,
-            velocity_cost if cfg.terminal_velocity_time > 0 else None)
+    running = shape_and_settle_cost if cfg.settle_steps else shape_cost
+    if cfg.hold_tol_weight > 0:  # + the worst node's error past hold_tol; args[3] is the
+        # weight this call (0 outside hold mode)
+        def running_with_tol(s, u, h, args):
+            e = s.pos + s.tcp[None, :dim] - args[1]
+            over = jax.nn.relu(jnp.sqrt(jnp.max(jnp.sum(e * e, -1))) - cfg.hold_tol)
+            return base_running(s, u, h, args) + 0.5 * args[3] * over * over
+
+        base_running, running = running, running_with_tol
+    return (dynamics, running, velocity_cost if cfg.terminal_velocity_time > 0 else None)
 
 
 def _action_cost(cfg: ControllerConfig, prior: bool) -> Callable:
@@ -152,6 +160,9 @@ def _regulated(cfg: ControllerConfig, core, clip: Callable, dim: int) -> Callabl
     hold mode) around the sampler's ``core.command``."""
     H, hold = cfg.horizon, cfg.hold_enter > 0
     noise_scale = _noise_scale(cfg, dim)
+    # [M, H] the fraction of the way to the equilibrium pose at each step of each ramp
+    h = jnp.arange(1, H + 1, dtype=jnp.float32)
+    ramp_a = jnp.minimum(h[None] / jnp.asarray(cfg.hold_ramps or (1,), jnp.float32)[:, None], 1.0)
 
     def command(state: MPPIState, obs, args, i):
         latched, scale = noise_scale(state, obs, args[1])
@@ -166,9 +177,16 @@ def _regulated(cfg: ControllerConfig, core, clip: Callable, dim: int) -> Callabl
             else:
                 reset = jnp.broadcast_to(here, U.shape)
             U = jnp.where(enter, reset, U)
+        ramps = None
+        if hold and cfg.hold_ramps:  # the plan library: ramps to the equilibrium pose
+            here = clip(obs.tcp[:4])
+            ramps = (clip(here[None, None] + ramp_a[:, :, None] * (state.ref - here)[None, None]),
+                     latched)
+        if cfg.hold_tol_weight > 0:
+            args = args[:3] + (jnp.where(latched, cfg.hold_tol_weight, 0.0),)
         # in hold mode the plan is always a sample: a plan no sample beats is kept
         u, state, info = core.command(state.replace(latched=latched, U=U), obs, args, i, scale,
-                                      latched if hold else None)
+                                      latched if hold else None, ramps)
         if hold and cfg.warm_start == "zero":  # and the shifted plan ends where it was
             last = state.U[-2] if H > 1 else u
             state = state.replace(U=jnp.where(latched, state.U.at[-1].set(last), state.U))
@@ -219,14 +237,21 @@ def make_mppi(cfg: ControllerConfig, step: Callable, params, scene: Scene, unrol
             st = st.replace(ref=clip(pose))
         return st
 
-    def _args(state, target, net):
+    tol = cfg.hold_tol_weight > 0
+
+    def _args(state, target, net):  # (net, target[, ref[, the hold tolerance's weight]])
         net = params if net is None else net
+        if tol:  # the weight as the state's hold mode sets it (command sets it afresh)
+            return (net, target, state.ref,
+                    jnp.where(state.latched, cfg.hold_tol_weight, 0.0))
         return (net, target, state.ref) if prior else (net, target)
 
     def costs(obs, target, V, net=None, state=None):
-        """``state``: with pose_prior_weight > 0, the one holding the equilibrium pose."""
-        if prior and state is None:
-            raise ValueError("mppi.costs: controller.pose_prior_weight > 0 needs state")
+        """``state``: with pose_prior_weight > 0, the one holding the equilibrium pose
+        (with hold_tol_weight > 0 its hold mode sets that cost's weight)."""
+        if (prior or tol) and state is None:
+            raise ValueError("mppi.costs: controller.pose_prior_weight > 0 or hold_tol_weight > 0 "
+                             "needs state")
         return core.costs(obs, _args(state, target, net), V)
 
     regulated = (_regulated(cfg, core, clip, scene.dim)

@@ -113,3 +113,26 @@ def test_generic_mppi_refuses_bad_settings_naming_the_key(kw, key):
 
 
 # -- presets without Hydra --------------------------------------------------------------------
+
+
+def test_candidates_take_the_last_samples_places_only_where_used():
+    """A given sequence judged beside the noise: with a near-argmin temperature the update
+    returns the best candidate where ``use`` is true, and the noise alone where false."""
+    mp = di_mppi(n_samples=16, temperature_mode="fixed", temperature=1e-6, noise_std=(0.05,))
+    st = mp.init(jax.random.PRNGKey(0))
+    x0 = {"p": jnp.zeros(2), "v": jnp.zeros(2)}
+    H = st.U.shape[0]
+    # bang-bang towards the goal, at rest at the horizon's end (and its mirror image)
+    half = (jnp.arange(H) < H // 2)[:, None]
+    good = jnp.where(half, 1.0, -1.0) * jnp.asarray([1.0, -0.5])
+    Vc = jnp.stack([-good, good])
+    c_good, c_bad = (float(c) for c in mp.costs(x0, GOAL, Vc[::-1]))
+    u_on, _, info = mp.command(st, x0, GOAL, 0, None, None, (Vc, jnp.asarray(True)))
+    u_off, _, _ = mp.command(st, x0, GOAL, 0, None, None, (Vc, jnp.asarray(False)))
+    u_none, _, info_none = mp.command(st, x0, GOAL, 0)
+    assert c_good < float(info_none["cost_min"]) < c_bad  # better than any noisy sample
+    assert float(info["cost_min"]) == pytest.approx(c_good, rel=1e-6)
+    np.testing.assert_allclose(u_on, good[0], atol=1e-6)
+    np.testing.assert_array_equal(u_off, u_none)
+    with pytest.raises(Exception, match="candidates: 16 sequences"):
+        mp.command(st, x0, GOAL, 0, None, None, (jnp.zeros((16, H, 2)), jnp.asarray(True)))

@@ -115,6 +115,86 @@ def test_more_iterations_never_leave_a_worse_plan_with_the_nominal_sample():
     assert costs[3] <= costs[1] + 1e-6, costs
 
 
+def _hold_at(offset, **kw):
+    """The toy in hold mode 1 cm in x off the pose whose shape is the target (the
+    equilibrium pose set by hand: the rigid toy's every pose is one)."""
+    c = cfg(hold_enter=0.02, hold_exit=0.03, hold_noise_scale=1e-3, temperature=1e-6,
+            pose_prior_weight=1e-3, **kw)
+    mp = make_mppi(c, rigid_step, {}, Scene(N, DT, 0.15, grip_arc=0.05))
+    ref = jnp.asarray([0.1, 0.05, 0.15, 0.0])
+    target = REL + ref[None, :2]
+    o = obs0()
+    here = o.tcp.at[:2].set(ref[:2] + jnp.asarray([offset, 0.0]))
+    st = mp.init(jax.random.PRNGKey(0), here[:4], target).replace(ref=ref)
+    return mp, st, ModelState(o.pos, o.vel, here), target, ref
+
+
+def test_hold_ramps_let_the_hold_step_to_the_equilibrium_pose_when_the_model_says_so():
+    """Entering hold mode the plan is reset to the TCP's pose and the noise is tiny: alone,
+    the command stays there; with a one-step ramp among the samples (the toy's shape is
+    the target exactly at the equilibrium pose) the command is that pose."""
+    for ramps, want in (((), "here"), ((1,), "ref"), ((4, 1), "ref")):
+        mp, st, obs, target, ref = _hold_at(0.01, hold_ramps=ramps)
+        u, st1, info = mp.command(st, obs, target)
+        assert bool(info["latched"])
+        goal = obs.tcp[:4] if want == "here" else ref
+        np.testing.assert_allclose(u, goal, atol=2e-4, err_msg=str(ramps))
+    # outside hold mode (10 cm off) the ramps are not samples: the command is the one
+    # without them, bit for bit
+    got = []
+    for ramps in ((1,), ()):
+        mp, st, obs, target, ref = _hold_at(0.10, hold_ramps=ramps)
+        u, _, info = mp.command(st, obs, target)
+        assert not bool(info["latched"])
+        got.append(np.asarray(u))
+    np.testing.assert_array_equal(got[0], got[1])
+
+
+def test_hold_tolerance_cost_is_the_worst_nodes_error_past_hold_tol_in_hold_mode_only():
+    """Hand-computed on the toy: every node is off by the TCP's offset, so the worst node's
+    error is |tcp xy - ref xy| after each control step of the tracking law."""
+    mp, st, obs, target, ref = _hold_at(0.01, hold_tol_weight=300.0, hold_tol=0.004)
+    mp0, *_ = _hold_at(0.01)
+    c = cfg(hold_enter=0.02, hold_exit=0.03)
+    V = mp.clip(jnp.asarray(np.random.default_rng(1).uniform(0.05, 0.15, (6, c.horizon, 4)),
+                            jnp.float32))
+    track = tracking.law(c, DT, np)
+    want = []
+    for v in np.asarray(V, np.float64):
+        tcp, w = np.asarray(obs.tcp, np.float64), 0.0
+        for u in v:
+            for _ in range(round(c.dt / DT)):
+                tcp = track(tcp, u)
+            over = max(np.linalg.norm(tcp[:2] - np.asarray(ref[:2])) - 0.004, 0.0)
+            w += 0.5 * 300.0 * over * over
+        want.append(w)
+    latched = st.replace(latched=jnp.asarray(True))
+    got = np.asarray(mp.costs(obs, target, V, state=latched)) - np.asarray(
+        mp0.costs(obs, target, V, state=latched))
+    np.testing.assert_allclose(got, want, rtol=2e-4, atol=1e-7)
+    assert max(want) > 1e-3  # the samples do pass the tolerance
+    free = np.asarray(mp.costs(obs, target, V, state=st)) - np.asarray(
+        mp0.costs(obs, target, V, state=st))
+    np.testing.assert_allclose(free, 0.0, atol=1e-7)
+
+
+@pytest.mark.parametrize("kw, key", [
+    ({"hold_ramps": [3]}, "controller.hold_ramps"),  # no hold mode, no equilibrium pose
+    ({"hold_enter": 0.02, "hold_exit": 0.03, "pose_prior_weight": 1.0, "hold_ramps": [0]},
+     "controller.hold_ramps"),
+    ({"hold_enter": 0.02, "hold_exit": 0.03, "pose_prior_weight": 1.0, "hold_ramps": [2.5]},
+     "controller.hold_ramps"),
+    ({"hold_enter": 0.02, "hold_exit": 0.03, "pose_prior_weight": 1.0, "n_samples": 3,
+      "hold_ramps": [1, 2, 3]}, "controller.hold_ramps"),
+    ({"hold_tol_weight": 10.0}, "controller.hold_tol_weight"),
+    ({"hold_enter": 0.02, "hold_exit": 0.03, "hold_tol_weight": 1.0, "hold_tol": -0.01},
+     "controller.hold_tol"),
+])
+def test_bad_hold_library_values_name_the_key(kw, key):
+    with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+        ControllerConfig.from_dict(kw)
+
+
 @pytest.mark.parametrize("kw, key", [
     ({"n_iterations": 0}, "controller.n_iterations"),
     ({"noise_anneal_err": -0.1}, "controller.noise_anneal_err"),

@@ -102,7 +102,7 @@ def test_exact_camera_and_estimator_recover_the_true_nodes_of_a_bent_cable():
     R = 0.15
     caps = bent_capsules(R)
     tcp = jnp.zeros((8,), jnp.float32).at[2].set(0.15)  # psi = 0: the arc's tangent at s = 0
-    cfg = ObservationConfig(kind="markers", noise_std=0.0, latency_frames=0)
+    cfg = ObservationConfig(kind="markers", estimator="alpha_beta", noise_std=0.0, latency_frames=0)
     ob = observe.make_observer(cfg, SIM, REP, 0.02)
     # the clamp knot is the last capsule and its tangent is +x in the observer: put the
     # clamp end of the arc there by rotating the whole cable (the TCP's psi follows)
@@ -145,7 +145,7 @@ def test_dropout_rate_is_within_a_binomial_band_and_dropped_markers_hold():
     assert np.all(np.abs(miss.mean(0) - p) < 5 * math.sqrt(p * (1 - p) / len(miss)))
     # hold: the cable moves from shape A to shape B at 95 % dropout; after one frame each
     # held marker is exactly A's or B's, most still A's
-    cfg = ObservationConfig(kind="markers", noise_std=0.0, dropout=0.95, latency_frames=0,
+    cfg = ObservationConfig(kind="markers", estimator="alpha_beta", noise_std=0.0, dropout=0.95, latency_frames=0,
                             fps=50.0)
     ob = observe.make_observer(cfg, SIM, REP, 0.02)
     tcp = jnp.zeros((8,), jnp.float32)
@@ -220,7 +220,7 @@ def test_latency_delays_the_estimate_by_exactly_one_frame():
     phis = 0.02 * np.arange(12) ** 1.5
     outs = {}
     for L in (0, 1):
-        cfg = ObservationConfig(kind="markers", noise_std=0.0, latency_frames=L, fps=50.0,
+        cfg = ObservationConfig(kind="markers", estimator="alpha_beta", noise_std=0.0, latency_frames=L, fps=50.0,
                                 filter_alpha=1.0, interpolation="linear")
         caps, tcp = (np.stack(x) for x in zip(*map(line_capsules, phis)))
         outs[L] = np.asarray(play(observe.make_observer(cfg, SIM, REP, 0.02), caps, tcp)[0])
@@ -255,7 +255,7 @@ def test_estimator_velocity_on_a_translating_cable_is_its_speed():
     TCP stays (nodes 1..8 lie between two markers, so they ride with them); after the
     filter settles their TCP-relative velocity is v and their position lags one frame."""
     v = np.array([0.03, 0.04])
-    cfg = ObservationConfig(kind="markers", noise_std=0.0, interpolation="linear")
+    cfg = ObservationConfig(kind="markers", estimator="alpha_beta", noise_std=0.0, interpolation="linear")
     ob = observe.make_observer(cfg, SIM, REP, 0.02)
     caps0, tcp = line_capsules(0.0)
     # 3 s; the capsules move linearly inside each interval
@@ -280,6 +280,9 @@ def test_estimator_velocity_on_a_translating_cable_is_its_speed():
     ({"noise_std": -0.001}, "noise_std"), ({"latency_frames": -1}, "latency_frames"),
     ({"dropout": 1.0}, "dropout"), ({"interpolation": "quintic"}, "interpolation"),
     ({"filter_alpha": 0.0}, "filter_alpha"), ({"filter_beta": 3.5}, "filter_beta"),
+    ({"estimator": "ukf"}, "estimator"), ({"kalman_accel": 0.0}, "kalman_accel"),
+    ({"kalman_tau": 0.0}, "kalman_tau"), ({"kalman_modes": -1}, "kalman_modes"),
+    ({"kalman_prior_err": -0.1}, "kalman_prior_err"), ({"kalman_prior": "model"}, "kalman_prior"),
     ({"n_dense": 1}, "n_dense"), ({"end_offset": 0.2}, "end_offset"), ({"seed": "x"}, "seed"),
 ])
 def test_bad_observation_values_name_the_key(kw, key):
@@ -357,3 +360,140 @@ def test_the_xy_of_the_3d_estimate_is_the_planar_estimate():
     np.testing.assert_allclose(np.asarray(e3.pos[:, :2]), np.asarray(e2.pos), atol=1e-6)
     # and close to the true nodes (3 markers on a 5 cm cable: within a millimetre)
     np.testing.assert_allclose(np.asarray(e3.pos), ps.rel[0], atol=1e-3)
+
+
+# ------------------------------------------------------- the Kalman estimator (issue 33)
+
+KALMAN = ObservationConfig(kind="markers", estimator="kalman")
+ALPHA_BETA = ObservationConfig(kind="markers", estimator="alpha_beta")
+
+
+def dragged_cable(cy):
+    """A cable the TCP drags sideways: the TCP at (0, cy(t)) with psi = 0, the clamp at
+    (0.49, 0); capsule i at (s_i, cy w(s_i / span)) with w the smoothstep 1 - 3u^2 + 2u^3
+    (both end tangents +x, as the spline assumes). Not the estimator's TCP prior (w(0.5)
+    = 0.5 against a(0.5) = 0.448; w is not a fitted gain), so the filter has to learn the
+    rest. ``cy [S]`` -> capsule centres [S, 50, 2], TCP states [S, 8] (the TCP's velocity
+    its backward difference over 20 ms, as a plant reports it)."""
+    u = np.arange(50) * SEG / SPAN
+    w = 1 - 3 * u**2 + 2 * u**3
+    caps = np.stack([np.broadcast_to(u * SPAN, (len(cy), 50)), cy[:, None] * w], -1)
+    tcp = np.zeros((len(cy), 8))
+    tcp[:, 1], tcp[:, 2] = cy, 0.15
+    tcp[1:, 5] = np.diff(cy) / 0.02
+    return caps.astype(np.float32), tcp.astype(np.float32)
+
+
+def play_estimates(ob, caps, tcp, key=jax.random.PRNGKey(0)):
+    """``Observer.estimate`` after every interval -> (pos [S - 1, n, D], vel [S - 1, n, D])."""
+    @jax.jit
+    def run(key, caps, tcp):
+        def body(st, x):
+            st = ob.interval(st, *x)
+            e = ob.estimate(st, x[1])
+            return st, (e.pos, e.vel)
+
+        return jax.lax.scan(body, ob.init(key, caps[0], tcp[0]),
+                            (caps[1:], tcp[1:], jnp.arange(caps.shape[0] - 1)))[1]
+
+    return tuple(np.asarray(x) for x in run(key, jnp.asarray(caps), jnp.asarray(tcp)))
+
+
+def errors(ob, caps, tcp, skip=25, seeds=4):
+    """Mean node error [m] and RMS velocity error / RMS node speed after ``skip`` samples,
+    over ``seeds`` camera streams."""
+    idx = REP.node_indices()
+    true = caps[:, idx] - tcp[:, None, :2]
+    tv = np.diff(true, axis=0) / 0.02
+    e, ev = [], []
+    for k in range(seeds):
+        pos, vel = play_estimates(ob, caps, tcp, jax.random.PRNGKey(k))
+        e.append(np.linalg.norm(pos - true[1:], axis=-1)[skip:])
+        ev.append((vel - tv)[skip:])
+    speed = np.sqrt((tv[skip:] ** 2).sum(-1).mean())
+    return float(np.mean(e)), float(np.sqrt((np.stack(ev) ** 2).sum(-1).mean()) / speed)
+
+
+def test_kalman_beats_alpha_beta_on_a_dragged_cable_with_known_truth():
+    """The TCP swings +-5 cm at 1 Hz (up to 0.31 m/s), the default camera (2 mm, 40 fps,
+    one frame of latency): the Kalman estimate's mean node error is within 0.85 x the
+    marker noise and half the alpha-beta filter's, its velocity error within 15 % of the
+    RMS node speed and half the alpha-beta's (measured, 4 camera streams: 1.46 vs 5.26 mm,
+    10.7 % vs 78 %)."""
+    t = 0.02 * np.arange(201)
+    caps, tcp = dragged_cable(0.05 * np.sin(2 * np.pi * t))
+    e_k, v_k = errors(make_observer(KALMAN, SIM, REP, 0.02), caps, tcp)
+    e_a, v_a = errors(make_observer(ALPHA_BETA, SIM, REP, 0.02), caps, tcp)
+    assert e_k <= 0.85 * KALMAN.noise_std and e_k <= 0.5 * e_a, (e_k, e_a)
+    assert v_k <= 0.15 and v_k <= 0.5 * v_a, (v_k, v_a)
+
+
+def test_kalman_latency_compensation_on_a_constant_velocity_drag():
+    """The TCP drags the cable at a constant 0.2 m/s, no noise, two frames of latency:
+    the estimate predicted to now with the TCP's motion since the frame is ten times
+    closer to the truth than the same filter held at the frame's capture (measured:
+    0.26 vs 6.0 mm)."""
+    caps, tcp = dragged_cable(0.2 * 0.02 * np.arange(101))
+    cfg = dataclasses.replace(KALMAN, noise_std=0.0, latency_frames=2)
+    e_now, _ = errors(make_observer(cfg, SIM, REP, 0.02), caps, tcp, seeds=1)
+    e_held, _ = errors(make_observer(dataclasses.replace(cfg, kalman_predict=False), SIM, REP,
+                                     0.02), caps, tcp, seeds=1)
+    assert e_now <= 0.1 * e_held and e_now < 5e-4, (e_now, e_held)
+
+
+def test_kalman_with_an_exact_camera_recovers_a_bent_cable_at_rest():
+    """No noise, latency or motion: the Kalman estimate of a resting bent cable is the
+    spline's (the same bound as alpha-beta's) and at rest (zero velocity)."""
+    R = 0.15
+    _, t_end = arc(SPAN, R)
+    rot = -math.atan2(t_end[1], t_end[0])
+    Rm = np.array([[math.cos(rot), -math.sin(rot)], [math.sin(rot), math.cos(rot)]])
+    caps = (bent_capsules(R) @ Rm.T).astype(np.float32)
+    tcp = np.zeros(8, np.float32)
+    tcp[2], tcp[3] = 0.15, rot
+    cfg = dataclasses.replace(KALMAN, noise_std=0.0, latency_frames=0)
+    pos, vel = play_estimates(make_observer(cfg, SIM, REP, 0.02), np.stack([caps] * 20),
+                              np.stack([tcp] * 20))
+    err = np.linalg.norm(pos[-1] - (caps[REP.node_indices()] - caps[0]), axis=-1)
+    assert err.max() <= math.sqrt(2) * 5 / 384 * H**4 / R**3 + SEG**2 / (8 * R) + 1e-5
+    assert np.abs(vel).max() < 1e-4
+
+
+@pytest.mark.parametrize("D, kind", [(2, "markers"), (2, "markerless"), (3, "markers")])
+def test_kalman_observer_under_jit_and_vmap_is_finite_and_shaped(D, kind):
+    """A batch of 3 trials with dropouts, noise and latency through init, interval and
+    estimate, jitted and vmapped: ModelState of [n, D] per trial, finite."""
+    cfg = ObservationConfig(kind=kind, estimator="kalman", dropout=0.3, latency_frames=2)
+    ob = make_observer(cfg, SIM, REP, 0.02, D)
+    caps, tcp = dragged_cable(0.05 * np.sin(2 * np.pi * 0.02 * np.arange(30)))
+    caps = np.pad(caps, ((0, 0), (0, 0), (0, 1)), constant_values=0.15)  # [S, N, 3]
+    B = 3
+    st = jax.jit(jax.vmap(ob.init))(jax.random.split(jax.random.PRNGKey(1), B),
+                                    jnp.asarray(np.stack([caps[0]] * B)),
+                                    jnp.asarray(np.stack([tcp[0]] * B)))
+    step = jax.jit(jax.vmap(ob.interval, in_axes=(0, 0, 0, None)))
+    est = jax.jit(jax.vmap(ob.estimate))
+    for j in range(1, 30):
+        st = step(st, jnp.asarray(np.stack([caps[j]] * B)), jnp.asarray(np.stack([tcp[j]] * B)), j - 1)
+        e = est(st, jnp.asarray(np.stack([tcp[j]] * B)))
+        assert e.pos.shape == (B, REP.n_nodes, D) and e.vel.shape == (B, REP.n_nodes, D)
+        assert e.tcp.shape == (B, 8)
+        assert np.isfinite(np.asarray(e.pos)).all() and np.isfinite(np.asarray(e.vel)).all()
+    # the three camera streams differ (each trial its own noise)
+    assert not np.allclose(np.asarray(e.pos[0]), np.asarray(e.pos[1]))
+
+
+def test_tcp_prior_moves_the_gripped_end_rigidly_and_the_clamp_not_at_all():
+    """a = b = 1 is the rigid motion with the TCP (a translation and a turn about its
+    point), a = b = 0 no motion; between, linear in the gains."""
+    m = jnp.asarray([[0.1, 0.02], [0.3, -0.05]], jnp.float32)
+    t0 = jnp.asarray([0.0, 0.0, 0.15, 0.0, 0, 0, 0, 0], jnp.float32)
+    t1 = jnp.asarray([0.01, -0.02, 0.15, 0.3, 0, 0, 0, 0], jnp.float32)
+    one = observe.tcp_prior(m, t0, t1, jnp.ones(2), jnp.ones(2))
+    c, s = math.cos(0.3), math.sin(0.3)
+    rigid = np.asarray(m) @ np.array([[c, s], [-s, c]]) + [0.01, -0.02]
+    np.testing.assert_allclose(np.asarray(m + one), rigid, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(observe.tcp_prior(m, t0, t1, jnp.zeros(2),
+                                                            jnp.zeros(2))), 0.0)
+    half = observe.tcp_prior(m, t0, t1, 0.5 * jnp.ones(2), 0.5 * jnp.ones(2))
+    np.testing.assert_allclose(np.asarray(half), 0.5 * np.asarray(one), atol=1e-7)

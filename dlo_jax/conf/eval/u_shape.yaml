@@ -27,9 +27,16 @@ observation:
   latency_frames: 1    # frames from capture to the estimator
   dropout: 0.0         # probability a marker is missed in a frame (it keeps its last value)
   interpolation: cubic # nodes from markers along the arc: cubic (clamped spline) | linear
-  filter_alpha: 0.5    # alpha-beta filter per frame (node positions and velocities)
+  estimator: kalman    # kalman (per marker, the TCP's motion as known input, predicted to now) | alpha_beta (the first one)
+  kalman_accel: 0.3    # [m/s^2/sqrt(Hz)] white acceleration of the cable's own motion beyond the TCP prior
+  kalman_tau: 0.05     # [s] decay time of that residual velocity (.inf: constant)
+  kalman_prior_err: 0.5 # relative error of the TCP prior's displacement
+  kalman_modes: 3      # residual velocity projected on this many sine modes along the cable (0: none)
+  kalman_prior: tcp    # tcp: the TCP's motion as known input | none: constant velocity
+  kalman_predict: true # predict to now (latency compensation); false: held at the frame's capture
+  filter_alpha: 0.5    # estimator=alpha_beta: its filter per frame (node positions and velocities)
   filter_beta: 0.1
-  predict: false       # true: extrapolate the held estimate to now with the filter's velocity
+  predict: false       # estimator=alpha_beta: true extrapolates the held estimate to now with its velocity
   n_dense: 50          # markerless: detected polyline points
   end_offset: 0.01     # [m] markerless: each end of the detection short by U(0, this)
   seed: 0              # the camera's own PRNG stream
