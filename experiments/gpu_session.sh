@@ -20,7 +20,8 @@
 #   hold8  issue 29, ~10 min: the preset with its plan library (controller.hold_ramps):
 #          the main command's 1000 random goals and 100 U-shapes, the oracle on 100 U
 #   hold9  issue 29, ~10 min: the oracle on 100 random goals, then the main command's 1000
-#          random goals with controller.hold_ramps=[] (the preset before it, same machine)
+#          random goals with controller.hold_ramps=[] controller.hold_tol_weight=0 (the
+#          preset before them, on the same machine)
 #   hold6  hold (with hold_to_ref) vs hold-mode sigma x0.02 vs hold_exit 4 cm, bilstm, 100
 #          random goals of 20 s each (~6.5 min)
 #   hold7  the oracle, 100 U-shapes of 20 s with the preset (~3 min)
@@ -183,7 +184,7 @@ if [ "$part" = hold ] || [ "$part" = hold2 ] || [ "$part" = hold_sweep ] || [ "$
         --out $K/tune_org
     keep
     [ $SECONDS -lt 260 ] && main_run random_goals_no_ramps $((585 - SECONDS)) \
-        +experiment=random_goals 'controller.hold_ramps=[]'
+        +experiment=random_goals 'controller.hold_ramps=[]' controller.hold_tol_weight=0
   elif [ "$part" = hold7 ]; then  # the oracle on the U with the preset (hold_to_ref on)
     tune 230 4 --model oracle --preset hold --trials 100 --max-time 20 --out $K/tune_ou
   elif [ "$part" = hold6 ]; then  # the ramp's hold with more noise, or a later exit

@@ -10,6 +10,10 @@
 #   shape is held where it stays), the current plan is always one of the samples (kept
 #   unless a sample is predicted better) and sigma shrinks to hold_noise_scale x; past
 #   hold_exit the approach resumes;
+# * the hold's plan library: in hold mode six of the K samples are ramps from the TCP's
+#   pose to the equilibrium pose over 1 .. 20 control steps, so the model picks how fast
+#   to walk there (the one ramp over the horizon left the tolerance on the way), and the
+#   worst node's error past 1.5 cm costs (hold_tol_weight) on top of the sum of squares;
 # * the plan's last pose is kept after each shift (warm_start hold), never the rest pose.
 defaults:
   - paper_sim
@@ -22,3 +26,6 @@ hold_exit: 0.03
 hold_noise_scale: 0.005
 pose_prior_weight: 100.0
 hold_to_ref: true
+hold_ramps: [1, 3, 5, 10, 15, 20]
+hold_tol_weight: 20000.0
+hold_tol: 0.015
