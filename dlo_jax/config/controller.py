@@ -66,6 +66,7 @@ class ControllerConfig:
     # (then held there), judged by the model beside the noisy samples: the hold picks how
     # fast to walk to where the shape stays; empty: off
     hold_ramps: tuple[int, ...] = ()
+    hold_ramps_always: bool = False  # the library on every call, the approach's too
     # in hold mode every predicted step's max node error past hold_tol [m] costs
     # 1/2 hold_tol_weight (e - hold_tol)^2: the sum of squares above spreads an error the
     # tolerance counts at its worst node; 0: off
@@ -145,7 +146,7 @@ class ControllerConfig:
                   f"max_angular_speed = {PANDA_LAW_INPUTS}: keep them")
         if self.warm_start not in WARM_STARTS:
             _fail(f"{p}.warm_start", self.warm_start, f"allowed: {', '.join(WARM_STARTS)}")
-        for k in ("nominal_sample", "hold_reset_plan", "hold_to_ref"):
+        for k in ("nominal_sample", "hold_reset_plan", "hold_to_ref", "hold_ramps_always"):
             if not isinstance(getattr(self, k), bool):
                 _fail(f"{p}.{k}", getattr(self, k), "must be true or false")
         if self.hold_to_ref and not (self.pose_prior_weight > 0 and self.hold_enter > 0

@@ -181,7 +181,7 @@ def _regulated(cfg: ControllerConfig, core, clip: Callable, dim: int) -> Callabl
         if hold and cfg.hold_ramps:  # the plan library: ramps to the equilibrium pose
             here = clip(obs.tcp[:4])
             ramps = (clip(here[None, None] + ramp_a[:, :, None] * (state.ref - here)[None, None]),
-                     latched)
+                     latched | cfg.hold_ramps_always)
         if cfg.hold_tol_weight > 0:
             args = args[:3] + (jnp.where(latched, cfg.hold_tol_weight, 0.0),)
         # in hold mode the plan is always a sample: a plan no sample beats is kept
