@@ -192,6 +192,9 @@ class ControllerConfig:
             _fail(f"{p}.hold_ramps", list(self.hold_ramps),
                   f"must be fewer than controller.n_samples={self.n_samples} integers in "
                   "[1, 10000] (control steps)")
+        if self.hold_ramps_always and not self.hold_ramps:
+            _fail(f"{p}.hold_ramps_always", self.hold_ramps_always,
+                  "offers controller.hold_ramps to the approach: set them, or use false")
         if self.hold_tol_weight > 0 and self.hold_enter <= 0:
             _fail(f"{p}.hold_tol_weight", self.hold_tol_weight,
                   "counts in hold mode only: needs controller.hold_enter > 0")

@@ -32,9 +32,11 @@ target).
   ``init(key, u0, target, params)`` finds the target's equilibrium pose once
   (``control.equilibrium``) and the plan's last pose costs ``pose_prior_weight`` from it;
   a hold mode with hysteresis on the observed max node error (plan reset to the TCP's
-  pose on entering, the plan a sample, sigma scaled); sigma annealed with the error; a
-  cost on the velocities at the horizon's end; each sample's settled shape; several
-  updates per call.
+  pose on entering, the plan a sample, sigma scaled), in hold mode a plan library
+  (ramps to the equilibrium pose over ``hold_ramps`` control steps, judged beside the
+  noisy samples) and a cost on the worst node's error past ``hold_tol``; sigma annealed
+  with the error; a cost on the velocities at the horizon's end; each sample's settled
+  shape; several updates per call.
 """
 from __future__ import annotations
 

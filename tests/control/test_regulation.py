@@ -195,6 +195,7 @@ def test_hold_tolerance_cost_is_the_worst_nodes_error_past_hold_tol_in_hold_mode
       "hold_ramps": [1, 2, 3]}, "controller.hold_ramps"),
     ({"hold_tol_weight": 10.0}, "controller.hold_tol_weight"),
     ({"hold_ramps_always": 1}, "controller.hold_ramps_always"),
+    ({"hold_ramps_always": True}, "controller.hold_ramps_always"),  # without hold_ramps
     ({"hold_enter": 0.02, "hold_exit": 0.03, "hold_tol_weight": 1.0, "hold_tol": -0.01},
      "controller.hold_tol"),
 ])
