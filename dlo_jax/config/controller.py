@@ -66,7 +66,9 @@ class ControllerConfig:
     # (then held there), judged by the model beside the noisy samples: the hold picks how
     # fast to walk to where the shape stays; empty: off
     hold_ramps: tuple[int, ...] = ()
-    hold_ramps_always: bool = False  # the library on every call, the approach's too
+    # [m] the library also on calls whose observed max node error is within this (the
+    # approach near the target; 10: every call); 0: in hold mode only
+    hold_ramps_within: float = 0.0
     # in hold mode every predicted step's max node error past hold_tol [m] costs
     # 1/2 hold_tol_weight (e - hold_tol)^2: the sum of squares above spreads an error the
     # tolerance counts at its worst node; 0: off
@@ -115,7 +117,7 @@ class ControllerConfig:
             _fail(f"{p}.settle_steps", self.settle_steps, "must be an integer in [0, 10000]")
         for k in ("noise_anneal_err", "hold_enter", "hold_exit", "hold_max_speed",
                   "terminal_velocity_time", "settle_weight", "pose_prior_weight",
-                  "pose_prior_lever", "hold_tol_weight", "hold_tol"):
+                  "pose_prior_lever", "hold_tol_weight", "hold_tol", "hold_ramps_within"):
             v = getattr(self, k)
             if not (is_number(v) and math.isfinite(v) and v >= 0):
                 _fail(f"{p}.{k}", v, "must be a finite number >= 0 (0: off)")
@@ -146,7 +148,7 @@ class ControllerConfig:
                   f"max_angular_speed = {PANDA_LAW_INPUTS}: keep them")
         if self.warm_start not in WARM_STARTS:
             _fail(f"{p}.warm_start", self.warm_start, f"allowed: {', '.join(WARM_STARTS)}")
-        for k in ("nominal_sample", "hold_reset_plan", "hold_to_ref", "hold_ramps_always"):
+        for k in ("nominal_sample", "hold_reset_plan", "hold_to_ref"):
             if not isinstance(getattr(self, k), bool):
                 _fail(f"{p}.{k}", getattr(self, k), "must be true or false")
         if self.hold_to_ref and not (self.pose_prior_weight > 0 and self.hold_enter > 0
@@ -192,9 +194,9 @@ class ControllerConfig:
             _fail(f"{p}.hold_ramps", list(self.hold_ramps),
                   f"must be fewer than controller.n_samples={self.n_samples} integers in "
                   "[1, 10000] (control steps)")
-        if self.hold_ramps_always and not self.hold_ramps:
-            _fail(f"{p}.hold_ramps_always", self.hold_ramps_always,
-                  "offers controller.hold_ramps to the approach: set them, or use false")
+        if self.hold_ramps_within > 0 and not self.hold_ramps:
+            _fail(f"{p}.hold_ramps_within", self.hold_ramps_within,
+                  "offers controller.hold_ramps to the approach: set them, or use 0")
         if self.hold_tol_weight > 0 and self.hold_enter <= 0:
             _fail(f"{p}.hold_tol_weight", self.hold_tol_weight,
                   "counts in hold mode only: needs controller.hold_enter > 0")

@@ -134,13 +134,21 @@ def _action_cost(cfg: ControllerConfig, prior: bool) -> Callable:
     return displacement_cost
 
 
+def _max_error(dim: int) -> Callable:
+    """-> f(obs, target [n, D]) -> the observed max node error [m]."""
+    return lambda obs, target: jnp.sqrt(jnp.max(jnp.sum(
+        (obs.pos + obs.tcp[None, :dim] - target) ** 2, -1)))
+
+
 def _noise_scale(cfg: ControllerConfig, dim: int) -> Callable:
     """-> f(state, obs, target) -> (latched, sigma's factor) from the observed max node
     error e: annealed ``clip(e / noise_anneal_err, noise_min_scale, 1)``; latched (hold
     mode) from e <= hold_enter (and the max node speed <= hold_max_speed, if > 0) until
     e > hold_exit, with sigma times hold_noise_scale."""
+    max_error = _max_error(dim)
+
     def noise_scale(state: MPPIState, obs, target):
-        e = jnp.sqrt(jnp.max(jnp.sum((obs.pos + obs.tcp[None, :dim] - target) ** 2, -1)))
+        e = max_error(obs, target)
         scale = jnp.ones((), jnp.float32)
         if cfg.noise_anneal_err > 0:
             scale = jnp.clip(e / cfg.noise_anneal_err, cfg.noise_min_scale, 1.0)
@@ -161,7 +169,7 @@ def _regulated(cfg: ControllerConfig, core, clip: Callable, dim: int) -> Callabl
     """-> command(state, obs, args, i) of the regulating controller (noise annealing, the
     hold mode) around the sampler's ``core.command``."""
     H, hold = cfg.horizon, cfg.hold_enter > 0
-    noise_scale = _noise_scale(cfg, dim)
+    noise_scale, max_error = _noise_scale(cfg, dim), _max_error(dim)
     # [M, H] the fraction of the way to the equilibrium pose at each step of each ramp
     h = jnp.arange(1, H + 1, dtype=jnp.float32)
     ramp_a = jnp.minimum(h[None] / jnp.asarray(cfg.hold_ramps or (1,), jnp.float32)[:, None], 1.0)
@@ -182,8 +190,11 @@ def _regulated(cfg: ControllerConfig, core, clip: Callable, dim: int) -> Callabl
         ramps = None
         if hold and cfg.hold_ramps:  # the plan library: ramps to the equilibrium pose
             here = clip(obs.tcp[:4])
+            use = latched
+            if cfg.hold_ramps_within > 0:  # and on the approach near the target
+                use = use | (max_error(obs, args[1]) <= cfg.hold_ramps_within)
             ramps = (clip(here[None, None] + ramp_a[:, :, None] * (state.ref - here)[None, None]),
-                     latched | cfg.hold_ramps_always)
+                     use)
         if cfg.hold_tol_weight > 0:
             args = args[:3] + (jnp.where(latched, cfg.hold_tol_weight, 0.0),)
         # in hold mode the plan is always a sample: a plan no sample beats is kept

@@ -148,12 +148,16 @@ def test_hold_ramps_let_the_hold_step_to_the_equilibrium_pose_when_the_model_say
         assert not bool(info["latched"])
         got.append(np.asarray(u))
     np.testing.assert_array_equal(got[0], got[1])
-    # ... unless hold_ramps_always offers them to the approach too: the one-step ramp
-    # (straight to the pose whose shape is the target) beats the noise there
-    mp, st, obs, target, ref = _hold_at(0.10, hold_ramps=(1,), hold_ramps_always=True)
-    u, _, info = mp.command(st, obs, target)
-    assert not bool(info["latched"])
-    np.testing.assert_allclose(u, ref, atol=1e-6)
+    # ... unless hold_ramps_within offers them to the approach within that error: the
+    # one-step ramp (straight to the pose whose shape is the target) beats the noise there
+    for within, offered in ((0.11, True), (0.09, False)):
+        mp, st, obs, target, ref = _hold_at(0.10, hold_ramps=(1,), hold_ramps_within=within)
+        u, _, info = mp.command(st, obs, target)
+        assert not bool(info["latched"])
+        if offered:
+            np.testing.assert_allclose(u, ref, atol=1e-6)
+        else:
+            np.testing.assert_array_equal(u, got[1])
     assert float(jnp.abs(got[1] - ref).max()) > 1e-3
 
 
@@ -194,8 +198,8 @@ def test_hold_tolerance_cost_is_the_worst_nodes_error_past_hold_tol_in_hold_mode
     ({"hold_enter": 0.02, "hold_exit": 0.03, "pose_prior_weight": 1.0, "n_samples": 3,
       "hold_ramps": [1, 2, 3]}, "controller.hold_ramps"),
     ({"hold_tol_weight": 10.0}, "controller.hold_tol_weight"),
-    ({"hold_ramps_always": 1}, "controller.hold_ramps_always"),
-    ({"hold_ramps_always": True}, "controller.hold_ramps_always"),  # without hold_ramps
+    ({"hold_ramps_within": -0.1}, "controller.hold_ramps_within"),
+    ({"hold_ramps_within": 0.05}, "controller.hold_ramps_within"),  # without hold_ramps
     ({"hold_enter": 0.02, "hold_exit": 0.03, "hold_tol_weight": 1.0, "hold_tol": -0.01},
      "controller.hold_tol"),
 ])
