@@ -14,8 +14,6 @@
 #   pose to the equilibrium pose over 1 .. 20 control steps, so the model picks how fast
 #   to walk there (the one ramp over the horizon left the tolerance on the way), and the
 #   worst node's error past 1.5 cm costs (hold_tol_weight) on top of the sum of squares;
-#   the ramps are offered to the approach too once it is within 5 cm (hold_ramps_within):
-#   it reaches sooner, and more often, than by the noise alone;
 # * the plan's last pose is kept after each shift (warm_start hold), never the rest pose.
 defaults:
   - paper_sim
@@ -29,6 +27,5 @@ hold_noise_scale: 0.005
 pose_prior_weight: 100.0
 hold_to_ref: true
 hold_ramps: [1, 3, 5, 10, 15, 20]
-hold_ramps_within: 0.05
 hold_tol_weight: 20000.0
 hold_tol: 0.015
