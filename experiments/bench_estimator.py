@@ -120,19 +120,7 @@ def playback(caps, tcp, cfg: ObservationConfig, sim: SimConfig, rep, sample_dt: 
     true = caps[:, :, idx, :dim] - tcp[:, :, None, :dim]  # [B, S, n, D]
     true_vel = np.diff(true, axis=1) / sample_dt  # [B, S - 1, n, D]
 
-    def one(key, c, t):
-        st = ob.init(key, c[0], t[0])
-
-        def body(st, x):
-            cj, tj, j = x
-            st = ob.interval(st, cj, tj, j)
-            e = ob.estimate(st, tj)
-            return st, (e.pos, e.vel)
-
-        return jax.lax.scan(body, st, (c[1:], t[1:], jnp.arange(c.shape[0] - 1)))[1]
-
-    keys = jax.random.split(jax.random.PRNGKey(seed), caps.shape[0])
-    pos, vel = jax.jit(jax.vmap(one))(keys, jnp.asarray(caps), jnp.asarray(tcp))
+    pos, vel = observe.replay(ob, jax.random.PRNGKey(seed), caps, tcp)
     skip = int(round(skip_s / sample_dt))
     e_pos = np.linalg.norm(np.asarray(pos) - true[:, 1:], axis=-1)[:, skip:]
     e_vel = (np.asarray(vel) - true_vel)[:, skip:]

@@ -31,20 +31,7 @@ def run(ds, cfg: ObservationConfig, sim: SimConfig, rep: RepresentationConfig, s
     ms = ds.model_state()
     tcp = jnp.asarray(ms["tcp"])  # [B, T, 8]
 
-    def one(key, c, t):
-        st = ob.init(key, c[0], t[0])
-
-        def body(st, x):
-            cj, tj, j = x
-            st = ob.interval(st, cj, tj, j)
-            e = ob.estimate(st, tj)
-            return st, (e.pos, e.vel)
-
-        _, (pos, vel) = jax.lax.scan(body, st, (c[1:], t[1:], jnp.arange(c.shape[0] - 1)))
-        return pos, vel
-
-    keys = jax.random.split(jax.random.PRNGKey(seed), caps.shape[0])
-    pos, vel = jax.jit(jax.vmap(one))(keys, caps, tcp)
+    pos, vel = observe.replay(ob, jax.random.PRNGKey(seed), caps, tcp)
     skip = int(round(0.5 / ds.sample_dt))
     e_pos = np.linalg.norm(np.asarray(pos) - ms["pos"][:, 1:], axis=-1)[:, skip:]
     e_vel = np.asarray(vel) - ms["vel"][:, 1:]

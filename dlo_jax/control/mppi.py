@@ -170,36 +170,38 @@ def _regulated(cfg: ControllerConfig, core, clip: Callable, dim: int) -> Callabl
     hold mode) around the sampler's ``core.command``."""
     H, hold = cfg.horizon, cfg.hold_enter > 0
     noise_scale, max_error = _noise_scale(cfg, dim), _max_error(dim)
-    # [M, H] the fraction of the way to the equilibrium pose at each step of each ramp
     h = jnp.arange(1, H + 1, dtype=jnp.float32)
-    ramp_a = jnp.minimum(h[None] / jnp.asarray(cfg.hold_ramps or (1,), jnp.float32)[:, None], 1.0)
+    # [M, H] the fraction of the way to the equilibrium pose at each step of each ramp of
+    # the library; [1, H] the hold_to_ref reset's one ramp over the horizon
+    lib_a = jnp.minimum(h[None] / jnp.asarray(cfg.hold_ramps or (1,), jnp.float32)[:, None], 1.0)
+    reset_a = h[None] / H
+
+    def ramps(here, ref, a):  # [M, H] fractions -> [M, H, 4] poses from here towards ref
+        return clip(here[None, None] + a[:, :, None] * (ref - here)[None, None])
 
     def command(state: MPPIState, obs, args, i):
         latched, scale = noise_scale(state, obs, args[1])
         U = state.U
+        here = clip(obs.tcp[:4])
         if hold and cfg.hold_reset_plan:  # on entering hold mode the plan becomes "stay
             # where the TCP is": the approach's plan would carry its wide moves on
             enter = latched & ~state.latched
-            here = clip(obs.tcp[:4])
             if cfg.hold_to_ref:  # a ramp to the equilibrium pose over the horizon
-                a = (jnp.arange(1, H + 1, dtype=jnp.float32) / H)[:, None]
-                reset = clip(here[None] + a * (state.ref - here)[None])
+                reset = ramps(here, state.ref, reset_a)[0]
             else:
                 reset = jnp.broadcast_to(here, U.shape)
             U = jnp.where(enter, reset, U)
-        ramps = None
+        library = None
         if hold and cfg.hold_ramps:  # the plan library: ramps to the equilibrium pose
-            here = clip(obs.tcp[:4])
             use = latched
             if cfg.hold_ramps_within > 0:  # and on the approach near the target
                 use = use | (max_error(obs, args[1]) <= cfg.hold_ramps_within)
-            ramps = (clip(here[None, None] + ramp_a[:, :, None] * (state.ref - here)[None, None]),
-                     use)
+            library = (ramps(here, state.ref, lib_a), use)
         if cfg.hold_tol_weight > 0:
             args = args[:3] + (jnp.where(latched, cfg.hold_tol_weight, 0.0),)
         # in hold mode the plan is always a sample: a plan no sample beats is kept
         u, state, info = core.command(state.replace(latched=latched, U=U), obs, args, i, scale,
-                                      latched if hold else None, ramps)
+                                      latched if hold else None, library)
         if hold and cfg.warm_start == "zero":  # and the shifted plan ends where it was
             last = state.U[-2] if H > 1 else u
             state = state.replace(U=jnp.where(latched, state.U.at[-1].set(last), state.U))

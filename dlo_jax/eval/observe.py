@@ -605,3 +605,21 @@ def _info(cfg: ObservationConfig, s_m, s_nodes, frames_per_step: float, dim: int
             "frame_period_s": T, "frames_per_model_step": frames_per_step,
             "latency_s": cfg.latency_frames * T, "interpolation": cfg.interpolation,
             "estimator": cfg.estimator, **est} | ({"dim": 3} if dim == 3 else {})
+
+
+def replay(ob: "Observer", key, caps, tcp):
+    """The observer fed recorded motion as the closed loop feeds it: ``caps [B, S, N, 3]``,
+    ``tcp [B, S, 8]`` -> the estimate after each of the S - 1 intervals, (pos, vel)
+    [B, S - 1, n, D] each (trial b's camera draws from ``split(key, B)[b]``)."""
+    def one(k, c, t):
+        def body(st, x):
+            cj, tj, j = x
+            st = ob.interval(st, cj, tj, j)
+            e = ob.estimate(st, tj)
+            return st, (e.pos, e.vel)
+
+        st = ob.init(k, c[0], t[0])
+        return jax.lax.scan(body, st, (c[1:], t[1:], jnp.arange(c.shape[0] - 1)))[1]
+
+    keys = jax.random.split(key, caps.shape[0])
+    return jax.jit(jax.vmap(one))(keys, jnp.asarray(caps, jnp.float32), jnp.asarray(tcp))
