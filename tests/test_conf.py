@@ -36,6 +36,9 @@ def test_root_yaml_equals_the_dataclass_defaults():
             ("controller", ControllerConfig.from_dict(raw["controller"]), ControllerConfig()),
             ("eval", EvalConfig.from_dict(raw["eval"], sim), EvalConfig())]:
         assert to_dict(parsed) == to_dict(default), f"conf/{name} differs from {type(default).__name__}()"
+        # every key written out: one the YAML lacks takes '+key=' on the command line
+        missing = set(to_dict(default)) - set(raw[name])
+        assert not missing, f"conf/{name} lacks {sorted(missing)}"
 
 
 GROUPS = ["sim/cable", "dataset", "model", "train", "controller", "eval"]

@@ -38,10 +38,10 @@ def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
 
 def lab_table(scenario: str, figures: dict, time_limit_s: float) -> str:
     """Markdown: this run's figures (``control.json``'s) beside the paper's lab numbers of
-    ``scenario``, both success rates with their 95 % Wilson intervals."""
+    ``scenario``, held and first-crossing success with their 95 % Wilson intervals."""
     ref = PAPER_LAB[scenario]
     task = figures["task"]
-    n, k = figures["n_trials"], figures["n_success"]
+    n, k, kh = figures["n_trials"], figures["n_success"], figures["n_held_success"]
     kp = round(ref["success_rate"] * ref["n_trials"])
 
     def num(v, fmt="{:.1f}"):
@@ -58,9 +58,13 @@ def lab_table(scenario: str, figures: dict, time_limit_s: float) -> str:
                "lab U-shape result in this scenario.\n\n"))
     rows = [("trials", str(n), str(ref["n_trials"])),
             ("time limit [s]", num(time_limit_s, "{:g}"), num(ref["time_limit_s"], "{:g}")),
-            ("success rate (95 % Wilson interval)", rate(k / n, wilson_interval(k, n)),
+            # held first: reached and kept is what a user wants; the paper counts the
+            # first crossing only
+            ("held success rate (95 % Wilson interval)",
+             rate(kh / n, wilson_interval(kh, n)), "-"),
+            ("first-crossing success rate (95 % Wilson interval)",
+             rate(k / n, wilson_interval(k, n)),
              rate(ref["success_rate"], wilson_interval(kp, ref["n_trials"]))),
-            ("held success rate", f"{100 * figures['held_success_rate']:.0f} %", "-"),
             ("mean time to success [s]", num(figures["mean_time_s"]), num(ref["mean_time_s"])),
             ("fastest success [s]", num(figures["min_time_s"]), num(ref["min_time_s"])),
             ("slowest success [s]", num(figures["max_time_s"]), num(ref["max_time_s"]))]
@@ -156,6 +160,9 @@ def headline(task: str, figures: dict) -> str:
     """The one line a user reads first: trials that reached the shape and held it to the
     end of their judged window, then those that only crossed the tolerance once."""
     n = figures["n_trials"]
+    scenario = figures.get("scenario", "none")
+    if scenario not in (None, "none"):  # the lab scenario the user ran, then its task
+        task = f"{scenario} ({task})"
     return (f"{task}: {figures['n_held_success']}/{n} held, {figures['n_success']}/{n} reached"
             f" (held = within the tolerance from the first crossing {held_window(figures)})")
 

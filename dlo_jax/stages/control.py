@@ -24,6 +24,7 @@ from dlo_jax import sharding
 from dlo_jax.config import ConfigError, SimConfig, cable_values, n_physics_steps, to_dict
 from dlo_jax.control.mppi import make_mppi
 from dlo_jax.data.generate import content_configs
+from dlo_jax.data.store import now, versions
 from dlo_jax.env import make_plant, make_task
 from dlo_jax.env.scene import Scene
 from dlo_jax.eval import closed_loop, observe, report
@@ -166,7 +167,7 @@ def report_extra(cfg: dict, task, run, source: str, plant, cond_info, observer) 
     n_steps = int(round(ev.max_time / ctrl.dt))
     extra = {"task": ev.task, "model_source": source, "plant": plant.kind, "robot": sim.robot,
              "device": getattr(jax.devices()[0], "device_kind", str(jax.devices()[0])),
-             "trials_wall_s": run.wall_s,
+             "versions": versions(), "date": now(), "trials_wall_s": run.wall_s,
              "n_devices": sharding.n_devices() if plant.kind == "jax" else 1,
              "targets_wall_s": task.wall_s, "control_steps_per_trial": n_steps,
              "n_trials_requested": ev.n_trials, "controller": to_dict(ctrl),

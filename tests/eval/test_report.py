@@ -32,13 +32,22 @@ def test_lab_table_sets_the_run_beside_the_paper(tmp_path):
     assert rows["trials"] == ["100", "20"]
     assert rows["time limit [s]"] == ["90", "90"]
     # 85/100: Wilson 76.7-90.7 %; the paper's 17/20: 64.0-94.8 %
-    assert rows["success rate (95 % Wilson interval)"] == ["85 % (77-91 %)", "85 % (64-95 %)"]
+    assert rows["first-crossing success rate (95 % Wilson interval)"] == ["85 % (77-91 %)",
+                                                                         "85 % (64-95 %)"]
+    # held first, with its interval: 80/100 is centre (0.8 + 1.96^2/200) / (1 + 1.96^2/100)
+    # = 0.7889, half-width 1.96 sqrt(0.0016 + 1.96^2/40000) / 1.0384 = 0.0777
+    assert rows["held success rate (95 % Wilson interval)"] == ["80 % (71-87 %)", "-"]
+    names = list(rows)
+    assert names.index("held success rate (95 % Wilson interval)") < names.index(
+        "first-crossing success rate (95 % Wilson interval)")
     assert rows["mean time to success [s]"] == ["12.3", "15.7"]
     assert rows["fastest success [s]"] == ["1.2", "2.1"]
     assert rows["slowest success [s]"] == ["77.0", "45.2"]
-    wire = report.lab_table("lab_wire", _figures(n_success=0, success_rate=0.0, mean_time_s=None,
+    wire = report.lab_table("lab_wire", _figures(n_success=0, success_rate=0.0, n_held_success=0,
+                                                 held_success_rate=0.0, mean_time_s=None,
                                                  min_time_s=None, max_time_s=None), 90.0)
     assert "| 0 % (0-4 %) | 60 % (39-78 %) |" in wire and "| - | 25.4 |" in wire
+    assert "| 0 % (0-4 %) | - |" in wire
 
 
 def test_failure_modes_have_no_paper_rate():
@@ -61,3 +70,7 @@ def test_the_headline_names_held_success_first_and_where_it_was_judged():
     assert [r.split("  ")[0] for r in rows] == ["held success rate", "first-crossing success rate",
                                                "mean time to success [s]"]
     assert "the trial's end" in report.headline("u_shape", _figures(early_stop={"hold_s": None}))
+    # a lab scenario is named before its task
+    assert report.headline("u_shape", _figures(scenario="lab_wire")).startswith(
+        "lab_wire (u_shape): 80/100 held, 85/100 reached")
+    assert report.headline("u_shape", _figures(scenario="none")).startswith("u_shape: 80/100")

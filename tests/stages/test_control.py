@@ -76,12 +76,26 @@ def test_a_kind_no_shipped_model_has_is_said(tmp_path, monkeypatch):
     assert "model.kind=mlp: the paper's biLSTM stands in" in why and len(warned) == 1
 
 
-def test_a_lab_cable_on_a_cpu_gets_the_mlp_stand_in_said_so(tmp_path, monkeypatch):
-    """No MLP of the lab cable ships: the paper cable's MLP stands in (the biLSTM takes
-    about a second a control step on a CPU), warned and named in the description."""
+@pytest.mark.parametrize("experiment, name", [("lab_2d_cable", "mlp_lab_cable"),
+                                              ("lab_wire", "mlp_lab_wire")])
+def test_a_lab_scenario_on_a_cpu_runs_its_own_cables_shipped_mlp(experiment, name, tmp_path,
+                                                                 monkeypatch):
+    """The lab cables' MLPs ship (trained on their own tracking datasets): each scenario
+    finds its own by dataset and cable, with nothing to warn about."""
     warned = []
     monkeypatch.setattr(control.log, "warning", warned.append)
-    cfg = _control_cfg([], tmp_path, "lab_2d_cable")
+    m, why = control.load_control_model(_control_cfg([], tmp_path, experiment), tmp_path)
+    assert m.meta["source"].endswith(f"{name}.npz") and "standing in" not in why
+    assert warned == []
+
+
+def test_a_cable_nothing_ships_for_gets_the_mlp_stand_in_said_so(tmp_path, monkeypatch):
+    """Another cable (the lab cable made stiffer): the paper cable's MLP stands in (the
+    biLSTM takes about a second a control step on a CPU), warned and named in the
+    description, never the lab cable's model silently."""
+    warned = []
+    monkeypatch.setattr(control.log, "warning", warned.append)
+    cfg = _control_cfg(["sim.cable.youngs_modulus=4e8"], tmp_path, "lab_2d_cable")
     m, why = control.load_control_model(cfg, tmp_path)
     assert m.meta["source"].endswith("mlp_tracking.npz")
     assert "standing in: no shipped MLP of dataset=tracking_lab_cable" in why

@@ -24,6 +24,10 @@ hold_noise_scale: 0.1  # sigma's factor in hold mode
 hold_max_speed: 0.0    # [m/s] enter hold mode only with every node slower than this; 0 any
 hold_reset_plan: true  # entering hold mode, the plan becomes "stay at the TCP's pose"
 hold_to_ref: false  # ... or a ramp from it to the equilibrium pose (pose_prior_weight > 0)
+hold_ramps: []         # hold mode's plan library: ramps to the equilibrium pose over these control steps
+hold_ramps_within: 0.0 # [m] the library offered to the approach too within this max node error; 0 off
+hold_tol_weight: 0.0   # hold mode: the worst node's error past hold_tol costs 1/2 w (e - hold_tol)^2 per step; 0 off
+hold_tol: 0.015        # [m]
 settle_steps: 0        # model steps each sample's last state is rolled on with its last action held; 0 off
 settle_weight: 1.0     # weight of that settled shape's cost
 pose_prior_weight: 0.0 # the plan's last pose costs 1/2 w (|dxy|^2 + (lever dpsi)^2) from the target's equilibrium pose (control/equilibrium.py); 0 off

@@ -13,6 +13,10 @@ x_range: [0.05, 0.35]  # [m] TCP target box
 y_range: [-0.2, 0.2]
 z_range: [0.15, 0.15]
 psi_range: [-1.0, 1.0] # [rad]
+# protocol=tracking's TCP law (dataset=tracking: = the controller's); unused here
+track_time_constant: 0.1      # [s]
+track_max_speed: 0.4          # [m/s]
+track_max_angular_speed: 1.5  # [rad/s]
 reach_margin: 0.99
 max_grip_error: 0.005  # [m] reject beyond
 max_speed: 5.0         # [m/s] reject beyond
