@@ -29,7 +29,7 @@ from omegaconf import DictConfig, OmegaConf
 from dlo_jax.config import ConfigError
 from dlo_jax.data.store import DatasetError
 from dlo_jax.model.checkpoint import CheckpointError
-from dlo_jax.stages import pipeline, preflight
+from dlo_jax.stages import pipeline, plan, preflight
 
 CONF_MODULE = "dlo_jax.conf"
 # Hydra's own flags that print or change the config source instead of running: these
@@ -55,6 +55,9 @@ def main(cfg: DictConfig):
     try:
         _require_stage(raw)
         figures = pipeline.run(raw, out)  # validates everything before any work
+        if figures.get("dry_run"):  # a plan logged (a Hydra flag skipped the CLI's): no run
+            _remove_fresh_run_dir(out)
+            return None
     except (ConfigError, DatasetError, CheckpointError) as e:
         _remove_fresh_run_dir(out)  # a run rejected before it wrote anything leaves nothing
         print(f"error: {e}", file=sys.stderr)
@@ -340,9 +343,10 @@ def _config_name(args: list[str]) -> tuple[str | None, list[str]]:
     return name, rest
 
 
-def validate(args: list[str]) -> int:
+def validate(args: list[str], plans: list | None = None) -> int:
     """Composes and validates every job of the call (``-cn NAME`` picks the root config
-    of ``dlo_jax/conf/``, as Hydra does); the number of jobs checked."""
+    of ``dlo_jax/conf/``, as Hydra does); the number of jobs checked. ``plans``: a list
+    that receives each ``dry_run=true`` job's plan (``stages.plan.describe``)."""
     name, args = _config_name(args)
     name = name or "config"
     multirun = any(a in _MULTIRUN_FLAGS for a in args)
@@ -360,7 +364,9 @@ def validate(args: list[str]) -> int:
                 try:
                     raw = _job_config(job, cache, name)
                     _require_stage(raw)
-                    pipeline.parse(raw, gpu=gpu)
+                    cfg = pipeline.parse(raw, gpu=gpu)
+                    if cfg["dry_run"] and plans is not None:
+                        plans.append((job, plan.describe(cfg)))
                 except ConfigError as e:
                     if multirun:
                         raise ConfigError(f"{e} (job: {' '.join(job)})") from None
@@ -379,10 +385,20 @@ def cli(argv: list[str] | None = None) -> None:
     if not any(a.split("=")[0] in _HYDRA_FLAGS for a in args):
         try:
             _check_xla_flags()  # before anything here starts JAX's backend
-            validate(args)
+            plans: list = []
+            n = validate(args, plans)
         except (ConfigError, DatasetError, CheckpointError) as e:
             print(f"error: {e}", file=sys.stderr)
             sys.exit(2)
+        if plans and len(plans) < n:  # a sweep over dry_run: neither half would be what was meant
+            print("error: dry_run: swept over true and false; give one value", file=sys.stderr)
+            sys.exit(2)
+        if plans:  # dry_run=true: the plan of every job, and no run directory
+            for job, lines in plans:
+                if n > 1:
+                    print(f"job: {' '.join(job)}")
+                print("\n".join(lines))
+            sys.exit(0)
     # Hydra's parser takes its flags only before the overrides (argparse stops at the
     # first flag after positionals): where the user put -m or -cn does not matter here
     flags = [a for a in args if a in _MULTIRUN_FLAGS]

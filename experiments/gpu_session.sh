@@ -36,12 +36,11 @@
 #   arm_model  a model trained on data through the arm, U-shape through the arm and ideal
 #   lab [scenario...]  the lab scenarios (default all three) with paper_exp (their datasets
 #          and models first), LAB_TRIALS trials (25) with controller.seed=LAB_SEED (0)
-#   lab_ship SCENARIO  issues 29/33, ~8 min: a lab scenario's main command as a GPU runs it
-#          (its own tracking dataset generated, the paper biLSTM fine-tuned 10 epochs on it,
-#          LAB_TRIALS trials (25) with the hold preset), that biLSTM exported for the
-#          package, then an MLP trained 20 epochs on the same dataset and exported (what a
-#          CPU runs: eval.cpu_model=mlp finds it by dataset and cable). lab_3d_platform: the
-#          MLP is the run's model (a biLSTM from scratch, 30 epochs, outlasts a call)
+#   lab25 SCENARIO  issues 29/33: a lab scenario's main command as a GPU runs it (its own
+#          tracking dataset, the paper biLSTM fine-tuned 10 epochs on it: 6 min 40 s on an
+#          H100), LAB_TRIALS trials (25) with its preset; a second call within 30 s reuses
+#          the cached model (the trials: 1-2 min). LAB_EXTRA: more overrides
+#   lab_mlp SCENARIO  the MLP a CPU runs for that scenario (20 epochs on its dataset), exported
 #   generalist / generalist_eval  one model for every planar cable, unconditioned and
 #          conditioned (model.condition), then both on the lab scenarios
 #   randomized  domain randomization: jax generation throughput off / on, the full
@@ -300,26 +299,24 @@ if [ "$part" = lab ]; then
   done
   exit
 fi
-if [ "$part" = lab_ship ]; then
+if [ "$part" = lab25 ] || [ "$part" = lab_mlp ]; then
   s=$2; n=${LAB_TRIALS:-25}; d=/tmp/lab/$s; mlp="model=mlp train.init_from=null train.epochs=20 train.lr=1e-3 train.batch_size=256"
-  case $s in lab_2d_cable) c=lab_cable; extra="";; lab_wire) c=lab_wire; extra="";;
-    lab_3d_platform) c=lab_3d_platform; extra=$mlp;; *) echo "lab_ship: unknown $s"; exit 2;; esac
-  ( time timeout 400 python3 -m dlo_jax.main +experiment=$s dataset.cache_dir=/tmp/cache \
-      eval.n_trials=$n eval.render=false $extra hydra.run.dir=$d ) 2>&1 \
-      | grep -v -i warp | tail -14 | tee -a $log
-  cp $d/control.json "$OUT/control_${s}_hold_gpu.json"; cp $d/lab_table.md "$OUT/lab_table_${s}_hold_gpu.md"
-  cp $d/train.json "$OUT/train_${s}.json"
-  if [ -z "$extra" ]; then
-    timeout 60 python3 experiments/export_pretrained.py --train-json $d/train.json --out "$OUT" \
-        --name bilstm_$c --dtype bfloat16 2>&1 | tail -1 | tee -a $log
-    ( time timeout 110 python3 -m dlo_jax.main +experiment=$s stage=train $mlp \
+  case $s in lab_2d_cable) c=lab_cable;; lab_wire) c=lab_wire;; lab_3d_platform) c=lab_3d_platform;;
+    *) echo "$part: unknown scenario $s"; exit 2;; esac
+  if [ "$part" = lab_mlp ]; then  # the MLP a CPU runs, trained on the scenario's dataset
+    ( time timeout 200 python3 -m dlo_jax.main +experiment=$s stage=train $mlp \
         dataset.cache_dir=/tmp/cache hydra.run.dir=/tmp/mlp_$s ) 2>&1 | grep -v -i warp | tail -6 | tee -a $log
     timeout 60 python3 experiments/export_pretrained.py --train-json /tmp/mlp_$s/train.json \
-        --out "$OUT" --name mlp_$c --dtype bfloat16 2>&1 | tail -1 | tee -a $log
-  else
-    timeout 60 python3 experiments/export_pretrained.py --train-json $d/train.json --out "$OUT" \
-        --name mlp_$c --dtype bfloat16 2>&1 | tail -1 | tee -a $log
+        --out "$OUT" --name mlp_$c --dtype bfloat16 2>&1 | tail -1 | cut -c1-300 | tee -a $log
+    exit
   fi
+  # data and the biLSTM (6 min 40 s on an H100 for a planar scenario), then the trials;
+  # lab_3d_platform's 30 epochs from scratch outlast a call: LAB_EXTRA="model=mlp ..."
+  ( time timeout 560 python3 -m dlo_jax.main +experiment=$s dataset.cache_dir=/tmp/cache \
+      eval.n_trials=$n eval.render=false ${LAB_EXTRA:-} hydra.run.dir=$d ) 2>&1 \
+      | grep -v -i warp | tail -14 | tee -a $log
+  cp $d/control.json "$OUT/control_${s}.json"; cp $d/lab_table.md "$OUT/lab_table_${s}.md"
+  cp $d/train.json "$OUT/train_${s}.json"
   exit
 fi
 if [ "$part" = generalist ]; then

@@ -131,7 +131,7 @@ def test_a_grid_past_the_validated_jobs_still_has_each_value_checked(monkeypatch
 def test_multirun_flag_may_come_after_the_overrides(monkeypatch):
     """Hydra's parser accepts -m only before the overrides; the CLI puts it there."""
     seen = {}
-    monkeypatch.setattr(cli_main, "validate", lambda args: 1)
+    monkeypatch.setattr(cli_main, "validate", lambda args, plans=None: 1)
     monkeypatch.setattr(cli_main, "main", lambda: seen.setdefault("argv", list(sys.argv)))
     monkeypatch.setattr(cli_main, "_check_xla_flags", lambda: None)
     cli_main.cli(["+experiment=generate", "-m", "dataset.seed=0,1"])

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import math
 import numbers
 import typing
 from typing import Any, Mapping
+
+import numpy as np
 
 
 
@@ -39,47 +42,89 @@ def _from_dict(cls, data: Mapping[str, Any] | None, prefix: str):
             if not isinstance(v, Mapping):
                 _fail(key, v, f"expected a mapping for {t.__name__}")
             v = _from_dict(t, v, key)
-        elif typing.get_origin(t) is tuple and typing.get_args(t)[0] is str:
-            if isinstance(v, (str, bytes, Mapping)) or not hasattr(v, "__iter__"):
-                _fail(key, v, "expected a list of names")
-            v = list(v)
-            bad = [x for x in v if not isinstance(x, str)]
-            if bad:
-                _fail(key, v, f"expected a list of names ({bad[0]!r} is not one)")
-            v = tuple(v)
-        elif typing.get_origin(t) is tuple and typing.get_args(t)[0] is int:
-            if isinstance(v, (str, bytes, Mapping)) or not hasattr(v, "__iter__"):
-                _fail(key, v, "expected a list of integers")
-            v = list(v)
-            bad = [x for x in v if isinstance(x, bool) or not isinstance(x, int)]
-            if bad:
-                _fail(key, v, f"expected a list of integers ({bad[0]!r} is not one)")
-            v = tuple(v)
-        elif typing.get_origin(t) is tuple:
-            if isinstance(v, (str, bytes, Mapping)) or not hasattr(v, "__iter__"):
-                _fail(key, v, "expected a list")
-            v = list(v)
-            # every other list key holds numbers: a string item (sim.grip_solref=[a,b]) would
-            # otherwise reach the validators' comparisons as a TypeError traceback
-            bad = [x for x in v if not is_number(x)]
-            if bad:
-                _fail(key, v, f"expected a list of numbers ({bad[0]!r} is not one)")
-            v = tuple(float(x) for x in v)
-        elif t is float:
-            if not is_number(v):
-                _fail(key, v, "expected a number")
-            v = float(v)
-        elif t is int:
-            if isinstance(v, bool) or not isinstance(v, int):
-                _fail(key, v, "expected an integer")
-        elif t is bool:
-            if not isinstance(v, bool):
-                _fail(key, v, "expected true or false")
-        elif t is str:
-            if not isinstance(v, str):
-                _fail(key, v, "expected a string")
+        else:
+            v = coerce(t, v, key)
         kwargs[f.name] = v
     return cls(**kwargs)
+
+
+def coerce(t, v: Any, key: str) -> Any:
+    """``v`` as a value of the field type ``t`` (a list becomes a tuple, an int a float
+    where a float is due), else a ConfigError naming ``key``: no bool as a number, no
+    string or complex as one, no float as an integer."""
+    if typing.get_origin(t) is tuple and typing.get_args(t)[0] is str:
+        if isinstance(v, (str, bytes, Mapping)) or not hasattr(v, "__iter__"):
+            _fail(key, v, "expected a list of names")
+        v = list(v)
+        bad = [x for x in v if not isinstance(x, str)]
+        if bad:
+            _fail(key, v, f"expected a list of names ({bad[0]!r} is not one)")
+        return tuple(v)
+    if typing.get_origin(t) is tuple and typing.get_args(t)[0] is int:
+        if isinstance(v, (str, bytes, Mapping)) or not hasattr(v, "__iter__"):
+            _fail(key, v, "expected a list of integers")
+        v = list(v)
+        bad = [x for x in v if isinstance(x, bool) or not isinstance(x, numbers.Integral)]
+        if bad:
+            _fail(key, v, f"expected a list of integers ({bad[0]!r} is not one)")
+        return tuple(int(x) for x in v)
+    if typing.get_origin(t) is tuple:
+        if isinstance(v, (str, bytes, Mapping)) or not hasattr(v, "__iter__"):
+            _fail(key, v, "expected a list")
+        v = list(v)
+        # every other list key holds numbers: a string item (sim.grip_solref=[a,b]) would
+        # otherwise reach the validators' comparisons as a TypeError traceback
+        bad = [x for x in v if not is_number(x)]
+        if bad:
+            _fail(key, v, f"expected a list of numbers ({bad[0]!r} is not one)")
+        return tuple(float(x) for x in v)
+    if t is float:
+        if not is_number(v):
+            _fail(key, v, "expected a number (not a string, bool or complex)")
+        return float(v)
+    if t is int:
+        if isinstance(v, bool) or not isinstance(v, numbers.Integral):
+            _fail(key, v, "expected an integer (not a float, bool or string)")
+        return int(v)
+    if t is bool:
+        if not isinstance(v, (bool, np.bool_)):
+            _fail(key, v, "expected true or false")
+        return bool(v)
+    if t is str:
+        if not isinstance(v, str):
+            _fail(key, v, "expected a string")
+    return v
+
+
+def check_types(cfg, prefix: str) -> None:
+    """A config dataclass's ``__post_init__``: every field coerced to its declared type
+    (``coerce``) and every seed range-checked, so that the Python API is as strict as
+    the command line (``ControllerConfig(dt="0.02")`` or ``seed=1.7`` raise here, naming
+    the key, instead of a TypeError deep inside a stage)."""
+    for name, t, nested, seed in _field_types(type(cfg)):
+        v = getattr(cfg, name)
+        if type(v) is t and not seed:  # the common case, already of its type
+            continue
+        key = f"{prefix}.{name}"
+        if nested:
+            if not isinstance(v, t):
+                _fail(key, v, f"expected a {t.__name__}")
+            continue
+        c = coerce(t, v, key)
+        if seed:
+            check_seed(key, c)
+        if c is not v:
+            object.__setattr__(cfg, name, c)
+
+
+@functools.lru_cache(maxsize=None)
+def _field_types(cls) -> tuple:
+    """((name, type, nested dataclass?, seed?), ...) of a dataclass, resolved once:
+    ``get_type_hints`` costs ~1 ms."""
+    hints = typing.get_type_hints(cls)
+    return tuple((f.name, hints[f.name], dataclasses.is_dataclass(hints[f.name]),
+                  f.name == "seed" or f.name.endswith("_seed"))
+                 for f in dataclasses.fields(cls))
 
 
 def is_number(x: Any) -> bool:

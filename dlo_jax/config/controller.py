@@ -7,7 +7,8 @@ from pathlib import Path
 
 import yaml
 
-from dlo_jax.config.base import ConfigError, F32_MAX, _fail, _from_dict, _positive, _range, check_seed, is_number
+from dlo_jax.config.base import (ConfigError, F32_MAX, _fail, _from_dict, _positive, _range,
+                                  check_seed, check_types, is_number)
 from dlo_jax.config.sim import SimConfig
 
 
@@ -108,6 +109,9 @@ class ControllerConfig:
     # their memory traffic on a GPU; on a CPU it is emulated and slower
     model_dtype: str = "float32"
     seed: int = 0  # the MPPI noise: trial i draws from split(PRNGKey(seed), n_trials)[i]
+
+    def __post_init__(self):  # the Python API as strict as the command line
+        check_types(self, "controller")
 
     def validate(self, p: str = "controller") -> None:
         for k in ("n_samples", "horizon", "noise_window", "n_iterations"):

@@ -9,7 +9,8 @@ from dataclasses import dataclass, field
 from typing import Mapping
 
 from dlo_jax import panda_kinematics
-from dlo_jax.config.base import ConfigError, _fail, _from_dict, _positive, _range, check_seed
+from dlo_jax.config.base import (ConfigError, _fail, _from_dict, _positive, _range, check_seed,
+                                  check_types)
 from dlo_jax.config.sim import MODELS, SimConfig
 
 
@@ -30,6 +31,9 @@ class RepresentationConfig:
 
     def node_indices(self) -> list[int]:
         return [self.offset + self.stride * k for k in range(self.n_nodes)]
+
+    def __post_init__(self):  # the Python API as strict as the command line
+        check_types(self, "dataset.representation")
 
     def validate(self, n_capsules: int, p: str = "dataset.representation") -> None:
         if not 1 <= self.n_nodes <= MAX_NODES:  # what a checkpoint may declare
@@ -87,6 +91,9 @@ class RandomizeConfig:
     def drawn(self) -> list[str]:
         """The keys with a range, in draw order."""
         return [k for k in RANDOMIZE_KEYS if getattr(self, k)]
+
+    def __post_init__(self):  # the Python API as strict as the command line
+        check_types(self, "dataset.randomize")
 
     def validate(self, sim: "SimConfig", ds: "DatasetConfig", p: str = "dataset.randomize") -> None:
         """Each range ordered and physical, the model's, and both its ends (with the
@@ -195,6 +202,9 @@ class DatasetConfig:
     representation: RepresentationConfig = field(default_factory=RepresentationConfig)
     randomize: RandomizeConfig = field(default_factory=RandomizeConfig)
     cache_dir: str = "~/.cache/dlo_jax"
+
+    def __post_init__(self):  # the Python API as strict as the command line
+        check_types(self, "dataset")
 
     def validate(self, sim: SimConfig, p: str = "dataset") -> None:
         for k in ("n_trajectories", "record_every", "shard_size", "n_waypoints"):

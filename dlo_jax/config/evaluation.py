@@ -6,7 +6,7 @@ import math
 from dataclasses import dataclass, field
 from fractions import Fraction
 
-from dlo_jax.config.base import _fail, _from_dict, _positive, check_seed, is_number
+from dlo_jax.config.base import _fail, _from_dict, _positive, check_seed, check_types, is_number
 from dlo_jax.config.controller import MAX_TRIAL_S
 from dlo_jax.config.sim import SimConfig
 
@@ -60,6 +60,9 @@ class ObservationConfig:
     n_dense: int = 50  # markerless: points of the detected polyline
     end_offset: float = 0.01  # [m] markerless: each end of the detection falls short by U(0, this)
     seed: int = 0
+
+    def __post_init__(self):  # the Python API as strict as the command line
+        check_types(self, "eval.observation")
 
     def validate(self, span: float, p: str = "eval.observation") -> None:
         """``span``: the cable's length from the gripped to the clamped capsule centre."""
@@ -171,6 +174,9 @@ class EvalConfig:
     render_trials: int = 2
     # (no seed: controller.seed seeds the MPPI noise of the trials)
     observation: ObservationConfig = field(default_factory=ObservationConfig)
+
+    def __post_init__(self):  # the Python API as strict as the command line
+        check_types(self, "eval")
 
     def validate(self, sim: SimConfig, p: str = "eval") -> None:
         if self.task not in TASKS:

@@ -5,7 +5,7 @@ import math
 import typing
 from dataclasses import dataclass
 
-from dlo_jax.config.base import _fail, _from_dict, _positive, check_seed
+from dlo_jax.config.base import _fail, _from_dict, _positive, check_seed, check_types
 from dlo_jax.config.controller import MODEL_DTYPES
 from dlo_jax.config.data import RANDOMIZE_KEYS, cable_values
 from dlo_jax.config.sim import SimConfig
@@ -29,8 +29,8 @@ class ModelConfig:
     # empty: the paper's unconditioned model
     condition: tuple[str, ...] = ()
 
-    def __post_init__(self):  # from JSON (config.json, a card) the names come as a list
-        object.__setattr__(self, "condition", tuple(self.condition))
+    def __post_init__(self):  # the Python API as strict as the command line; from JSON
+        check_types(self, "model")  # (config.json, a card) the names come as a list
 
     def validate(self, p: str = "model") -> None:
         if self.kind not in MODEL_KINDS:
@@ -91,6 +91,9 @@ class TrainConfig:
     # stay float32): "bfloat16" trains faster on a GPU, with larger 50-150-step errors
     # (benchmarks/RESULTS.md, Dynamics model), so float32 is the default
     compute_dtype: str = "float32"
+
+    def __post_init__(self):  # the Python API as strict as the command line
+        check_types(self, "train")
 
     def validate(self, p: str = "train") -> None:
         for k in ("epochs", "batch_size", "rollout_steps", "steps_per_call",

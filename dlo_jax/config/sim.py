@@ -11,7 +11,7 @@ from typing import Mapping
 # The arm's kinematics (numpy only, imports nothing of the project): whether a base
 # placement reaches the TCP box is a config rule, checked before any work.
 from dlo_jax import panda_kinematics
-from dlo_jax.config.base import _fail, _finite_list, _from_dict, _positive, is_number
+from dlo_jax.config.base import _fail, _finite_list, _from_dict, _positive, check_types, is_number
 
 log = logging.getLogger(__name__)
 
@@ -37,6 +37,9 @@ class CableConfig:
 
     # largest rest angle per joint: beyond it the capsules are too long for the curve
     MAX_REST_ANGLE = 0.2  # [rad]
+
+    def __post_init__(self):  # the Python API as strict as the command line
+        check_types(self, "sim.cable")
 
     def validate(self, p: str = "sim.cable") -> None:
         if self.n_capsules < 3:
@@ -69,6 +72,9 @@ class SolverConfig:
     ls_iterations: int = 8
     tolerance: float = 1e-10
     jacobian: str = "dense"
+
+    def __post_init__(self):  # the Python API as strict as the command line
+        check_types(self, "sim.solver")
 
     def validate(self, p: str = "sim.solver") -> None:
         if self.name not in ("Newton", "CG"):
@@ -130,6 +136,9 @@ class SimConfig:
     # the one-way jax arm plant's joint servos (closed loop with sim.backend=jax): model
     # (implicit PD with the start posture's inertia, torque limits) | ideal (q = q_cmd)
     robot_servo: str = "model"
+
+    def __post_init__(self):  # the Python API as strict as the command line
+        check_types(self, "sim")
 
     def validate(self, p: str = "sim") -> None:
         if self.model not in MODELS:

@@ -23,7 +23,7 @@ import jax.numpy as jnp
 import ml_dtypes
 import numpy as np
 
-from dlo_jax.config import ModelConfig
+from dlo_jax.config import ConfigError, ModelConfig
 from dlo_jax.model.checkpoint import CheckpointError, _norm_from_json, _norm_to_json
 from dlo_jax.model.dynamics import LoadedModel, make_dynamics
 
@@ -56,7 +56,8 @@ def shipped_for(dataset_content: dict, model_cfg: ModelConfig | None, directory=
                          else card["model_meta"]["model"].get("kind") == kind)
                     and (sim_content is None
                          or physics(card["data"]["sim"]) == physics(sim_content)))
-        except (KeyError, TypeError, AttributeError, json.JSONDecodeError):
+        except (KeyError, TypeError, AttributeError, json.JSONDecodeError, ConfigError):
+            # a malformed card is not a match
             continue
         if same:
             return c.name[:-len(".card.json")]

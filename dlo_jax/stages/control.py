@@ -42,60 +42,75 @@ log = logging.getLogger(__name__)
 CPU_STAND_IN = "mlp_tracking"
 
 
-def load_control_model(cfg: dict, run_dir: Path):
-    """-> (LoadedModel, description of where it came from)."""
-
+def control_model_choice(cfg: dict) -> tuple[str, str | None, str, str | None]:
+    """Which model the control stage will use, without loading it -> (how, name, why,
+    warning): how ``checkpoint`` (name: its path), ``shipped`` (name: the shipped model)
+    or ``train`` (this config's dataset and model, trained here and cached); why: the
+    description for control.json; warning: what the run logs first, or None."""
     if cfg["checkpoint"] is not None:
-        return load_model(cfg["checkpoint"]), f"checkpoint {cfg['checkpoint']}"
+        return "checkpoint", cfg["checkpoint"], f"checkpoint {cfg['checkpoint']}", None
     src = cfg["eval"].model
     if src == "auto":
         src = "train" if cfg["gpu"] else "pretrained"
-    if src == "pretrained":
-        # the shipped model of this dataset and architecture, else the paper's; without a
-        # GPU (auto) the shipped MLP of this dataset first, if eval.cpu_model=mlp
-        sim, arm = cfg["sim"], cfg["sim"].robot != "none"
-        if arm:  # a model learns the cable's answer to the TCP's motion, whatever moves
-            # the TCP: the arm's runs match the shipped models of the cable without it
-            sim = dataclasses.replace(sim, robot="none", integrator=SimConfig().integrator)
-        content = content_configs(sim, cfg["dataset"])
-        name = None
-        without = " (trained without the arm)" if arm else ""
-        if cfg["eval"].model == "auto" and cfg["eval"].cpu_model == "mlp":
-            name = shipped_for(content["dataset"], None, sim_content=content["sim"], kind="mlp")
-            if (name is None and cfg["sim"].model == "planar" and shipped_for(
-                    content["dataset"], cfg["model"], sim_content=content["sim"]) is None):
-                # nothing ships for this cable: rather than the paper's biLSTM (seconds a
-                # control step on a CPU), the planar paper cable's MLP
-                name, without = CPU_STAND_IN, (
-                    f" standing in: no shipped MLP of dataset={cfg['dataset'].name} and this "
-                    "cable, so the paper cable's; a GPU run (eval.model=auto) trains this "
-                    "cable's own model")
-                log.warning(f"control: no shipped MLP of dataset={cfg['dataset'].name} and "
-                            f"this cable: {CPU_STAND_IN} (the paper's cable) stands in")
+    if src == "train":
+        warning = None
+        if not cfg["gpu"]:  # say what the next hours are before they start
+            ds, t = cfg["dataset"], cfg["train"]
+            warning = (f"control: eval.model={cfg['eval'].model} without a GPU: this run first "
+                       f"generates dataset={ds.name} ({ds.n_trajectories} trajectories, "
+                       f"{ds.n_trajectories * n_physics_steps(ds, cfg['sim']):.2g} physics "
+                       f"steps; once, then cached) and trains a {cfg['model'].kind} {t.epochs} "
+                       "epochs on it, which takes hours on a CPU; checkpoint=DIR skips both")
+        return "train", None, "trained here", warning
+    # the shipped model of this dataset and architecture, else the paper's; without a
+    # GPU (auto) the shipped MLP of this dataset first, if eval.cpu_model=mlp
+    sim, arm = cfg["sim"], cfg["sim"].robot != "none"
+    if arm:  # a model learns the cable's answer to the TCP's motion, whatever moves
+        # the TCP: the arm's runs match the shipped models of the cable without it
+        sim = dataclasses.replace(sim, robot="none", integrator=SimConfig().integrator)
+    content = content_configs(sim, cfg["dataset"])
+    without = " (trained without the arm)" if arm else ""
+    if cfg["eval"].model == "auto" and cfg["eval"].cpu_model == "mlp":
+        name, warning = shipped_for(content["dataset"], None, sim_content=content["sim"],
+                                    kind="mlp"), None
+        if (name is None and cfg["sim"].model == "planar" and shipped_for(
+                content["dataset"], cfg["model"], sim_content=content["sim"]) is None):
+            # nothing ships for this cable: rather than the paper's biLSTM (seconds a
+            # control step on a CPU), the planar paper cable's MLP
+            name, without = CPU_STAND_IN, (
+                f" standing in: no shipped MLP of dataset={cfg['dataset'].name} and this "
+                "cable, so the paper cable's; a GPU run (eval.model=auto) trains this "
+                "cable's own model")
+            warning = (f"control: no shipped MLP of dataset={cfg['dataset'].name} and "
+                       f"this cable: {CPU_STAND_IN} (the paper's cable) stands in")
         if name is not None:
-            m = load_pretrained(name)
-            return m, (f"the shipped pretrained MLP {m.meta['source']}{without} (no GPU and "
-                       "eval.cpu_model=mlp: the biLSTM takes seconds a control step on a CPU; "
-                       "eval.cpu_model=same runs the configured model's)")
-        name = shipped_for(content["dataset"], cfg["model"], sim_content=content["sim"])
-        m = load_pretrained(name or DEFAULT_NAME)
-        why = without if name else (
-            f" (none ships for dataset={cfg['dataset'].name}, this cable and scene, and "
-            f"model.kind={cfg['model'].kind}: the paper's biLSTM stands in; "
-            "eval.model=train trains one)")
-        if not name:
-            log.warning(f"control: no shipped model of model.kind={cfg['model'].kind} for "
+            return "shipped", name, (
+                f"the shipped pretrained MLP {{source}}{without} (no GPU and "
+                "eval.cpu_model=mlp: the biLSTM takes seconds a control step on a CPU; "
+                "eval.cpu_model=same runs the configured model's)"), warning
+    name = shipped_for(content["dataset"], cfg["model"], sim_content=content["sim"])
+    if name:
+        return "shipped", name, (f"the shipped pretrained model {{source}}{without} "
+                                 "(eval.model=pretrained or no GPU)"), None
+    return "shipped", DEFAULT_NAME, (
+        f"the shipped pretrained model {{source}} (none ships for dataset="
+        f"{cfg['dataset'].name}, this cable and scene, and model.kind={cfg['model'].kind}: "
+        "the paper's biLSTM stands in; eval.model=train trains one) (eval.model=pretrained "
+        "or no GPU)"), (f"control: no shipped model of model.kind={cfg['model'].kind} for "
                         f"dataset={cfg['dataset'].name} and this cable: {DEFAULT_NAME} "
                         "stands in")
-        return m, (f"the shipped pretrained model {m.meta['source']}{why} "
-                   "(eval.model=pretrained or no GPU)")
-    if not cfg["gpu"]:  # say what the next hours are before they start
-        ds, t = cfg["dataset"], cfg["train"]
-        log.warning(f"control: eval.model={cfg['eval'].model} without a GPU: this run first "
-                    f"generates dataset={ds.name} ({ds.n_trajectories} trajectories, "
-                    f"{ds.n_trajectories * n_physics_steps(ds, cfg['sim']):.2g} physics steps; "
-                    f"once, then cached) and trains a {cfg['model'].kind} {t.epochs} epochs on "
-                    "it, which takes hours on a CPU; checkpoint=DIR skips both")
+
+
+def load_control_model(cfg: dict, run_dir: Path):
+    """-> (LoadedModel, description of where it came from)."""
+    how, name, why, warning = control_model_choice(cfg)
+    if warning:
+        log.warning(warning)
+    if how == "checkpoint":
+        return load_model(name), why
+    if how == "shipped":
+        m = load_pretrained(name)
+        return m, why.replace("{source}", m.meta["source"])
     figures = train_stage(cfg, run_dir)
     (run_dir / "train.json").write_text(json.dumps(figures, indent=1))
     return load_model(figures["checkpoint_dir"]), f"trained here: {figures['checkpoint_dir']}"

@@ -21,7 +21,7 @@ from dlo_jax.env import targets
 from dlo_jax.eval.report import format_table
 from dlo_jax.model.checkpoint import CheckpointError, read_meta
 from dlo_jax.model.train import init_meta
-from dlo_jax.stages import preflight
+from dlo_jax.stages import plan, preflight
 from dlo_jax.stages.control import control_stage
 from dlo_jax.stages.model import eval_stage, model_dir, model_meta, train_stage
 
@@ -70,7 +70,7 @@ def parse(raw: dict, gpu: bool | None = None) -> dict:
     ``gpu``: whether the run will see a GPU (what the control stage's training and trial
     count depend on); None asks JAX, which starts its backend in this process."""
     known = {"stage", "sim", "dataset", "model", "train", "checkpoint", "controller", "eval",
-             "distributed"}
+             "distributed", "dry_run"}
     for k in raw:
         if k not in known:
             raise ConfigError(f"{k}={raw[k]!r}: unknown top-level key (known: {sorted(known)})")
@@ -78,6 +78,9 @@ def parse(raw: dict, gpu: bool | None = None) -> dict:
     if stage not in STAGES:
         raise ConfigError(f"stage={stage!r}: allowed: {', '.join(STAGES)}")
     distributed = _distributed(raw.get("distributed"), stage)
+    dry_run = raw.get("dry_run", False)
+    if not isinstance(dry_run, bool):
+        raise ConfigError(f"dry_run={dry_run!r}: expected true or false")
     sim = SimConfig.from_dict(raw.get("sim"))
     ds = DatasetConfig.from_dict(raw.get("dataset"), sim)
     model = ModelConfig.from_dict(raw.get("model"))
@@ -93,7 +96,8 @@ def parse(raw: dict, gpu: bool | None = None) -> dict:
     ckpt = raw.get("checkpoint")
     _check_checkpoint_path(ckpt)
     cfg = {"stage": stage, "sim": sim, "dataset": ds, "model": model, "train": train,
-           "checkpoint": ckpt, "controller": controller, "eval": ev, "distributed": distributed}
+           "checkpoint": ckpt, "controller": controller, "eval": ev, "distributed": distributed,
+           "dry_run": dry_run}
     # the control stage trains its own model unless it is given one; auto: on a GPU, as
     # its trials are eval.n_trials_cpu there are none (control never runs distributed, so
     # asking JAX for its backend here is safe)
@@ -176,6 +180,10 @@ def enable_compilation_cache(cache_dir: str) -> None:
 
 def run(raw: dict, run_dir: str | Path) -> dict:
     cfg = parse(raw)
+    if cfg["dry_run"]:  # the CLI prints the plan before Hydra; here for the other paths
+        for line in plan.describe(cfg):
+            log.info(line)
+        return {"dry_run": True}
     run_dir = Path(run_dir)
     preflight.check_dir("hydra.run.dir", str(run_dir), run_dir)
     try:

@@ -186,6 +186,13 @@ def check_sizes(cfg: dict, trains: bool, n_trials: int) -> None:
                               "here")
 
 
+def train_split(n_traj: int, n_samples: int, t) -> tuple[int, int]:
+    """(validation trajectories, training samples an epoch) of ``n_traj`` trajectories of
+    ``n_samples`` samples each, as training splits them (``model.train``)."""
+    n_val = max(1, int(round(t.val_fraction * n_traj)))
+    return n_val, (n_traj - n_val) * (n_samples - t.rollout_steps)
+
+
 def check_cross_stage(cfg: dict, trains: bool) -> None:
     """Rules between sections that a stage would otherwise meet only after its work."""
     sim, ds, t = cfg["sim"], cfg["dataset"], cfg["train"]
@@ -209,14 +216,13 @@ def check_cross_stage(cfg: dict, trains: bool) -> None:
     if N < 2:
         raise ConfigError(f"dataset.n_trajectories={N}: training needs at least 2 trajectories "
                           "(one for validation)")
-    n_val = max(1, int(round(t.val_fraction * N)))
+    n_val, n_train = train_split(N, T, t)
     if n_val >= N:
         raise ConfigError(f"train.val_fraction={t.val_fraction}: leaves no training trajectory "
                           f"of dataset.n_trajectories={N}")
     if t.rollout_steps >= T:
         raise ConfigError(f"train.rollout_steps={t.rollout_steps}: trajectories have only {T} "
                           "samples")
-    n_train = (N - n_val) * (T - t.rollout_steps)
     if t.batch_size > n_train:
         raise ConfigError(f"train.batch_size={t.batch_size}: larger than the {n_train} training "
                           f"samples ({N - n_val} trajectories x {T - t.rollout_steps})")
