@@ -37,7 +37,7 @@
 #   lab [scenario...]  the lab scenarios (default all three) with paper_exp (their datasets
 #          and models first), LAB_TRIALS trials (25) with controller.seed=LAB_SEED (0)
 #   lab25 SCENARIO  issues 29/33: a lab scenario's main command as a GPU runs it (its own
-#          tracking dataset, the paper biLSTM fine-tuned 10 epochs on it: 6 min 40 s on an
+#          tracking dataset, the paper biLSTM fine-tuned 10 epochs on it: most of 6 min 40 s on an
 #          H100), LAB_TRIALS trials (25) with its preset; a second call within 30 s reuses
 #          the cached model (the trials: 1-2 min). LAB_EXTRA: more overrides
 #   lab_mlp SCENARIO  the MLP a CPU runs for that scenario (20 epochs on its dataset), exported
@@ -310,7 +310,7 @@ if [ "$part" = lab25 ] || [ "$part" = lab_mlp ]; then
         --out "$OUT" --name mlp_$c --dtype bfloat16 2>&1 | tail -1 | cut -c1-300 | tee -a $log
     exit
   fi
-  # data and the biLSTM (6 min 40 s on an H100 for a planar scenario), then the trials;
+  # data and the biLSTM (most of 6 min 40 s on an H100 for a planar scenario), then the trials;
   # lab_3d_platform's 30 epochs from scratch outlast a call: LAB_EXTRA="model=mlp ..."
   ( time timeout 560 python3 -m dlo_jax.main +experiment=$s dataset.cache_dir=/tmp/cache \
       eval.n_trials=$n eval.render=false ${LAB_EXTRA:-} hydra.run.dir=$d ) 2>&1 \
