@@ -8,7 +8,7 @@ from pathlib import Path
 
 from dlo_jax import plots
 from dlo_jax.config import ConfigError, config_hash, to_dict
-from dlo_jax.data.generate import generate
+from dlo_jax.data.generate import content_configs, generate
 from dlo_jax.data.store import load_dataset
 from dlo_jax.eval import open_loop as evaluate
 from dlo_jax.model.train import init_meta, load_model, split_by_trajectory, train
@@ -36,6 +36,15 @@ def model_meta(cfg: dict, dataset_hash: str, n_nodes: int, dt: float) -> dict:
 def model_dir(cfg: dict, meta: dict) -> Path:
     root = Path(cfg["dataset"].cache_dir).expanduser() / "models"
     return root / f"{meta['model']['kind']}-{meta['hash']}"
+
+
+def config_model_dir(cfg: dict) -> Path:
+    """Where this config's own model is (or will be) trained: named before its dataset
+    exists, from the dataset's content hash."""
+    sim, ds = cfg["sim"], cfg["dataset"]
+    h = config_hash(content_configs(sim, ds))
+    return model_dir(cfg, model_meta(cfg, h, ds.representation.n_nodes,
+                                     ds.record_every * sim.timestep))
 
 
 def load_data(cfg: dict):

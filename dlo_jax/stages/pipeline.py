@@ -14,8 +14,8 @@ import jax
 
 from dlo_jax import plots, sharding
 from dlo_jax.config import (ConfigError, ControllerConfig, DatasetConfig, EvalConfig, ModelConfig,
-                            SimConfig, TrainConfig, config_hash)
-from dlo_jax.data.generate import content_configs, generate
+                            SimConfig, TrainConfig)
+from dlo_jax.data.generate import generate
 from dlo_jax.data.store import load_dataset
 from dlo_jax.env import targets
 from dlo_jax.eval.report import format_table
@@ -23,7 +23,7 @@ from dlo_jax.model.checkpoint import CheckpointError, read_meta
 from dlo_jax.model.train import init_meta
 from dlo_jax.stages import plan, preflight
 from dlo_jax.stages.control import control_stage
-from dlo_jax.stages.model import eval_stage, model_dir, model_meta, train_stage
+from dlo_jax.stages.model import config_model_dir, eval_stage, train_stage
 
 log = logging.getLogger(__name__)
 
@@ -129,8 +129,7 @@ def parse(raw: dict, gpu: bool | None = None) -> dict:
     if stage == "eval_model" and ckpt is None:
         # this config's own model: named before its dataset is generated (eval_model never
         # runs distributed, so resolving sim.backend=auto through JAX here is safe)
-        h = config_hash(content_configs(sim, ds))
-        path = model_dir(cfg, model_meta(cfg, h, ds.representation.n_nodes, sample_dt))
+        path = config_model_dir(cfg)
         if not (path / "config.json").is_file():
             raise ConfigError(f"checkpoint=None: no trained model for this config at {path}; "
                               "run +experiment=train first or pass checkpoint=PATH")

@@ -11,12 +11,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from dlo_jax.config import config_hash, n_physics_steps, n_samples
+from dlo_jax.config import n_physics_steps, n_samples
 from dlo_jax.data import store
-from dlo_jax.data.generate import content_configs, dataset_dir
+from dlo_jax.data.generate import dataset_dir
 from dlo_jax.sim.backends import resolve_backend
 from dlo_jax.stages.control import control_model_choice
-from dlo_jax.stages.model import model_dir, model_meta
+from dlo_jax.stages.model import config_model_dir
 from dlo_jax.stages.preflight import train_split
 
 
@@ -31,16 +31,15 @@ def _dataset(cfg: dict) -> str:
             done = False
         if done:
             return f"dataset {ds.name}: cached at {root}"
-    steps = ds.n_trajectories * n_physics_steps(ds, sim)
+    per = n_physics_steps(ds, sim)
     return (f"dataset {ds.name}: to simulate{' (resumed)' if man.is_file() else ''} at {root}: "
-            f"{ds.n_trajectories} trajectories x {n_physics_steps(ds, sim)} physics steps "
-            f"= {steps:.3g} {sim.model} steps on the {resolve_backend(sim)} backend")
+            f"{ds.n_trajectories} trajectories x {per} physics steps "
+            f"= {ds.n_trajectories * per:.3g} {sim.model} steps on the {resolve_backend(sim)} backend")
 
 
 def _training(cfg: dict) -> str:
     sim, ds, t, m = cfg["sim"], cfg["dataset"], cfg["train"], cfg["model"]
-    n, dt = ds.representation.n_nodes, ds.record_every * sim.timestep
-    path = model_dir(cfg, model_meta(cfg, config_hash(content_configs(sim, ds)), n, dt))
+    path = config_model_dir(cfg)
     state = "a checkpoint exists there (reused, or resumed to its epochs)" if (
         path / "config.json").is_file() else "new"
     _, samples = train_split(ds.n_trajectories, n_samples(ds, sim), t)
