@@ -22,6 +22,8 @@
 #   hold9  issue 29, ~10 min: the oracle on 100 random goals, then the main command's 1000
 #          random goals with controller.hold_ramps=[] controller.hold_tol_weight=0 (the
 #          preset before them, on the same machine)
+#   hold_k rg|u  issue 29: the main command (1000 random goals, ~7 min at K 40, or 100
+#          U-shapes) with controller.n_samples=$KS (default 40), its run directory kept
 #   hold6  hold (with hold_to_ref) vs hold-mode sigma x0.02 vs hold_exit 4 cm, bilstm, 100
 #          random goals of 20 s each (~6.5 min)
 #   hold7  the oracle, 100 U-shapes of 20 s with the preset (~3 min)
@@ -145,6 +147,16 @@ if [ "$part" = perf ]; then
   timeout 90 python3 experiments/bench_mppi.py --out "$OUT/pallas" --reps 20 --dt 0.02 --H 8 \
       --K 1024,4096 --kinds bilstm --impls pallas --dtypes bfloat16 --no-roofline 2>&1 \
       | grep '^{\|Error' | cut -c1-600 | tee -a $log
+  exit
+fi
+if [ "$part" = hold_k ]; then  # more samples for the approach: K=$KS on the main command
+  KS=${KS:-40}; K=/tmp/keep_hold_k; mkdir -p $K
+  C="dataset.cache_dir=/tmp/cache eval.render=false eval.model=pretrained controller.n_samples=$KS"
+  if [ "${2:-rg}" = rg ]; then e=random_goals; t=570; else e=u_shape; t=220; fi
+  ( time timeout $t python3 -m dlo_jax.main +experiment=$e $C hydra.run.dir=$K/${e}_K$KS ) 2>&1 \
+      | grep -v -i warp | tail -8 | tee -a $log
+  cp $K/${e}_K$KS/control.json "$OUT/control_${e}_K$KS.json"
+  tar czf "$OUT/run_${e}_K$KS.tgz" --exclude='*.npz' -C $K ${e}_K$KS 2>/dev/null
   exit
 fi
 if [ "$part" = hold ] || [ "$part" = hold2 ] || [ "$part" = hold_sweep ] || [ "$part" = hold3 ] || [ "$part" = hold4 ] || [ "$part" = hold5 ] || [ "$part" = hold6 ] || [ "$part" = hold7 ] || [ "$part" = hold8 ] || [ "$part" = hold9 ]; then
