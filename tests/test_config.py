@@ -352,14 +352,17 @@ PATHS = [
 ]
 
 
-def _ckpt(tmp_path, n_nodes=10, dt=0.02, kind="bilstm", tamper=False, drop=None):
-    """A checkpoint directory holding only a (sealed) config.json."""
+def _ckpt(tmp_path, n_nodes=10, dt=0.02, kind="bilstm", tamper=False, drop=None, data=None):
+    """A checkpoint directory holding only a (sealed) config.json; ``data``: the training
+    data config it records (``content_configs``' form)."""
     from dlo_jax.data.store import seal
 
     d = tmp_path / "ckpt"
     d.mkdir()
     meta = {"model": {"kind": kind, "hidden": 8, "layers": 1}, "n_nodes": n_nodes, "dt": dt,
             "hash": "0" * 16}
+    if data is not None:
+        meta["data"] = data
     meta.pop(drop, None)
     meta = seal(meta)
     if tamper:
@@ -372,6 +375,69 @@ def _ckpt(tmp_path, n_nodes=10, dt=0.02, kind="bilstm", tamper=False, drop=None)
 def test_bad_paths_and_foreign_checkpoints_are_refused_first(make, key, why, tmp_path):
     msg = _parse_writes_nothing(make(tmp_path), tmp_path)
     assert msg.startswith(key + "=") and why in msg and "\n" not in msg, msg
+
+
+def _trained_on(edit=None, **ds):
+    """The default config's training data (as a checkpoint's config.json records it),
+    edited by ``edit(content)``."""
+    from dlo_jax.config import DatasetConfig, SimConfig
+    from dlo_jax.data.generate import content_configs
+
+    c = json.loads(json.dumps(content_configs(SimConfig(), DatasetConfig(**ds))))
+    if edit is not None:
+        edit(c)
+    return c
+
+
+def _set(path, value):
+    def edit(c):
+        node = c
+        *parents, leaf = path.split(".")
+        for p in parents:
+            node = node.setdefault(p, {})
+        node[leaf] = value
+    return edit
+
+
+# a checkpoint is compared with the run by the training config it records (issue 34):
+# (its training data, overrides of the run, allow_other_cable, the refusal or None)
+COMPAT = [
+    (_trained_on(), {}, False, None),
+    (_trained_on(_set("sim.cable.youngs_modulus", 4e8)), {}, False,
+     "trained on another cable (sim.cable.youngs_modulus=400000000.0 (here 4000000.0))"),
+    (_trained_on(_set("sim.cable.youngs_modulus", 4e8)), {}, True, None),
+    (_trained_on(), {"sim": {"cable": {"damping": 2.0}}}, False,
+     "sim.cable.damping=1.0 (here 2.0)"),
+    (_trained_on(), {"dataset": {"representation": {"offset": 3}}}, False,
+     "trained with dataset.representation.offset=2 (here 3)"),
+    (_trained_on(), {"dataset": {"representation": {"offset": 3}}}, True,
+     "trained with dataset.representation.offset=2 (here 3)"),  # no transfer across nodes
+    (_trained_on(_set("sim.model", "spatial")), {}, True, "trained with sim.model=spatial"),
+    # a randomized training: any value within its range, none outside
+    (_trained_on(_set("dataset.randomize", {"damping": [0.5, 3.0]})),
+     {"sim": {"cable": {"damping": 2.0}}}, False, None),
+    (_trained_on(_set("dataset.randomize", {"damping": [0.5, 3.0]})),
+     {"sim": {"cable": {"damping": 5.0}}}, False, "damping in [0.5, 3] (dataset.randomize.damping; here 5)"),
+    # the radius drawn alone: EI followed it at the trained E, so E is what must match
+    (_trained_on(_set("dataset.randomize", {"radius": [0.002, 0.006]})),
+     {"sim": {"cable": {"radius": 0.003}}}, False, None),
+    (_trained_on(_set("dataset.randomize", {"radius": [0.002, 0.006]})),
+     {"sim": {"cable": {"radius": 0.003, "youngs_modulus": 8e6}}}, False,
+     "sim.cable.youngs_modulus=4000000.0 (here 8000000.0)"),
+    (None, {}, False, "records no training config"),
+    (None, {}, True, None),
+]
+
+
+@pytest.mark.parametrize("data,run,allow,why", COMPAT, ids=[str(w) for *_, w in COMPAT])
+def test_a_checkpoint_is_matched_to_the_run_by_its_training_config(data, run, allow, why, tmp_path):
+    raw = {"stage": "eval_model", "checkpoint": str(_ckpt(tmp_path, kind="mlp", data=data)),
+           "allow_other_cable": allow, **run}
+    if why is None:
+        parse(raw)
+        return
+    msg = _parse_writes_nothing(raw, tmp_path)
+    assert msg.startswith("checkpoint=") and why in msg and "\n" not in msg, msg
 
 
 def test_run_dir_that_is_a_file_and_os_errors_name_the_key(tmp_path):

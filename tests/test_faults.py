@@ -5,6 +5,7 @@ import os
 import signal
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -185,6 +186,7 @@ def _copy_shard(man, root):
     shutil.rmtree(root / "shards" / "00001")
     shutil.copytree(root / "shards" / "00000", root / "shards" / "00001")
     man["shards"][1]["sha256"] = dict(man["shards"][0]["sha256"])
+    man["shards"][1]["bytes"] = dict(man["shards"][0]["bytes"])
     man["shards"][1]["n"] = man["shards"][0]["n"]
     man["n_trajectories_done"] = sum(e["n"] for e in man["shards"])
     man["n_trajectories"] = man["n_trajectories_done"]
@@ -198,6 +200,7 @@ def _nan_waypoint(man, root):
     w[0, 1, 0] = np.nan
     np.save(p, w)
     man["shards"][0]["sha256"]["waypoints"] = sha256(p)
+    man["shards"][0]["bytes"]["waypoints"] = p.stat().st_size
 
 
 def _dup_entry(man, root):
@@ -232,7 +235,28 @@ def _retyped(field, make):
         p = root / "shards" / "00000" / f"{field}.npy"
         np.save(p, make(np.load(p)))
         man["shards"][0]["sha256"][field] = sha256(p)
+        man["shards"][0]["bytes"][field] = p.stat().st_size
     return edit
+
+
+def _grown(man, root):
+    """Shard 0's tcp_pose grown by a block, its checksum (not its size) recomputed: the
+    size is compared before the file is read."""
+    from dlo_jax.data.store import sha256
+
+    p = root / "shards" / "00000" / "tcp_pose.npy"
+    with open(p, "ab") as f:
+        f.write(b"\0" * 4096)
+    man["shards"][0]["sha256"]["tcp_pose"] = sha256(p)
+
+
+def _string_timestep(man, root):
+    """A time step given as a string, the config hash recomputed as one who knows the
+    format would: refused as a config, not a TypeError inside numpy."""
+    from dlo_jax.config import config_hash
+
+    man["config"]["sim"]["timestep"] = "0.002"
+    man["config_hash"] = config_hash(man["config"])
 
 
 def _device_link(man, root):
@@ -258,6 +282,8 @@ MANIFEST_EDITS = [
     (_resealed(_retyped("capsule_pos", lambda a: a[:, :, :-1])), "capsule_pos.npy: float32"),
     (_resealed(_retyped("tcp_pose", lambda a: a.astype(np.float64))), "declares [N, 21, 4] float32"),
     (_resealed(_device_link), "not a regular file"),
+    (_resealed(_grown), "the manifest lists"),
+    (_resealed(_string_timestep), "its config is not a valid one (sim.timestep='0.002'"),
 ]
 
 
@@ -466,3 +492,298 @@ def test_unaltered_checkpoint_loads(tiny_checkpoint):
 
     m = load_model(tiny_checkpoint)
     assert m.n_nodes == 3 and np.isfinite(np.asarray(m.params["norm"].pos_std)).all()
+
+
+# One seal per artifact (issue 34): every file of a checkpoint, a dataset and a shipped
+# model is bound to the others; a single flipped byte anywhere is refused in one line.
+
+
+def _flip_each_file(root, load, error, seed=0):
+    """Flips one random byte of each file under ``root`` in turn (restoring it after);
+    -> the files whose flip ``load(root)`` did not refuse with ``error`` in one line."""
+    rng = np.random.default_rng(seed)
+    missed = []
+    files = sorted(p for p in root.rglob("*") if p.is_file())
+    assert files
+    for p in files:
+        orig = p.read_bytes()
+        b = bytearray(orig)
+        b[int(rng.integers(len(b)))] ^= int(rng.integers(1, 256))
+        p.write_bytes(bytes(b))
+        try:
+            load(root)
+            missed.append(f"{p.relative_to(root)}: loaded")
+        except error as e:
+            if "\n" in str(e):
+                missed.append(f"{p.relative_to(root)}: {e!r} spans lines")
+        finally:
+            p.write_bytes(orig)
+    return missed, len(files)
+
+
+def test_every_byte_flip_in_a_checkpoint_is_refused(tiny_checkpoint, tmp_path):
+    import shutil
+
+    from dlo_jax import load_model
+    from dlo_jax.model.checkpoint import CheckpointError
+
+    root = tmp_path / "m"
+    shutil.copytree(tiny_checkpoint, root)
+    missed, n = _flip_each_file(root, load_model, CheckpointError)
+    assert not missed and n >= 30, (n, missed)  # config, norm, state and both managers' steps
+    load_model(root)  # each file restored: loads again
+
+
+def test_a_manifest_linked_to_a_device_is_refused_unread(tiny_dataset, tmp_path):
+    import shutil
+
+    from dlo_jax.data.store import MANIFEST, DatasetError, load_dataset
+
+    root = tmp_path / "d"
+    shutil.copytree(tiny_dataset, root)
+    (root / MANIFEST).unlink()
+    (root / MANIFEST).symlink_to("/dev/zero")
+    with pytest.raises(DatasetError, match=r"manifest.json: not a regular file$"):
+        load_dataset(root)
+
+
+def test_every_byte_flip_in_a_dataset_is_refused(tiny_dataset, tmp_path):
+    import shutil
+
+    from dlo_jax.data.store import DatasetError, load_dataset
+
+    root = tmp_path / "d"
+    shutil.copytree(tiny_dataset, root)
+    missed, n = _flip_each_file(root, load_dataset, DatasetError)
+    assert not missed and n >= 11, (n, missed)  # the manifest and 2 shards x 5 fields
+    load_dataset(root)
+
+
+@pytest.fixture(scope="module")
+def other_checkpoint(tmp_path_factory):
+    """A second tiny checkpoint: another run on other data, of the same architecture."""
+    from dlo_jax.model.train import train
+    from tests.toys import synthetic_state
+
+    model, cfg, _, dt = _TINY_TRAIN
+    base = tmp_path_factory.mktemp("ck2")
+    train(model, cfg, synthetic_state(n_traj=6, T=20, seed=1), dt, base / "m", base / "run",
+          {**_TINY_META, "hash": "mlp-other"}, progress=False)
+    return base / "m"
+
+
+@pytest.mark.parametrize("name,why", [
+    ("norm.json", "norm.json: not the file these weights were saved with"),
+    ("config.json", "config.json: not the file these weights were saved with"),
+    ("state.json", "not the file these weights were saved with"),
+    ("best", "checksum mismatch"),
+])
+def test_a_file_swapped_in_from_another_run_is_refused(tiny_checkpoint, other_checkpoint,
+                                                       tmp_path, name, why):
+    import shutil
+
+    from dlo_jax import load_model
+    from dlo_jax.model.checkpoint import CheckpointError
+
+    root = tmp_path / "m"
+    shutil.copytree(tiny_checkpoint, root)
+    src = other_checkpoint / name
+    if src.is_dir():
+        shutil.rmtree(root / name)
+        shutil.copytree(src, root / name)
+    else:
+        shutil.copy(src, root / name)
+    with pytest.raises(CheckpointError) as e:
+        load_model(root)
+    assert why in str(e.value) and "\n" not in str(e.value), str(e.value)
+
+
+def test_a_state_json_without_file_sums_is_not_a_checkpoint(tiny_checkpoint, tmp_path):
+    """A state.json of an earlier version (or with its sums dropped and resealed): the
+    config and statistics are not bound to the weights, so it is refused."""
+    import shutil
+
+    from dlo_jax import load_model
+    from dlo_jax.model.checkpoint import CheckpointError
+
+    root = tmp_path / "m"
+    shutil.copytree(tiny_checkpoint, root)
+    _edit_json("state.json", lambda d: d.pop("files_sha256"), reseal=True)(root)
+    with pytest.raises(CheckpointError, match=r"state.json: commits no checksum of config.json "
+                       r"and norm.json .*delete .* and train again$"):
+        load_model(root)
+
+
+@pytest.fixture()
+def shipped_copy(tmp_path):
+    import shutil
+
+    from dlo_jax.model.pretrained import PRETRAINED_DIR
+
+    for suffix in (".npz", ".card.json"):
+        shutil.copy(PRETRAINED_DIR / f"mlp_tracking{suffix}", tmp_path)
+    return tmp_path
+
+
+def test_every_byte_flip_in_a_shipped_model_is_refused(shipped_copy):
+    from dlo_jax.model.checkpoint import CheckpointError
+    from dlo_jax.model.pretrained import load_pretrained
+
+    def load(root):
+        return load_pretrained("mlp_tracking", root)
+
+    for seed in range(3):
+        missed, n = _flip_each_file(shipped_copy, load, CheckpointError, seed)
+        assert not missed and n == 2, missed
+    assert load(shipped_copy).n_nodes == 10
+
+
+def _forged_npz(root, dtype, card_dtype):
+    """The shipped .npz rewritten with another ``_dtype`` flag, its card's sum (and
+    ``dtype``) updated and resealed, as one who knows the format would."""
+    from dlo_jax.data.store import SEAL, seal, sha256
+
+    p = root / "mlp_tracking.npz"
+    with np.load(p) as z:
+        flat = {k: z[k] for k in z.files if k != "_dtype"}
+    np.savez(p, _dtype=np.array(dtype), **flat)
+    c = root / "mlp_tracking.card.json"
+    card = json.loads(c.read_text())
+    card.update(npz_sha256=sha256(p), dtype=card_dtype)
+    c.write_text(json.dumps(seal({k: v for k, v in card.items() if k != SEAL})))
+
+
+@pytest.mark.parametrize("dtype,card_dtype,why", [
+    ("float32", "bfloat16", "stored as 'float32', its card declares 'bfloat16'"),
+    ("float32", "float32", "is uint16, float32 weights are stored as float32"),
+])
+def test_a_forged_dtype_flag_is_refused(shipped_copy, dtype, card_dtype, why):
+    from dlo_jax.model.checkpoint import CheckpointError
+    from dlo_jax.model.pretrained import load_pretrained
+
+    _forged_npz(shipped_copy, dtype, card_dtype)
+    with pytest.raises(CheckpointError) as e:
+        load_pretrained("mlp_tracking", shipped_copy)
+    assert why in str(e.value) and "\n" not in str(e.value), str(e.value)
+
+
+def test_shipped_weights_of_another_shape_are_refused(shipped_copy):
+    from dlo_jax.data.store import SEAL, seal, sha256
+    from dlo_jax.model.checkpoint import CheckpointError
+    from dlo_jax.model.pretrained import load_pretrained
+
+    p = shipped_copy / "mlp_tracking.npz"
+    with np.load(p) as z:
+        flat = {k: z[k] for k in z.files}
+    k = next(k for k in flat if k != "_dtype")
+    flat[k] = flat[k][..., :-1]
+    np.savez(p, **flat)
+    c = shipped_copy / "mlp_tracking.card.json"
+    card = json.loads(c.read_text())
+    card["npz_sha256"] = sha256(p)
+    c.write_text(json.dumps(seal({k: v for k, v in card.items() if k != SEAL})))
+    with pytest.raises(CheckpointError, match=f"weight {k} has shape"):
+        load_pretrained("mlp_tracking", shipped_copy)
+
+
+# Disk (issue 34): a disk without room is refused before a write; one that fills during a
+# write is one line naming the file and what was kept, and the next run resumes.
+
+
+def test_a_disk_without_room_for_a_shard_is_refused_before_writing(tmp_path, monkeypatch):
+    from dlo_jax.data import store
+
+    monkeypatch.setattr(store, "free_bytes", lambda p: 1 << 20)
+    arrays = {k: np.zeros((2, 3), np.float32) for k in store.FIELDS}
+    with pytest.raises(store.DatasetError) as e:
+        store.write_shard(tmp_path, 0, arrays)
+    msg = str(e.value)
+    assert "MB free on its disk, shard 00000 needs" in msg and "\n" not in msg, msg
+    assert not any((tmp_path / "shards").iterdir())  # nothing of it written
+
+
+def test_a_disk_filling_during_generation_is_one_line_and_the_next_run_resumes(tmp_path,
+                                                                             monkeypatch):
+    from dlo_jax.data import store
+    from dlo_jax.data.generate import generate
+    from tests.conftest import tiny_ds, tiny_sim
+
+    real_save, calls = np.save, []
+
+    def save(f, a, *args, **kw):  # the disk fills in the second shard's third file
+        calls.append(1)
+        if len(calls) == 8:
+            raise OSError("150600 requested and 14304 written")
+        return real_save(f, a, *args, **kw)
+
+    monkeypatch.setattr(store.np, "save", save)
+    ds = tiny_ds(tmp_path / "full")
+    with pytest.raises(store.DatasetError) as e:
+        generate(tiny_sim(), ds, progress=False)
+    msg = str(e.value)
+    assert "the disk is full (150600 requested and 14304 written)" in msg, msg
+    assert "keeps the shards its manifest.json lists" in msg and "\n" not in msg
+    assert "shards/.00001.tmp" in msg
+    monkeypatch.setattr(store.np, "save", real_save)
+    root = generate(tiny_sim(), ds, progress=False)["dataset_dir"]
+    fresh = generate(tiny_sim(), tiny_ds(tmp_path / "fresh"), progress=False)["dataset_dir"]
+    a, b = store.load_dataset(root), store.load_dataset(fresh)
+    assert not list((Path(root) / "shards").glob(".*"))  # the partial shard removed
+    for k in store.FIELDS:
+        np.testing.assert_array_equal(getattr(a, k), getattr(b, k))
+
+
+def test_a_disk_without_room_for_a_checkpoint_is_refused_naming_the_kept_epoch(tmp_path,
+                                                                             monkeypatch):
+    from dlo_jax.config import TrainConfig
+    from dlo_jax.data import store
+    from dlo_jax.model import checkpoint
+    from dlo_jax.model.checkpoint import CheckpointError, Checkpoints
+    from dlo_jax.model.train import train
+
+    model, cfg, state, dt = _TINY_TRAIN
+    root = tmp_path / "m"
+    one = TrainConfig(**{**cfg.__dict__, "epochs": 1})
+    train(model, one, state, dt, root, tmp_path / "run", _TINY_META, progress=False)
+    monkeypatch.setattr(checkpoint, "ensure_free", lambda *a: store.ensure_free(*a[:1], 1 << 40, *a[2:]))
+    with pytest.raises(CheckpointError) as e:
+        train(model, cfg, state, dt, root, tmp_path / "run", _TINY_META, progress=False)
+    msg = str(e.value)
+    assert "epoch 1's checkpoint needs" in msg and "keeps epoch 0 (state.json)" in msg, msg
+    assert "\n" not in msg and Checkpoints(root).info()["epoch"] == 0
+
+
+def test_a_disk_filling_during_a_checkpoint_save_is_one_line_and_training_resumes(
+        tiny_checkpoint, tmp_path, monkeypatch):
+    import orbax.checkpoint as ocp
+
+    from dlo_jax.model.checkpoint import CheckpointError
+    from dlo_jax.model.train import train
+
+    model, cfg, state, dt = _TINY_TRAIN
+    root = tmp_path / "m"
+    real = ocp.CheckpointManager.save
+    calls = []
+
+    def save(self, step, *a, **kw):  # Orbax wraps the OSError as it does on a full disk
+        calls.append(step)
+        if step == 1:
+            raise ValueError("Error writing: [RESOURCE_EXHAUSTED] No space left on device")
+        return real(self, step, *a, **kw)
+
+    monkeypatch.setattr(ocp.CheckpointManager, "save", save)
+    with pytest.raises(CheckpointError) as e:
+        train(model, cfg, state, dt, root, tmp_path / "run", _TINY_META, progress=False)
+    msg = str(e.value)
+    assert "latest/1: the disk filled while saving" in msg and "keeps epoch 0" in msg, msg
+    assert "\n" not in msg
+    monkeypatch.setattr(ocp.CheckpointManager, "save", real)
+    f = train(model, cfg, state, dt, root, tmp_path / "run2", _TINY_META, progress=False)
+    assert f["resumed_from_epoch"] == 0
+    import jax
+
+    from dlo_jax import load_model
+
+    a, b = load_model(root), load_model(tiny_checkpoint)
+    for x, y in zip(jax.tree_util.tree_leaves(a.params["net"]), jax.tree_util.tree_leaves(b.params["net"])):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))

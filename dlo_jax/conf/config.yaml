@@ -12,6 +12,7 @@ defaults:
 
 stage: generate
 checkpoint: null   # eval_model: a model directory; null = the one trained for this config
+allow_other_cable: false  # true: checkpoint= may be a model trained on another cable (a deliberate transfer)
 dry_run: false     # true: validate, print what the command would do (data, model, trials), stop; nothing is written
 # Generation over several processes (hosts) sharing dataset.cache_dir (stage=generate):
 # enabled=true calls jax.distributed.initialize() first. Under Slurm, Open MPI or on Cloud

@@ -275,6 +275,12 @@ class DatasetConfig:
         cfg.validate(sim, prefix)
         return cfg
 
+    @classmethod
+    def from_content(cls, d: Mapping, prefix: str = "dataset") -> "DatasetConfig":
+        """A dataset manifest's dataset config (``content_configs``' form, no cache_dir):
+        keys and types checked, its ranges as they were when it was generated."""
+        return _from_dict(cls, d, prefix)
+
 
 def n_physics_steps(ds: DatasetConfig, sim: SimConfig) -> int:
     return int(round(ds.duration / sim.timestep))

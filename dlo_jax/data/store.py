@@ -13,6 +13,7 @@ stray temporary directory that the next run deletes.
 """
 from __future__ import annotations
 
+import errno
 import hashlib
 import json
 import os
@@ -24,8 +25,8 @@ from pathlib import Path
 import numpy as np
 
 from dlo_jax import faults
-from dlo_jax.config import (RepresentationConfig, SimConfig, cable_values, config_hash,
-                            randomized_sim)
+from dlo_jax.config import (ConfigError, DatasetConfig, RepresentationConfig, SimConfig,
+                            cable_values, config_hash, randomized_sim)
 from dlo_jax.data.representation import model_state
 from dlo_jax.sim.model import node_dim
 
@@ -188,21 +189,35 @@ def check_shard_list(root: Path, man: dict) -> None:
 
 
 def write_shard(root: Path, index: int, arrays: dict[str, np.ndarray]) -> dict:
-    """Writes one shard atomically; returns its manifest entry."""
+    """Writes one shard atomically; returns its manifest entry. A disk without room for
+    it is refused before the shard is written, and a disk that fills while it is written
+    ends in one DatasetError naming the file (the partial shard removed): the manifest
+    still lists every complete shard, so the next run resumes."""
     shards = Path(root) / "shards"
     shards.mkdir(parents=True, exist_ok=True)
     name = f"{index:05d}"
+    fields = FIELDS + tuple(f for f in OPTIONAL_FIELDS if f in arrays)
+    kept = f"the dataset keeps the shards its {MANIFEST} lists"
+    ensure_free(shards, sum(np.asarray(arrays[k]).nbytes + 256 for k in fields), DatasetError,
+                f"shard {name}", kept)
     tmp = shards / f".{name}.tmp{os.getpid()}"
     if tmp.exists():
         shutil.rmtree(tmp)
     tmp.mkdir()
     files = {}
-    for k in FIELDS + tuple(f for f in OPTIONAL_FIELDS if f in arrays):
+    for k in fields:
         p = tmp / f"{k}.npy"
-        with open(p, "wb") as f:
-            np.save(f, np.ascontiguousarray(arrays[k]))
-            f.flush()
-            os.fsync(f.fileno())
+        try:
+            with open(p, "wb") as f:
+                np.save(f, np.ascontiguousarray(arrays[k]))
+                f.flush()
+                os.fsync(f.fileno())
+        except OSError as e:
+            shutil.rmtree(tmp, ignore_errors=True)
+            if not disk_full(e):
+                raise
+            raise DatasetError(f"{p}: the disk is full ({e.strerror or e}); {kept}: free "
+                               "space and run the command again to resume") from None
         files[k] = sha256(p)
     faults.point()
     final = shards / name
@@ -210,7 +225,42 @@ def write_shard(root: Path, index: int, arrays: dict[str, np.ndarray]) -> dict:
         shutil.rmtree(final)
     os.replace(tmp, final)
     faults.point()
-    return {"index": index, "name": name, "n": int(len(arrays["traj_id"])), "sha256": files}
+    return {"index": index, "name": name, "n": int(len(arrays["traj_id"])), "sha256": files,
+            "bytes": {k: (final / f"{k}.npy").stat().st_size for k in fields}}
+
+
+# a file system needs some room for its own metadata beyond what a write adds
+DISK_MARGIN = 16 << 20
+
+
+def free_bytes(path: Path) -> int:
+    """Free bytes on the disk that holds ``path`` (or its nearest existing ancestor)."""
+    p = Path(path).absolute()
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    return shutil.disk_usage(p).free
+
+
+def disk_full(e: BaseException) -> bool:
+    """Whether ``e`` (or what caused it) is a full disk: ``OSError`` ENOSPC/EDQUOT, numpy's
+    short write ("N requested and M written"), or a library's wrapped "No space left"."""
+    while e is not None:
+        if isinstance(e, OSError) and e.errno in (errno.ENOSPC, errno.EDQUOT):
+            return True
+        if "No space left" in str(e) or ("requested and" in str(e) and "written" in str(e)):
+            return True
+        e = e.__cause__ or e.__context__
+    return False
+
+
+def ensure_free(path: Path, need: int, error: type[Exception], what: str, kept: str) -> None:
+    """Refuses (``error``, one line) to write ``need`` bytes at ``path`` on a disk with
+    less free, before anything of it is written. ``kept``: what the artifact still holds."""
+    free = free_bytes(path)
+    if free < need + DISK_MARGIN:
+        raise error(f"{path}: {free / 1e6:.4g} MB free on its disk, {what} needs "
+                    f"~{(need + DISK_MARGIN) / 1e6:.4g} MB; {kept}: free space and run the "
+                    "command again to resume")
 
 
 def clean_temporaries(root: Path) -> None:
@@ -312,6 +362,19 @@ def _check_field(p: Path, k: str, a: np.ndarray, man: dict) -> None:
                            f"{what}")
 
 
+def _check_config(root: Path, man: dict) -> None:
+    """The manifest's config as valid as the one it was generated from (a resealed and
+    rehashed manifest with a string time step would fail later, inside numpy)."""
+    try:
+        c = man["config"]
+        SimConfig.from_content(c["sim"])
+        DatasetConfig.from_content(c["dataset"])
+    except (KeyError, TypeError) as e:
+        raise DatasetError(f"{root / MANIFEST}: corrupt manifest config (lacks {e})") from None
+    except ConfigError as e:
+        raise DatasetError(f"{root / MANIFEST}: its config is not a valid one ({e})") from None
+
+
 def load_dataset(path, verify: bool = True, mmap: bool = True) -> Dataset:
     """Loads a complete dataset directory in one call.
 
@@ -332,6 +395,7 @@ def load_dataset(path, verify: bool = True, mmap: bool = True) -> Dataset:
     if config_hash(man.get("config")) != man.get("config_hash"):
         raise DatasetError(f"{root / MANIFEST}: its config does not hash to its config_hash "
                            f"{man.get('config_hash')} (edited?)")
+    _check_config(root, man)
     check_shard_list(root, man)
     size = man["config"]["dataset"]["shard_size"]
     fields = FIELDS + (("params",) if "param_names" in man else ())
@@ -345,6 +409,10 @@ def load_dataset(path, verify: bool = True, mmap: bool = True) -> Dataset:
                 raise DatasetError(f"{p}: missing shard file")
             if p.is_symlink() or not p.is_file():  # a link to a device would be read forever
                 raise DatasetError(f"{p}: not a regular file (a link or a device)")
+            declared = (entry.get("bytes") or {}).get(k)
+            if declared is not None and p.stat().st_size != declared:  # before reading it
+                raise DatasetError(f"{p}: {p.stat().st_size} bytes, the manifest lists "
+                                   f"{declared} (file altered or truncated)")
             if verify and sha256(p) != entry["sha256"][k]:
                 raise DatasetError(f"{p}: checksum mismatch (file altered or truncated)")
             try:

@@ -6,10 +6,12 @@
     <dir>/best/<epoch>/    weights of the best validation loss so far
     <dir>/state.json    epoch, best validation loss, history (written after each save)
 
-``load_model(dir)`` rebuilds the dynamics from these files alone. The JSON files carry a
-sha256 over themselves (``store.seal``) and ``state.json`` the sha256 of every weight step
-it commits (``weights_sha256``); all are checked on load. Checkpoints written before
-these existed have none and load unchecked.
+``load_model(dir)`` rebuilds the dynamics from these files alone. ``state.json``, written
+last and atomically after each epoch, is the checkpoint's manifest: it commits the sha256
+of every weight step (``weights_sha256``) and of ``config.json`` and ``norm.json``
+(``files_sha256``), and carries a sha256 over itself (``store.seal``), as the other JSON
+files do. ``verify`` checks the whole set before any array is used (load, resume): a
+file swapped in from another run, or one without its commitment, is refused.
 """
 from __future__ import annotations
 
@@ -22,8 +24,8 @@ import numpy as np
 
 from dlo_jax import faults
 from dlo_jax.config import MAX_NODES, ConfigError, ModelConfig, config_hash
-from dlo_jax.data.store import (check_seal, clean_stray_json, read_json, seal,
-                                write_json_atomic)
+from dlo_jax.data.store import (check_seal, clean_stray_json, disk_full, ensure_free,
+                                read_json, seal, sha256, write_json_atomic)
 from dlo_jax.model.networks import COND_FIELDS, Normalizer
 
 
@@ -33,6 +35,8 @@ class CheckpointError(RuntimeError):
 
 # the fields of config.json that its "hash" is computed over (train_stage.model_meta)
 _META_KEY = ("model", "train", "dataset_hash", "n_nodes", "dt")
+# the files besides the weights that state.json binds to them
+BOUND_FILES = ("config.json", "norm.json")
 
 
 def _norm_to_json(norm) -> dict:
@@ -164,41 +168,93 @@ class Checkpoints:
         return check_seal(read_json(path, CheckpointError, "no finished epoch in this checkpoint"),
                           path, CheckpointError)
 
-    def _verify(self, name: str, step: int, info: dict) -> None:
-        """The weights of ``name/step`` against the sum ``state.json`` committed for them."""
-        want = (info.get("weights_sha256") or {}).get(f"{name}/{step}")
-        if want is None:  # never loaded unchecked
-            raise CheckpointError(f"{self.root / name / str(step)}: no checksum in "
-                                  f"{self.root / 'state.json'} for these weights (not a "
-                                  "finished checkpoint of this version)")
-        if tree_sha256(self.root / name / str(step)) != want:
-            raise CheckpointError(f"{self.root / name / str(step)}: checksum mismatch (weights "
-                                  "altered or corrupted since they were saved)")
+    def verify(self, info: dict, needed: tuple[str, ...]) -> None:
+        """Every file of the checkpoint against what ``state.json`` (``info``) committed:
+        ``config.json`` and ``norm.json`` byte for byte, each weight step by its tree sum.
+        ``needed`` (``"best/3"``, ...): the steps the caller loads, which must exist. A
+        committed step that Orbax pruned since (a run killed between its save, which
+        drops the step two epochs back, and state.json) may be absent; one that is there
+        must match. Raises CheckpointError naming the first file that differs."""
+        state = self.root / "state.json"
+        files = info.get("files_sha256")
+        if not isinstance(files, dict) or set(files) != set(BOUND_FILES):
+            raise CheckpointError(f"{state}: commits no checksum of {' and '.join(BOUND_FILES)} "
+                                  "(written before checkpoints bound their files, or edited); "
+                                  f"delete {self.root} and train again")
+        for name in BOUND_FILES:
+            p = self.root / name
+            if p.is_symlink() or not p.is_file():
+                raise CheckpointError(f"{p}: {'missing' if not p.exists() else 'not a regular file'}"
+                                      f" (state.json commits it)")
+            if sha256(p) != files[name]:
+                raise CheckpointError(f"{p}: not the file these weights were saved with (its "
+                                      "sha256 differs from state.json's: swapped in from "
+                                      "another run, or edited)")
+        sums = info.get("weights_sha256") or {}
+        for key in needed:
+            if key not in sums:  # never loaded unchecked
+                raise CheckpointError(f"{self.root / key}: no checksum in {state} for these "
+                                      "weights (not a finished checkpoint of this version)")
+        for key, want in sorted(sums.items()):
+            d = self.root / key
+            if not d.is_dir() and key not in needed:
+                continue  # pruned by Orbax after this state.json was written
+            if not d.is_dir() or d.is_symlink():
+                raise CheckpointError(f"{d}: missing (state.json commits it)")
+            if tree_sha256(d) != want:
+                raise CheckpointError(f"{d}: checksum mismatch (weights altered or corrupted "
+                                      "since they were saved)")
 
-    def save(self, epoch: int, net, opt, info: dict, best: bool) -> None:
+    def _kept(self) -> str:
+        if not (self.root / "state.json").exists():
+            return f"{self.root} holds no finished epoch yet"
+        return f"{self.root} keeps epoch {self.info()['epoch']} (state.json)"
+
+    def _save_step(self, name: str, epoch: int, tree) -> str:
+        """One Orbax step; -> its tree sum. A disk that fills during the save (Orbax
+        wraps the OSError in a ValueError) is one CheckpointError line."""
         import orbax.checkpoint as ocp
 
+        try:
+            m = self._manager(name)
+            m.save(epoch, args=ocp.args.StandardSave(tree))
+            m.wait_until_finished()
+        except Exception as e:  # noqa: BLE001 - Orbax's and TensorStore's types vary
+            if not disk_full(e):
+                raise
+            raise CheckpointError(f"{self.root / name / str(epoch)}: the disk filled while "
+                                  f"saving; {self._kept()}: free space and run the command "
+                                  "again to resume") from None
+        return tree_sha256(self.root / name / str(epoch))
+
+    def save(self, epoch: int, net, opt, info: dict, best: bool) -> None:
         sums = {}
         if (self.root / "state.json").exists():
             sums = dict(self.info().get("weights_sha256") or {})
-        m = self._manager("latest")
-        m.save(epoch, args=ocp.args.StandardSave({"net": net, "opt": opt}))
-        m.wait_until_finished()
-        sums[f"latest/{epoch}"] = tree_sha256(self.root / "latest" / str(epoch))
+        # both steps and state.json, before any of them is written (Orbax writes each
+        # array once, with its metadata: twice the arrays' bytes is ample)
+        need = 2 * sum(getattr(x, "nbytes", 8) for x in jax.tree_util.tree_leaves((net, opt)))
+        if best:
+            need += 2 * sum(getattr(x, "nbytes", 8) for x in jax.tree_util.tree_leaves(net))
+        ensure_free(self.root, need, CheckpointError, f"epoch {epoch}'s checkpoint",
+                    self._kept())
+        sums[f"latest/{epoch}"] = self._save_step("latest", epoch, {"net": net, "opt": opt})
         faults.point()
         if best:
-            b = self._manager("best")
-            b.save(epoch, args=ocp.args.StandardSave({"net": net}))
-            b.wait_until_finished()
-            sums[f"best/{epoch}"] = tree_sha256(self.root / "best" / str(epoch))
+            sums[f"best/{epoch}"] = self._save_step("best", epoch, {"net": net})
         faults.point()
         # only the steps Orbax keeps (two per manager)
         sums = {k: v for k, v in sums.items() if (self.root / k).is_dir()}
+        files = {n: sha256(self.root / n) for n in BOUND_FILES}
         # the epoch counts once this lands
-        write_json_atomic(self.root / "state.json", seal({**info, "weights_sha256": sums}))
+        write_json_atomic(self.root / "state.json",
+                          seal({**info, "weights_sha256": sums, "files_sha256": files}))
 
     def write_norm(self, norm) -> None:
-        write_json_atomic(self.root / "norm.json", seal(_norm_to_json(norm)))
+        """Once, before the first epoch: after it, state.json has committed the file
+        (a resumed run's statistics, recomputed, are not written over it)."""
+        if not (self.root / "state.json").exists():
+            write_json_atomic(self.root / "norm.json", seal(_norm_to_json(norm)))
 
     def restore_latest(self, net, opt):
         """The last committed epoch (the one state.json names; its write is the commit).
@@ -220,7 +276,7 @@ class Checkpoints:
         if committed not in m.all_steps():
             raise CheckpointError(f"{self.root / 'latest'}: has no step {committed}, which "
                                   f"state.json names (steps: {list(m.all_steps())})")
-        self._verify("latest", committed, info)
+        self.verify(info, (f"latest/{committed}",))
         target = jax.tree_util.tree_map(ocp.utils.to_shape_dtype_struct, {"net": net, "opt": opt})
         try:
             r = m.restore(committed, args=ocp.args.StandardRestore(target))
@@ -239,7 +295,7 @@ class Checkpoints:
         step = max(steps, default=None)
         if step is None:
             raise CheckpointError(f"{self.root / 'best'}: no checkpoint")
-        self._verify("best", step, info)
+        self.verify(info, (f"best/{step}",))
         target = jax.tree_util.tree_map(ocp.utils.to_shape_dtype_struct, {"net": net_like})
         try:
             return m.restore(step, args=ocp.args.StandardRestore(target))["net"]

@@ -6,7 +6,12 @@ A shipped model is two files in ``dlo_jax/pretrained/``:
                        patterns (uint16) or float32 (``_dtype`` entry says which)
     <name>.card.json   model card: model / train / data config, dataset hash, n_nodes, dt,
                        normalisation statistics, rollout metrics (1/50/150 steps) of the
-                       stored weights and of the float32 ones, training time and device
+                       stored weights and of the float32 ones, training time and device;
+                       the sha256 of the .npz (``npz_sha256``) and a seal over itself
+
+The card binds the weights: ``load_pretrained`` checks the card's seal, the .npz's sha256,
+its ``_dtype`` against the card's ``dtype``, and every weight's name and shape against the
+architecture the card declares, before any weight is used.
 
 ``load_pretrained()`` rebuilds the dynamics from them without Hydra or Orbax;
 ``shipped_for(dataset, model)`` names the shipped model trained on that dataset config
@@ -15,7 +20,6 @@ tracking protocol, fine-tuned from ``bilstm_paper``).
 """
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import jax
@@ -24,8 +28,10 @@ import ml_dtypes
 import numpy as np
 
 from dlo_jax.config import ConfigError, ModelConfig
-from dlo_jax.model.checkpoint import CheckpointError, _norm_from_json, _norm_to_json
-from dlo_jax.model.dynamics import LoadedModel, make_dynamics
+from dlo_jax.data.store import check_seal, read_json, seal, sha256, write_json_atomic
+from dlo_jax.model.checkpoint import (CheckpointError, _norm_from_json, _norm_to_json,
+                                      check_declared_model)
+from dlo_jax.model.dynamics import LoadedModel, init_params, make_dynamics
 
 PRETRAINED_DIR = Path(__file__).resolve().parents[1] / "pretrained"
 DEFAULT_NAME = "bilstm_paper"
@@ -49,14 +55,14 @@ def shipped_for(dataset_content: dict, model_cfg: ModelConfig | None, directory=
 
     for c in sorted(root.glob("*.card.json")):
         try:
-            card = json.loads(c.read_text())
+            card = check_seal(read_json(c, CheckpointError, "missing"), c, CheckpointError)
             same = (card["data"]["dataset"] == dataset_content
                     and (ModelConfig(**card["model_meta"]["model"]) == model_cfg
                          if model_cfg is not None
                          else card["model_meta"]["model"].get("kind") == kind)
                     and (sim_content is None
                          or physics(card["data"]["sim"]) == physics(sim_content)))
-        except (KeyError, TypeError, AttributeError, json.JSONDecodeError, ConfigError):
+        except (KeyError, TypeError, AttributeError, CheckpointError, ConfigError):
             # a malformed card is not a match
             continue
         if same:
@@ -104,9 +110,33 @@ def export(model, card: dict, out_dir, name: str = DEFAULT_NAME, dtype: str = "b
         flat = {k: v.astype(ml_dtypes.bfloat16).view(np.uint16) for k, v in flat.items()}
     np.savez(out / f"{name}.npz", _dtype=np.array(dtype), **flat)
     full = {"format": 1, "dtype": dtype, "model_meta": model.meta,
-            "norm": _norm_to_json(model.params["norm"]), **card}
-    (out / f"{name}.card.json").write_text(json.dumps(full, indent=1))
+            "norm": _norm_to_json(model.params["norm"]), **card,
+            "npz_sha256": sha256(out / f"{name}.npz")}
+    write_json_atomic(out / f"{name}.card.json", seal(full))  # written last: the commit
     return out / f"{name}.npz"
+
+
+def _check_weights(flat: dict, cfg: ModelConfig, n_nodes: int, norm, where) -> None:
+    """The stored weights' names and shapes against the card's architecture (shapes only:
+    ``eval_shape`` allocates nothing)."""
+    like = _flatten_shapes(jax.eval_shape(
+        lambda: init_params(cfg, n_nodes, norm, jax.random.PRNGKey(0))["net"]))
+    if set(flat) != set(like):
+        odd = sorted(set(flat) ^ set(like))[:4]
+        raise CheckpointError(f"{where}: its weights are not those of the card's model "
+                              f"(names differ: {odd})")
+    for k, a in flat.items():
+        if tuple(a.shape) != like[k]:
+            raise CheckpointError(f"{where}: weight {k} has shape {list(a.shape)}, the card's "
+                                  f"model has {list(like[k])}")
+
+
+def _flatten_shapes(tree, prefix="") -> dict:
+    out = {}
+    for k, v in tree.items():
+        key = f"{prefix}/{k}" if prefix else k
+        out.update(_flatten_shapes(v, key) if isinstance(v, dict) else {key: tuple(v.shape)})
+    return out
 
 
 def load_pretrained(name: str = DEFAULT_NAME, directory=None):
@@ -117,22 +147,41 @@ def load_pretrained(name: str = DEFAULT_NAME, directory=None):
         if not p.exists():
             have = sorted(q.name[:-len(".card.json")] for q in root.glob("*.card.json"))
             raise CheckpointError(f"{p}: missing (shipped models: {have or 'none'})")
+    card = check_seal(read_json(c, CheckpointError, "missing", "model card"), c, CheckpointError)
+    if w.is_symlink() or not w.is_file():
+        raise CheckpointError(f"{w}: not a regular file")
+    if card.get("npz_sha256") != sha256(w):  # the card vouches for these bytes only
+        raise CheckpointError(f"{w}: not the weights its card {c.name} was written with "
+                              "(sha256 differs: replaced or corrupted)")
     try:
-        card = json.loads(c.read_text())
-        with np.load(w) as z:
+        meta = card["model_meta"]
+        check_declared_model(meta, c)
+        cfg = ModelConfig(**meta["model"])
+        norm = _norm_from_json(card["norm"], c)
+        with np.load(w, allow_pickle=False) as z:
             dtype = str(z["_dtype"])
             flat = {k: z[k] for k in z.files if k != "_dtype"}
-    except Exception as e:  # truncated zip, bad JSON
-        raise CheckpointError(f"{root / name}: corrupt pretrained model ({e})") from None
+    except (KeyError, TypeError) as e:
+        raise CheckpointError(f"{c}: corrupt model card (lacks {e})") from None
+    except (OSError, ValueError) as e:  # a truncated zip (its sum matched: a bad export)
+        raise CheckpointError(f"{w}: corrupt pretrained model ({e})") from None
+    if dtype != card.get("dtype") or dtype not in ("float32", "bfloat16"):
+        raise CheckpointError(f"{w}: stored as {dtype!r}, its card declares "
+                              f"{card.get('dtype')!r} (float32 or bfloat16)")
+    want = np.uint16 if dtype == "bfloat16" else np.float32
+    for k, v in flat.items():
+        if v.dtype != want:
+            raise CheckpointError(f"{w}: weight {k} is {v.dtype}, {dtype} weights are stored "
+                                  f"as {np.dtype(want)}")
     if dtype == "bfloat16":
         flat = {k: v.view(ml_dtypes.bfloat16).astype(np.float32) for k, v in flat.items()}
-    meta = card["model_meta"]
-    cfg = ModelConfig(**meta["model"])
-    net = jax.tree_util.tree_map(jnp.asarray, _unflatten(flat))
-    norm = _norm_from_json(card["norm"])
     if norm.n_cond != len(cfg.condition):
         raise CheckpointError(f"{c}: statistics of {norm.n_cond} cable parameters, its "
                               f"model.condition={list(cfg.condition)}")
+    _check_weights(flat, cfg, meta["n_nodes"], norm, w)
+    if not all(np.isfinite(v).all() for v in flat.values()):
+        raise CheckpointError(f"{w}: holds non-finite weights")
+    net = jax.tree_util.tree_map(jnp.asarray, _unflatten(flat))
     velocity, step, rollout = make_dynamics(cfg, meta["n_nodes"], meta["dt"], dim=norm.dim)
     params = {"net": net, "norm": norm}
     return LoadedModel(params, cfg, meta["n_nodes"], meta["dt"], step, rollout, velocity,

@@ -68,6 +68,7 @@ def train_stage(cfg: dict, run_dir: Path) -> dict:
     n_nodes = state["pos"].shape[2]
     meta = model_meta(cfg, gen["config_hash"], n_nodes, ds.sample_dt)
     meta["dataset_dir"] = gen["dataset_dir"]
+    meta["data"] = ds.manifest["config"]  # what checkpoint= users are compared against
     figures = train(cfg["model"], cfg["train"], with_cond(state, ds, cfg["model"].condition),
                     ds.sample_dt, model_dir(cfg, meta), run_dir, meta)
     figures["dataset_dir"] = gen["dataset_dir"]

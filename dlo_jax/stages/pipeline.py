@@ -69,8 +69,8 @@ def parse(raw: dict, gpu: bool | None = None) -> dict:
 
     ``gpu``: whether the run will see a GPU (what the control stage's training and trial
     count depend on); None asks JAX, which starts its backend in this process."""
-    known = {"stage", "sim", "dataset", "model", "train", "checkpoint", "controller", "eval",
-             "distributed", "dry_run"}
+    known = {"stage", "sim", "dataset", "model", "train", "checkpoint", "allow_other_cable",
+             "controller", "eval", "distributed", "dry_run"}
     for k in raw:
         if k not in known:
             raise ConfigError(f"{k}={raw[k]!r}: unknown top-level key (known: {sorted(known)})")
@@ -95,6 +95,9 @@ def parse(raw: dict, gpu: bool | None = None) -> dict:
     ev.observation.check_against(sample_dt)
     ckpt = raw.get("checkpoint")
     _check_checkpoint_path(ckpt)
+    allow_other_cable = raw.get("allow_other_cable", False)
+    if not isinstance(allow_other_cable, bool):
+        raise ConfigError(f"allow_other_cable={allow_other_cable!r}: expected true or false")
     cfg = {"stage": stage, "sim": sim, "dataset": ds, "model": model, "train": train,
            "checkpoint": ckpt, "controller": controller, "eval": ev, "distributed": distributed,
            "dry_run": dry_run}
@@ -125,7 +128,7 @@ def parse(raw: dict, gpu: bool | None = None) -> dict:
             meta = read_meta(Path(ckpt).expanduser())
         except CheckpointError as e:
             raise ConfigError(f"checkpoint={ckpt!r}: {e}") from None
-        preflight.check_checkpoint_meta("checkpoint", ckpt, meta, ds, sim)
+        preflight.check_checkpoint_meta("checkpoint", ckpt, meta, ds, sim, allow_other_cable)
     if stage == "eval_model" and ckpt is None:
         # this config's own model: named before its dataset is generated (eval_model never
         # runs distributed, so resolving sim.backend=auto through JAX here is safe)

@@ -11,13 +11,16 @@ estimate named, instead of running until memory or disk runs out.
 """
 from __future__ import annotations
 
+import json
 import math
 import os
 import shutil
 from pathlib import Path
 
-from dlo_jax.config import (ConfigError, ControllerConfig, DatasetConfig, EvalConfig,
-                            ModelConfig, SimConfig, n_samples)
+from dlo_jax.config import (RANDOMIZE_KEYS, CableConfig, ConfigError, ControllerConfig,
+                            DatasetConfig, EvalConfig, ModelConfig, SimConfig, cable_values,
+                            n_samples)
+from dlo_jax.data.generate import content_configs
 from dlo_jax.data.store import DatasetError, read_manifest
 from dlo_jax.sim.model import node_dim
 
@@ -228,8 +231,13 @@ def check_cross_stage(cfg: dict, trains: bool) -> None:
                           f"samples ({N - n_val} trajectories x {T - t.rollout_steps})")
 
 
-def check_checkpoint_meta(key: str, value, meta: dict, ds: DatasetConfig, sim: SimConfig) -> None:
-    """A checkpoint's model must fit this dataset: node count, sample interval, architecture."""
+def check_checkpoint_meta(key: str, value, meta: dict, ds: DatasetConfig, sim: SimConfig,
+                          allow_other_cable: bool = False) -> None:
+    """A checkpoint's model must fit this run: node count, sample interval, architecture,
+    and the training config it records (``config.json``'s ``data``, else its dataset's
+    manifest where that still exists) against this run's: the cable model and node
+    selection always, the cable itself unless ``allow_other_cable`` (a deliberate
+    transfer). Every difference is named, in one line."""
     try:
         model = ModelConfig.from_dict(meta["model"], prefix=f"{key}:model")
         n_nodes, dt = meta["n_nodes"], meta["dt"]
@@ -243,17 +251,103 @@ def check_checkpoint_meta(key: str, value, meta: dict, ds: DatasetConfig, sim: S
                           f"dataset has dataset.representation.n_nodes="
                           f"{ds.representation.n_nodes} at {sample_dt:g} s "
                           "(dataset.record_every x sim.timestep)")
-    # the cable model it was trained on, from its dataset's manifest where that still exists
-    trained = None
-    if isinstance(meta.get("dataset_dir"), str):
-        try:
-            trained = read_manifest(Path(meta["dataset_dir"]))["config"]["sim"]["model"]
-        except (DatasetError, KeyError, TypeError, OSError):
-            pass  # moved or deleted: nothing to compare
-    if trained is not None and trained != sim.model:
-        raise ConfigError(f"{key}={value!r}: trained on the {trained} cable model, this run "
-                          f"simulates sim.model={sim.model}")
+    trained = _trained_content(meta)
+    if trained is None:
+        if not allow_other_cable:
+            raise ConfigError(f"{key}={value!r}: records no training config (a checkpoint of an "
+                              "earlier version whose dataset is gone): the cable it was trained "
+                              "on cannot be checked; allow_other_cable=true uses it anyway")
+    else:
+        fixed, cable = training_differences(trained, content_configs(sim, ds), model.condition)
+        if fixed:
+            raise ConfigError(f"{key}={value!r}: trained with {'; '.join(fixed)}")
+        if cable and not allow_other_cable:
+            raise ConfigError(f"{key}={value!r}: trained on another cable ({'; '.join(cable)}); "
+                              "allow_other_cable=true uses it anyway (a deliberate transfer)")
     try:  # a conditioned model is told this scene's cable: its keys must act here
         model.check_against_sim(sim, f"{key}:model")
     except ConfigError as e:
         raise ConfigError(f"{key}={value!r}: {e}") from None
+
+
+def _trained_content(meta: dict) -> dict | None:
+    """The data config a checkpoint was trained on (``content_configs``' form), or None."""
+    if isinstance(meta.get("data"), dict):
+        return meta["data"]
+    if isinstance(meta.get("dataset_dir"), str):
+        try:
+            return read_manifest(Path(meta["dataset_dir"]))["config"]
+        except (DatasetError, KeyError, TypeError, OSError):
+            pass  # moved or deleted: nothing to compare
+    return None
+
+
+# the cable fields and scene keys that ``config.cable_values`` (the randomizable values)
+# is a function of; the cable's other fields (length, capsules, ...) are compared as they are
+_VALUE_FIELDS = {f"cable.{k}" for k in ("radius", "youngs_modulus", "shear_modulus", "damping",
+                                         "density", "rest_curvature")} | {"gravity",
+                                                                          "clamp_height"}
+
+
+def training_differences(trained: dict, run: dict, condition=()) -> tuple[list[str], list[str]]:
+    """A model's training data config against a run's (both ``content_configs``' form)
+    -> (what no model can be used across: cable model, node selection; the cable's
+    differences), each ``key: trained X, here Y``. A key the training randomized
+    (``dataset.randomize``) or the model is conditioned on may take any value in its
+    trained range."""
+    fixed, cable = [], []
+    ts, rs = trained.get("sim", {}), run["sim"]
+    if ts.get("model", "planar") != rs["model"]:
+        fixed.append(f"sim.model={ts.get('model')} (here {rs['model']})")
+    trep = trained.get("dataset", {}).get("representation", {})
+    for k, v in run["dataset"]["representation"].items():
+        if trep.get(k) != v:
+            fixed.append(f"dataset.representation.{k}={trep.get(k)} (here {v})")
+    if fixed:
+        return fixed, cable
+    ranges, run_ranges = _ranges(trained), _ranges(run)
+    drawn = bool(ranges or run_ranges or condition)
+    defaults = {f"cable.{k}": v for k, v in CableConfig().__dict__.items()}
+    # as JSON holds them (tuples as lists)
+    tflat = json.loads(json.dumps({**defaults, **{f"cable.{k}": v for k, v in ts.get("cable", {}).items()},
+                                   **{k: ts.get(k) for k in ("gravity", "clamp_height")}}))
+    rflat = json.loads(json.dumps({**defaults, **{f"cable.{k}": v for k, v in rs["cable"].items()},
+                                   **{k: rs.get(k) for k in ("gravity", "clamp_height")}}))
+    for k in sorted(rflat):
+        if drawn and k in _VALUE_FIELDS:
+            continue  # compared below, by the values the training drew
+        if not _same(tflat.get(k), rflat[k]):
+            cable.append(f"sim.{k}={tflat.get(k)} (here {rflat[k]})")
+    if drawn:
+        tv = cable_values(SimConfig.from_content(ts))
+        rv = cable_values(SimConfig.from_content(rs))
+        for k in RANDOMIZE_KEYS:
+            # the values this run's cables take: its own range, or its one value
+            lo2, hi2 = run_ranges.get(k, (rv[k], rv[k]))
+            here = f"{lo2:g}" if lo2 == hi2 else f"dataset.randomize.{k}=[{lo2:g}, {hi2:g}]"
+            if k == "bending_stiffness" and k not in ranges and "radius" in ranges:
+                # EI follows the drawn radius at the training's E: compare E itself
+                tE, rE = tflat["cable.youngs_modulus"], rflat["cable.youngs_modulus"]
+                if not _same(tE, rE) or k in run_ranges:
+                    cable.append(f"sim.cable.youngs_modulus={tE} (here {rE}"
+                                 f"{'' if k not in run_ranges else ', ' + here})")
+            elif k in ranges:
+                lo, hi = ranges[k]
+                if not (lo - 1e-9 * abs(lo) <= lo2 and hi2 <= hi + 1e-9 * abs(hi)):
+                    cable.append(f"{k} in [{lo:g}, {hi:g}] (dataset.randomize.{k}; here {here})")
+            elif not (_same(tv[k], lo2) and _same(tv[k], hi2)):
+                cable.append(f"{k}={tv[k]:g} (here {here})")
+    return fixed, cable
+
+
+def _ranges(content: dict) -> dict:
+    """A content config's ``dataset.randomize`` ranges -> {key: (low, high)}."""
+    r = content.get("dataset", {}).get("randomize") or {}
+    return {k: tuple(sorted(map(float, v))) for k, v in r.items()
+            if k in RANDOMIZE_KEYS and isinstance(v, (list, tuple)) and len(v) == 2}
+
+
+def _same(a, b) -> bool:
+    if isinstance(a, (int, float)) and isinstance(b, (int, float)) and not isinstance(a, bool):
+        return math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-15)
+    return a == b

@@ -4,8 +4,9 @@
 # Spatial model (3D nodes, the TCP's z an action in controller.z_bounds), docs/control_3d.md.
 # Controller: the paper's paper_exp, not the project's controller=hold: hold's equilibrium
 # pose search (control/equilibrium.py) is planar, and its hold mode was tuned in 2D only.
-# Its own model: a spatial tracking dataset (TCP targets in a box with z) generated and a
-# biLSTM trained here from scratch (the shipped models are planar); >= 100 trials on a GPU.
+# Its own model: on a GPU a spatial tracking dataset (TCP targets in a box with z) generated
+# and a biLSTM trained here from scratch, >= 100 trials; on a CPU the shipped MLP of this
+# dataset (mlp_lab_3d_platform, trained on an H200 on it) and eval.n_trials_cpu trials.
 stage: control
 defaults:
   - override /sim/cable: lab_cable
@@ -33,7 +34,7 @@ eval:
   scenario: lab_3d_platform # lab_table.md beside control.json: this run against the paper's 50 %, 28.3 s
   n_trials: 100
   max_time: 90.0            # [s] the paper's lab time limit
-  model: train              # no shipped model is spatial
+  model: auto               # GPU: train its biLSTM; CPU: the shipped mlp_lab_3d_platform
   u_shape_pose: [0.3, 0.0, 0.17, 1.0]   # (x, y, z, psi): its settled sag is the 3D target
   observation:
     kind: markers
