@@ -15,8 +15,13 @@ full S_TCP [8] (x, y, z, psi, dx, dy, dz, dpsi) if you have its velocity. ``t`` 
 of the observation in seconds (any monotonic clock); velocities are differences of
 consecutive observations over their time difference (zero on the first step after a
 reset: the cable is assumed at rest), which must be at least half the model's step
-(``InputError`` otherwise); a step whose samples all predicted non-finite costs keeps the
-previous plan and warns (``RuntimeWarning``).
+(``InputError`` otherwise).
+
+Every command is finite and inside the controller's box. A step whose samples all predicted
+non-finite costs (or, defensively, whose command is not finite or leaves the box) returns
+the last safe command instead (the previous step's, or on the first step after a reset the
+measured TCP pose clipped into the box: the robot stays where it is), warns
+(``RuntimeWarning``), sets ``last_info["held_safe"]`` and counts it in ``n_held_safe``.
 
 Call ``step`` once per control interval ``ctrl.dt`` (paper_exp 0.02 s, paper_sim 0.2 s):
 each call shifts the plan by one interval. The output is the TCP target pose for the next
@@ -163,6 +168,8 @@ class ShapeController:
         scene = dataclasses.replace(Scene.from_config(self.sim, DatasetConfig()),
                                     n_nodes=self.n_nodes, sample_dt=self.model_dt)
         self._mppi = make_mppi(cfg, step, self._params, scene)
+        self._box = tuple(np.asarray(b, np.float64) for b in scene.action_box(cfg))
+        self.n_held_safe = 0  # steps that returned the last safe command (see step)
         N = self.n_nodes
         # the episode's start: with controller.pose_prior_weight the equilibrium pose of
         # the target is searched here, once per reset; a placeholder target's state below
@@ -193,6 +200,7 @@ class ShapeController:
         self._state = self._init(jax.random.PRNGKey(self.seed), self._target, self._params)
         self._i = 0
         self._prev = None  # (rel [N, 2], pose [4], t) of the last observation
+        self._safe = None  # the last command returned: what a failed step holds
         self.last_info = {}
 
     def step(self, observation, tcp_pose, t: float) -> np.ndarray:
@@ -234,13 +242,23 @@ class ShapeController:
                                              jnp.int32(self._i))
         self._i += 1
         self._prev = (rel, tcp[:4].copy(), float(t))
-        self.last_info = info  # device arrays: read them only if you need them
-        if bool(info["all_nonfinite"]):  # the plan was kept: say so rather than send it
-            warnings.warn(f"ShapeController.step at t={t!r}: every sample's predicted cost "
-                          "was non-finite (an observation far outside the model's data?); "
-                          "the previous plan's next pose is returned", RuntimeWarning,
-                          stacklevel=2)
-        return np.asarray(u, np.float64)
+        u = np.asarray(u, np.float64)
+        lo, hi = self._box
+        failed = bool(info["all_nonfinite"])
+        unsafe = not (np.isfinite(u).all() and (u >= lo - 1e-6).all() and (u <= hi + 1e-6).all())
+        self.last_info = {**info, "held_safe": failed or unsafe}  # device arrays: read
+        # them only if you need them
+        if failed or unsafe:
+            u = self._safe if self._safe is not None else np.clip(tcp[:4], lo, hi)
+            self.n_held_safe += 1
+            why = ("every sample's predicted cost was non-finite (an observation far outside "
+                   "the model's data?)" if failed else "the command was not finite or left "
+                   "the controller's box")
+            warnings.warn(f"ShapeController.step at t={t!r}: {why}; the last safe command "
+                          f"{np.round(u, 4).tolist()} is held (n_held_safe={self.n_held_safe})",
+                          RuntimeWarning, stacklevel=2)
+        self._safe = u.copy()
+        return u
 
     def _check_in_cell(self, nodes, tcp) -> None:
         """Nodes and TCP near the clamp, TCP speeds a robot can have: else an InputError

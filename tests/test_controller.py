@@ -89,9 +89,10 @@ def test_step_is_mppi_on_the_observation_it_was_given(toy):
     np.testing.assert_allclose(toy.plan, np.asarray(st.U), atol=1e-6)
 
 
-def test_a_step_whose_samples_all_fail_warns_and_keeps_the_plan():
-    """A model that predicts NaN: the plan's next pose comes back (finite) with a warning
-    that names the cause, never silently."""
+def test_a_step_whose_samples_all_fail_holds_the_last_safe_command():
+    """A model that predicts NaN: the robot stays where it is (the measured TCP pose, then
+    the last command), with a warning that names the cause, a flag and a counter; never
+    NaN and never the plan's rest pose."""
     import dlo_jax
     from dlo_jax.model.dynamics import ModelState
 
@@ -100,11 +101,37 @@ def test_a_step_whose_samples_all_fail_warns_and_keeps_the_plan():
 
     ctrl = dlo_jax.ShapeController(nan_step, small_cfg(), n_nodes=3, dt=0.02)
     ctrl.reset(REL3 + [0.05, 0.0])
-    plan = ctrl.plan
-    with pytest.warns(RuntimeWarning, match="every sample's predicted cost was non-finite"):
-        u = ctrl.step(REL3 + [0.05, 0.0], np.array([0.05, 0.0, 0.15, 0.0]), 0.0)
-    np.testing.assert_allclose(u, plan[0], atol=1e-6)
-    assert bool(ctrl.last_info["all_nonfinite"])
+    tcp = np.array([0.05, 0.01, 0.15, 0.2])
+    for k in range(3):
+        with pytest.warns(RuntimeWarning, match="every sample's predicted cost was non-finite"):
+            u = ctrl.step(REL3 + [0.05, 0.0], tcp, 0.02 * k)
+        np.testing.assert_array_equal(u, tcp)  # inside the box: held as measured
+        assert bool(ctrl.last_info["all_nonfinite"]) and ctrl.last_info["held_safe"]
+    assert ctrl.n_held_safe == 3
+
+
+def test_a_non_finite_or_out_of_box_command_is_never_sent(toy):
+    """The last guard: whatever the compiled step returns, a command that is not finite or
+    leaves the box is replaced by the last safe one."""
+    ctrl = toy
+    ctrl.reset(REL3 + [0.05, 0.0])
+    tcp = np.array([0.05, 0.0, 0.15, 0.0])
+    good = ctrl.step(REL3 + [0.05, 0.0], tcp, 0.0)
+    assert not ctrl.last_info["held_safe"] and np.isfinite(good).all()
+    real, n0 = ctrl._command, ctrl.n_held_safe
+    lo, hi = ctrl._box
+    try:
+        for k, bad in enumerate(([np.nan, 0.0, 0.15, 0.0], hi + [1.0, 0.0, 0.0, 0.0])):
+            def forged(*a, _bad=np.asarray(bad, np.float32)):
+                u, st, info = real(*a)
+                return jnp.asarray(_bad), st, info
+            ctrl._command = forged
+            with pytest.warns(RuntimeWarning, match="not finite or left the controller's box"):
+                u = ctrl.step(REL3 + [0.05, 0.0], tcp, 0.02 * (k + 1))
+            np.testing.assert_array_equal(u, good)
+    finally:
+        ctrl._command = real  # the fixture is shared
+    assert ctrl.n_held_safe == n0 + 2
 
 
 def test_shape_controller_reaches_the_known_optimum_of_a_rigid_toy(toy):
