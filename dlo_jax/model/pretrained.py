@@ -47,12 +47,14 @@ def shipped_for(dataset_content: dict, model_cfg: ModelConfig | None, directory=
     dataset as ``data.generate.content_configs`` gives it: no cache_dir), whose
     architecture is ``model_cfg`` (or, with ``model_cfg`` None, whose kind is ``kind``:
     ``mlp``, ``bilstm``) and, given ``sim_content`` (``content_configs``' sim), whose cable
-    and scene are those (the backend aside); None if there is none."""
+    and scene are those (the backend aside); None if there is none. Of several matches by
+    kind the cheapest (fewest layers x hidden^2: what a CPU should run), then by name."""
     root = Path(directory) if directory is not None else PRETRAINED_DIR
 
     def physics(s):
         return {k: v for k, v in s.items() if k not in _HOW}
 
+    found = []
     for c in sorted(root.glob("*.card.json")):
         try:
             card = check_seal(read_json(c, CheckpointError, "missing"), c, CheckpointError)
@@ -62,12 +64,13 @@ def shipped_for(dataset_content: dict, model_cfg: ModelConfig | None, directory=
                          else card["model_meta"]["model"].get("kind") == kind)
                     and (sim_content is None
                          or physics(card["data"]["sim"]) == physics(sim_content)))
+            m = ModelConfig(**card["model_meta"]["model"])
         except (KeyError, TypeError, AttributeError, CheckpointError, ConfigError):
             # a malformed card is not a match
             continue
         if same:
-            return c.name[:-len(".card.json")]
-    return None
+            found.append((m.layers * m.hidden ** 2, c.name[:-len(".card.json")]))
+    return min(found)[1] if found else None
 
 
 def _flatten(tree, prefix=""):

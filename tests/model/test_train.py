@@ -357,12 +357,15 @@ def test_the_shipped_model_is_chosen_by_dataset_config_and_architecture():
     assert shipped_for(content("paper"), ModelConfig()) == "bilstm_paper"
     assert shipped_for(content("tracking"), ModelConfig()) == "bilstm_tracking"
     mlp = ModelConfig(**yaml.safe_load((conf.parent / "model" / "mlp.yaml").read_text()))
-    assert shipped_for(content("tracking"), mlp) == "mlp_tracking"
+    # model=mlp's architecture (512 x 3) matches the larger tracking MLP
+    assert shipped_for(content("tracking"), mlp) == "mlp_tracking_h512"
     from dlo_jax.model.pretrained import load_pretrained
-    assert load_pretrained("mlp_tracking").cfg == mlp
+    assert load_pretrained("mlp_tracking_h512").cfg == mlp
+    assert load_pretrained("mlp_tracking").cfg == ModelConfig(kind="mlp", hidden=128, layers=3)
+    assert shipped_for(content("tracking"), ModelConfig(kind="mlp", hidden=128, layers=3)) == "mlp_tracking"
     assert shipped_for(content("paper"), mlp) is None
-    # by kind alone (what a CPU runs under eval.cpu_model=mlp): the tracking MLP, none for
-    # the paper data
+    # by kind alone (what a CPU runs under eval.cpu_model=mlp): the tracking MLP of 128
+    # units (its name sorts first), none for the paper data
     assert shipped_for(content("tracking"), None, kind="mlp") == "mlp_tracking"
     assert shipped_for(content("paper"), None, kind="mlp") is None
     assert shipped_for(content("tracking", seed=1), ModelConfig()) is None

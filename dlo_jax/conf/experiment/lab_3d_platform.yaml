@@ -2,15 +2,16 @@
 # The paper's 3D lab scenario (paper: 50 %, 28.3 s): the 6 mm lab cable clamped on a 7 cm platform, sagging under gravity, seen through 9 markers at 40 fps, 90 s per trial
 # python -m dlo_jax.main +experiment=lab_3d_platform [controller=tuned ...]
 # Spatial model (3D nodes, the TCP's z an action in controller.z_bounds), docs/control_3d.md.
-# Controller: the paper's paper_exp, not the project's controller=hold: hold's equilibrium
-# pose search (control/equilibrium.py) is planar, and its hold mode was tuned in 2D only.
+# Controller: hold_spatial, controller=hold without the parts that need the planar
+# equilibrium pose search (control/equilibrium.py), z explored, the TCP at most 0.25 m/s
+# (paper_exp, the paper's, reached none of 25 trials: benchmarks/RESULTS.md).
 # Its own model: on a GPU a spatial tracking dataset (TCP targets in a box with z) generated
 # and a biLSTM trained here from scratch, >= 100 trials; on a CPU the shipped MLP of this
 # dataset (mlp_lab_3d_platform, trained on an H200 on it) and eval.n_trials_cpu trials.
 stage: control
 defaults:
   - override /sim/cable: lab_cable
-  - override /controller: paper_exp
+  - override /controller: hold_spatial
   - override /eval: u_shape
   - override /dataset: tracking
 sim:
@@ -28,7 +29,6 @@ dataset:
   x_range: [0.07, 0.35]
   z_range: [0.13, 0.22]
 controller:
-  noise_std: [0.2, 0.2, 0.2, 0.02]   # paper_exp's, with z explored as x and y
   z_bounds: [0.13, 0.22]
 eval:
   scenario: lab_3d_platform # lab_table.md beside control.json: this run against the paper's 50 %, 28.3 s
