@@ -249,19 +249,22 @@ README_U = [[0.308, 0.018], [0.311, 0.068], [0.305, 0.117], [0.314, 0.166], [0.3
             [0.398, 0.181], [0.421, 0.137], [0.426, 0.087], [0.437, 0.039], [0.471, 0.004]]
 
 
-def test_hold_preset_finds_the_targets_pose_at_reset_and_holds_it_still():
-    """``ShapeController("mlp_tracking", "hold")``: reset searches the pose whose
-    equilibrium is the target (for the README's U, made by the TCP at (0.3, 0, psi 1):
-    within 2 cm and 0.3 rad of it); observed at rest in the target with the TCP there, the
-    controller is in hold mode after its first step and then commands poses within 1 cm /
-    0.06 rad of each other (its plan is a sample and hold mode's sigma is 0.005 x))."""
+@pytest.mark.parametrize("model,psi_tol", [("mlp_tracking_h512", 0.3), ("mlp_tracking", 0.45)])
+def test_hold_preset_finds_the_targets_pose_at_reset_and_holds_it_still(model, psi_tol):
+    """``ShapeController(model, "hold")``: reset searches the pose whose equilibrium is the
+    target (for the README's U, made by the TCP at (0.3, 0, psi 1): within 2 cm and
+    ``psi_tol`` of it; the 128-unit MLP's equilibrium condition is flatter in psi: 0.575
+    against the 512-unit one's 0.81, RESULTS.md "Session 18"); observed at rest in the
+    target with the TCP there, the controller is in hold mode after its first step and then
+    commands poses within 1 cm / 0.06 rad of each other (its plan is a sample and hold
+    mode's sigma is 0.005 x))."""
     import dlo_jax
 
-    ctrl = dlo_jax.ShapeController("mlp_tracking", "hold")
+    ctrl = dlo_jax.ShapeController(model, "hold")
     target = np.asarray(README_U)
     ctrl.reset(target)
     ref = np.asarray(ctrl._state.ref)
-    assert np.hypot(*(ref[:2] - [0.3, 0.0])) < 0.02 and abs(ref[3] - 1.0) < 0.3, ref
+    assert np.hypot(*(ref[:2] - [0.3, 0.0])) < 0.02 and abs(ref[3] - 1.0) < psi_tol, ref
     tcp = np.array([0.3, 0.0, 0.15, 1.0])
     outs = [ctrl.step(target, tcp, 0.1 * k) for k in range(4)]
     assert bool(ctrl.last_info["latched"])
