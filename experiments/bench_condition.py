@@ -24,7 +24,6 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from host import cpu_model, device_name  # noqa: E402  (experiments/host.py)
 

@@ -6,11 +6,8 @@ error, and MJX trajectory i vs C trajectory j at the last sample.
 """
 import argparse
 import json
-import sys
 import time
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 ap = argparse.ArgumentParser()
 ap.add_argument("--variant", default="f32")
