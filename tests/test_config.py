@@ -424,6 +424,15 @@ COMPAT = [
     (_trained_on(_set("dataset.randomize", {"radius": [0.002, 0.006]})),
      {"sim": {"cable": {"radius": 0.003, "youngs_modulus": 8e6}}}, False,
      "sim.cable.youngs_modulus=4000000.0 (here 8000000.0)"),
+    # the planar chain has no shear: a planar model is not refused over G, drawn or not
+    (_trained_on(), {"sim": {"cable": {"shear_modulus": 2e6}}}, False, None),
+    (_trained_on(_set("dataset.randomize", {"damping": [0.5, 3.0], "shear_ratio": [0.2, 0.3]})),
+     {"sim": {"cable": {"shear_modulus": 2.4e6}}}, False, None),
+    # a record that is not a config: named as the checkpoint's, never a bare error
+    (_trained_on(_set("sim", "garbage")), {}, False, "its recorded training config is not a valid one"),
+    (_trained_on(_set("sim.future_key", 1)), {}, False, "its recorded training config is not a valid one"),
+    (_trained_on(_set("dataset.randomize", {"damping": ["a", 2]})), {}, False,
+     "its recorded training config is not a valid one"),
     (None, {}, False, "records no training config"),
     (None, {}, True, None),
 ]
@@ -513,3 +522,33 @@ def test_a_dataset_beyond_the_free_disk_is_refused_unless_it_is_cached(tmp_path,
     with open(cached / "shard_00000.npz", "wb") as f:  # sparse: no real bytes written
         f.truncate(int(preflight.dataset_bytes(SimConfig(), DatasetConfig())))
     parse({"stage": "generate", "dataset": {"cache_dir": str(tmp_path / "cache")}})
+
+
+def test_the_generalist_flow_is_accepted_on_the_lab_cables():
+    """docs/model.md's generalist (a planar model trained on dataset=randomized) used with
+    checkpoint= on the lab scenarios: every cable value the lab cables have lies in its
+    trained ranges, and the planar chain's inert keys (G) are not compared."""
+    from hydra import compose, initialize_config_module
+    from omegaconf import OmegaConf
+
+    from dlo_jax.data.generate import content_configs
+    from dlo_jax.stages import pipeline, preflight
+
+    def cfg(over):
+        with initialize_config_module(config_module="dlo_jax.conf", version_base=None):
+            return pipeline.parse(OmegaConf.to_container(compose("config", over), resolve=True),
+                                  gpu=False)
+
+    tr = cfg(["+experiment=train", "dataset=randomized"])
+    trained = json.loads(json.dumps(content_configs(tr["sim"], tr["dataset"])))
+    for e in ("lab_2d_cable", "lab_wire", "u_shape"):
+        run = cfg([f"+experiment={e}"])
+        assert preflight.training_differences(
+            trained, content_configs(run["sim"], run["dataset"])) == ([], []), e
+    # and the paper cable's own model is refused on the lab cable, naming its values
+    pap = cfg(["+experiment=train"])
+    lab = cfg(["+experiment=lab_2d_cable"])
+    fixed, cable = preflight.training_differences(
+        json.loads(json.dumps(content_configs(pap["sim"], pap["dataset"]))),
+        content_configs(lab["sim"], lab["dataset"]))
+    assert not fixed and any(c.startswith("sim.cable.radius=") for c in cable), cable

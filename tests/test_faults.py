@@ -495,20 +495,34 @@ def test_unaltered_checkpoint_loads(tiny_checkpoint):
 
 
 # One seal per artifact (issue 34): every file of a checkpoint, a dataset and a shipped
-# model is bound to the others; a single flipped byte anywhere is refused in one line.
+# model is bound to the others; a flipped byte that changes a file's content is refused
+# in one line.
+
+
+def _same_json(a: bytes, b: bytes) -> bool:
+    """Whether two JSON files hold the same content (a flip of whitespace into other
+    whitespace, or of an exponent's e into E, changes no value: nothing to refuse)."""
+    try:
+        return json.loads(a) == json.loads(b)
+    except ValueError:
+        return False
 
 
 def _flip_each_file(root, load, error, seed=0):
-    """Flips one random byte of each file under ``root`` in turn (restoring it after);
-    -> the files whose flip ``load(root)`` did not refuse with ``error`` in one line."""
+    """Flips one random byte of each file under ``root`` in turn (restoring it after),
+    redrawn while a JSON file's content stays the same -> the files whose flip
+    ``load(root)`` did not refuse with ``error`` in one line."""
     rng = np.random.default_rng(seed)
     missed = []
     files = sorted(p for p in root.rglob("*") if p.is_file())
     assert files
     for p in files:
         orig = p.read_bytes()
-        b = bytearray(orig)
-        b[int(rng.integers(len(b)))] ^= int(rng.integers(1, 256))
+        while True:
+            b = bytearray(orig)
+            b[int(rng.integers(len(b)))] ^= int(rng.integers(1, 256))
+            if not (p.suffix == ".json" and _same_json(orig, bytes(b))):
+                break
         p.write_bytes(bytes(b))
         try:
             load(root)
@@ -737,7 +751,6 @@ def test_a_disk_without_room_for_a_checkpoint_is_refused_naming_the_kept_epoch(t
                                                                              monkeypatch):
     from dlo_jax.config import TrainConfig
     from dlo_jax.data import store
-    from dlo_jax.model import checkpoint
     from dlo_jax.model.checkpoint import CheckpointError, Checkpoints
     from dlo_jax.model.train import train
 
@@ -745,7 +758,7 @@ def test_a_disk_without_room_for_a_checkpoint_is_refused_naming_the_kept_epoch(t
     root = tmp_path / "m"
     one = TrainConfig(**{**cfg.__dict__, "epochs": 1})
     train(model, one, state, dt, root, tmp_path / "run", _TINY_META, progress=False)
-    monkeypatch.setattr(checkpoint, "ensure_free", lambda *a: store.ensure_free(*a[:1], 1 << 40, *a[2:]))
+    monkeypatch.setattr(store, "free_bytes", lambda p: 1 << 20)  # 1 MB left
     with pytest.raises(CheckpointError) as e:
         train(model, cfg, state, dt, root, tmp_path / "run", _TINY_META, progress=False)
     msg = str(e.value)
@@ -787,3 +800,80 @@ def test_a_disk_filling_during_a_checkpoint_save_is_one_line_and_training_resume
     a, b = load_model(root), load_model(tiny_checkpoint)
     for x, y in zip(jax.tree_util.tree_leaves(a.params["net"]), jax.tree_util.tree_leaves(b.params["net"])):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+def test_a_partly_pruned_older_step_loads_and_resumes(tiny_checkpoint, tmp_path):
+    """Orbax prunes the step two epochs back while it saves the next, before state.json
+    moves on: a kill then leaves that step partly deleted. The files left are checked
+    one by one (none altered): the checkpoint loads and a training resumes; an altered
+    file left there is still refused."""
+    import shutil
+
+    from dlo_jax import load_model
+    from dlo_jax.config import TrainConfig
+    from dlo_jax.model.checkpoint import CheckpointError
+    from dlo_jax.model.train import train
+
+    root = tmp_path / "m"
+    shutil.copytree(tiny_checkpoint, root)
+    old = root / "latest" / "0"
+    victim = max((p for p in old.rglob("*") if p.is_file()), key=lambda p: p.stat().st_size)
+    victim.unlink()
+    load_model(root)
+    model, cfg, state, dt = _TINY_TRAIN
+    f = train(model, TrainConfig(**{**cfg.__dict__, "epochs": 3}), state, dt, root,
+              tmp_path / "run", _TINY_META, progress=False)
+    assert f["resumed_from_epoch"] == 1
+    # an altered file in a step that is not loaded
+    root2 = tmp_path / "m2"
+    shutil.copytree(tiny_checkpoint, root2)
+    p = max((q for q in (root2 / "latest" / "0").rglob("*") if q.is_file()),
+            key=lambda q: q.stat().st_size)
+    b = bytearray(p.read_bytes())
+    b[len(b) // 2] ^= 0x01
+    p.write_bytes(bytes(b))
+    with pytest.raises(CheckpointError, match=r"latest.0.*checksum mismatch"):
+        load_model(root2)
+
+
+def test_steps_left_without_state_json_are_not_adopted(tiny_checkpoint, tmp_path):
+    """Without state.json nothing is committed: a rerun writes its own steps (Orbax would
+    keep an existing step of the same number, and state.json would then vouch for the
+    old run's weights)."""
+    import shutil
+
+    import jax
+
+    from dlo_jax import load_model
+    from dlo_jax.model.train import train
+    from tests.toys import synthetic_state
+
+    root = tmp_path / "m"
+    shutil.copytree(tiny_checkpoint, root)
+    (root / "state.json").unlink()
+    (root / "norm.json").unlink()
+    model, cfg, _, dt = _TINY_TRAIN
+    other = synthetic_state(n_traj=6, T=20, seed=3)  # another run's data: other weights
+    train(model, cfg, other, dt, root, tmp_path / "run", _TINY_META, progress=False)
+    fresh = tmp_path / "fresh"
+    train(model, cfg, other, dt, fresh, tmp_path / "run2", _TINY_META, progress=False)
+    a, b = load_model(root), load_model(fresh)
+    for x, y in zip(jax.tree_util.tree_leaves(a.params["net"]), jax.tree_util.tree_leaves(b.params["net"])):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+def test_a_foreign_state_json_deletes_nothing_on_resume(tiny_checkpoint, other_checkpoint,
+                                                       tmp_path):
+    import shutil
+
+    from dlo_jax.model.checkpoint import CheckpointError
+    from dlo_jax.model.train import train
+
+    root = tmp_path / "m"
+    shutil.copytree(tiny_checkpoint, root)
+    shutil.copy(other_checkpoint / "state.json", root / "state.json")
+    before = sorted(str(p.relative_to(root)) for p in root.rglob("*"))
+    model, cfg, state, dt = _TINY_TRAIN
+    with pytest.raises(CheckpointError, match="not the file these weights were saved with"):
+        train(model, cfg, state, dt, root, tmp_path / "run", _TINY_META, progress=False)
+    assert sorted(str(p.relative_to(root)) for p in root.rglob("*")) == before

@@ -367,10 +367,15 @@ def _check_config(root: Path, man: dict) -> None:
     rehashed manifest with a string time step would fail later, inside numpy)."""
     try:
         c = man["config"]
+        if not (isinstance(c, dict) and isinstance(c["sim"], dict)
+                and isinstance(c["dataset"], dict)):
+            raise TypeError("config, config.sim and config.dataset must be objects")
         SimConfig.from_content(c["sim"])
         DatasetConfig.from_content(c["dataset"])
-    except (KeyError, TypeError) as e:
+    except KeyError as e:
         raise DatasetError(f"{root / MANIFEST}: corrupt manifest config (lacks {e})") from None
+    except (TypeError, ValueError) as e:
+        raise DatasetError(f"{root / MANIFEST}: corrupt manifest config ({e})") from None
     except ConfigError as e:
         raise DatasetError(f"{root / MANIFEST}: its config is not a valid one ({e})") from None
 
@@ -409,7 +414,8 @@ def load_dataset(path, verify: bool = True, mmap: bool = True) -> Dataset:
                 raise DatasetError(f"{p}: missing shard file")
             if p.is_symlink() or not p.is_file():  # a link to a device would be read forever
                 raise DatasetError(f"{p}: not a regular file (a link or a device)")
-            declared = (entry.get("bytes") or {}).get(k)
+            sizes = entry.get("bytes") or {}
+            declared = sizes.get(k) if isinstance(sizes, dict) else -1  # -1: never a size
             if declared is not None and p.stat().st_size != declared:  # before reading it
                 raise DatasetError(f"{p}: {p.stat().st_size} bytes, the manifest lists "
                                    f"{declared} (file altered or truncated)")

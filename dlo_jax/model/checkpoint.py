@@ -16,6 +16,7 @@ file swapped in from another run, or one without its commitment, is refused.
 from __future__ import annotations
 
 import hashlib
+import shutil
 from pathlib import Path
 
 import jax
@@ -134,6 +135,12 @@ def tree_sha256(path: Path) -> str:
     return h.hexdigest()
 
 
+def file_sums(path: Path) -> dict:
+    """{relative name: sha256} of every file below ``path``."""
+    return {str(p.relative_to(path)): sha256(p)
+            for p in sorted(q for q in Path(path).rglob("*") if q.is_file())}
+
+
 class Checkpoints:
     def __init__(self, root):
         self.root = Path(root).expanduser()
@@ -168,13 +175,8 @@ class Checkpoints:
         return check_seal(read_json(path, CheckpointError, "no finished epoch in this checkpoint"),
                           path, CheckpointError)
 
-    def verify(self, info: dict, needed: tuple[str, ...]) -> None:
-        """Every file of the checkpoint against what ``state.json`` (``info``) committed:
-        ``config.json`` and ``norm.json`` byte for byte, each weight step by its tree sum.
-        ``needed`` (``"best/3"``, ...): the steps the caller loads, which must exist. A
-        committed step that Orbax pruned since (a run killed between its save, which
-        drops the step two epochs back, and state.json) may be absent; one that is there
-        must match. Raises CheckpointError naming the first file that differs."""
+    def verify_files(self, info: dict) -> None:
+        """``config.json`` and ``norm.json`` byte for byte against ``state.json`` (``info``)."""
         state = self.root / "state.json"
         files = info.get("files_sha256")
         if not isinstance(files, dict) or set(files) != set(BOUND_FILES):
@@ -190,20 +192,44 @@ class Checkpoints:
                 raise CheckpointError(f"{p}: not the file these weights were saved with (its "
                                       "sha256 differs from state.json's: swapped in from "
                                       "another run, or edited)")
+
+    def verify(self, info: dict, needed: tuple[str, ...]) -> None:
+        """Every file of the checkpoint against what ``state.json`` (``info``) committed:
+        ``config.json`` and ``norm.json`` byte for byte, each weight step ``needed``
+        (``"best/3"``, ...: the steps the caller loads) by its tree sum, and every file of
+        the other committed steps that is there by its own sum. Those may be absent or
+        lack files: Orbax prunes the step two epochs back while it saves the next one,
+        before state.json moves on, so a kill can leave it partly deleted; a file that is
+        there and differs is refused. Raises CheckpointError naming the first file that
+        differs."""
+        self.verify_files(info)
+        state = self.root / "state.json"
         sums = info.get("weights_sha256") or {}
+        per_file = info.get("weights_files") or {}
         for key in needed:
             if key not in sums:  # never loaded unchecked
                 raise CheckpointError(f"{self.root / key}: no checksum in {state} for these "
                                       "weights (not a finished checkpoint of this version)")
         for key, want in sorted(sums.items()):
             d = self.root / key
-            if not d.is_dir() and key not in needed:
-                continue  # pruned by Orbax after this state.json was written
-            if not d.is_dir() or d.is_symlink():
-                raise CheckpointError(f"{d}: missing (state.json commits it)")
-            if tree_sha256(d) != want:
-                raise CheckpointError(f"{d}: checksum mismatch (weights altered or corrupted "
-                                      "since they were saved)")
+            if key in needed:
+                if not d.is_dir() or d.is_symlink():
+                    raise CheckpointError(f"{d}: missing (state.json commits it)")
+                if tree_sha256(d) != want:
+                    raise CheckpointError(f"{d}: checksum mismatch (weights altered or "
+                                          "corrupted since they were saved)")
+            elif d.is_dir():
+                recorded = per_file.get(key)
+                if not isinstance(recorded, dict):
+                    if tree_sha256(d) != want:
+                        raise CheckpointError(f"{d}: checksum mismatch (weights altered or "
+                                              "corrupted since they were saved)")
+                    continue
+                for rel, h in file_sums(d).items():
+                    if recorded.get(rel) != h:
+                        raise CheckpointError(f"{d / rel}: checksum mismatch (altered or "
+                                              "corrupted since it was saved, or not saved "
+                                              "with this step)")
 
     def _kept(self) -> str:
         if not (self.root / "state.json").exists():
@@ -217,20 +243,27 @@ class Checkpoints:
 
         try:
             m = self._manager(name)
-            m.save(epoch, args=ocp.args.StandardSave(tree))
+            saved = m.save(epoch, args=ocp.args.StandardSave(tree))
             m.wait_until_finished()
         except Exception as e:  # noqa: BLE001 - Orbax's and TensorStore's types vary
             if not disk_full(e):
                 raise
+            for tmp in (self.root / name).glob(f"{epoch}.orbax-checkpoint-tmp*"):
+                shutil.rmtree(tmp, ignore_errors=True)  # the partial step's space back
             raise CheckpointError(f"{self.root / name / str(epoch)}: the disk filled while "
                                   f"saving; {self._kept()}: free space and run the command "
                                   "again to resume") from None
+        if not saved:  # Orbax skips a step it already has: never commit stale weights
+            raise CheckpointError(f"{self.root / name / str(epoch)}: Orbax did not write this "
+                                  "step (one of that number is already there, uncommitted)")
         return tree_sha256(self.root / name / str(epoch))
 
     def save(self, epoch: int, net, opt, info: dict, best: bool) -> None:
-        sums = {}
+        sums, per_file = {}, {}
         if (self.root / "state.json").exists():
-            sums = dict(self.info().get("weights_sha256") or {})
+            old = self.info()
+            sums = dict(old.get("weights_sha256") or {})
+            per_file = dict(old.get("weights_files") or {})
         # both steps and state.json, before any of them is written (Orbax writes each
         # array once, with its metadata: twice the arrays' bytes is ample)
         need = 2 * sum(getattr(x, "nbytes", 8) for x in jax.tree_util.tree_leaves((net, opt)))
@@ -239,20 +272,33 @@ class Checkpoints:
         ensure_free(self.root, need, CheckpointError, f"epoch {epoch}'s checkpoint",
                     self._kept())
         sums[f"latest/{epoch}"] = self._save_step("latest", epoch, {"net": net, "opt": opt})
+        per_file[f"latest/{epoch}"] = file_sums(self.root / "latest" / str(epoch))
         faults.point()
         if best:
             sums[f"best/{epoch}"] = self._save_step("best", epoch, {"net": net})
+            per_file[f"best/{epoch}"] = file_sums(self.root / "best" / str(epoch))
         faults.point()
         # only the steps Orbax keeps (two per manager)
         sums = {k: v for k, v in sums.items() if (self.root / k).is_dir()}
+        per_file = {k: v for k, v in per_file.items() if k in sums}
         files = {n: sha256(self.root / n) for n in BOUND_FILES}
         # the epoch counts once this lands
         write_json_atomic(self.root / "state.json",
-                          seal({**info, "weights_sha256": sums, "files_sha256": files}))
+                          seal({**info, "weights_sha256": sums, "weights_files": per_file,
+                                "files_sha256": files}))
+
+    def discard_uncommitted(self) -> None:
+        """Without state.json nothing here is committed: Orbax steps left by a run killed
+        in its first epoch are removed, so that a new run writes its own (Orbax would keep
+        an existing step of the same number, and state.json then vouch for it)."""
+        if not (self.root / "state.json").exists():
+            for name in ("latest", "best"):
+                shutil.rmtree(self.root / name, ignore_errors=True)
 
     def write_norm(self, norm) -> None:
-        """Once, before the first epoch: after it, state.json has committed the file
-        (a resumed run's statistics, recomputed, are not written over it)."""
+        """Once, before the first epoch: after it, state.json has committed the file and
+        a resumed run trains with the committed statistics (``read_norm``), not with ones
+        recomputed (on another device they may differ in the last bits)."""
         if not (self.root / "state.json").exists():
             write_json_atomic(self.root / "norm.json", seal(_norm_to_json(norm)))
 
@@ -266,6 +312,7 @@ class Checkpoints:
 
         info = self.info()
         committed = info["epoch"]
+        self.verify_files(info)  # a state.json of another run deletes nothing below
         for name in ("latest", "best"):
             m = self._manager(name)
             for step in m.all_steps():

@@ -20,6 +20,7 @@ tracking protocol, fine-tuned from ``bilstm_paper``).
 """
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import jax
@@ -33,6 +34,7 @@ from dlo_jax.model.checkpoint import (CheckpointError, _norm_from_json, _norm_to
                                       check_declared_model)
 from dlo_jax.model.dynamics import LoadedModel, init_params, make_dynamics
 
+log = logging.getLogger(__name__)
 PRETRAINED_DIR = Path(__file__).resolve().parents[1] / "pretrained"
 DEFAULT_NAME = "bilstm_paper"
 
@@ -65,8 +67,9 @@ def shipped_for(dataset_content: dict, model_cfg: ModelConfig | None, directory=
                     and (sim_content is None
                          or physics(card["data"]["sim"]) == physics(sim_content)))
             m = ModelConfig(**card["model_meta"]["model"])
-        except (KeyError, TypeError, AttributeError, CheckpointError, ConfigError):
-            # a malformed card is not a match
+        except (KeyError, TypeError, AttributeError, CheckpointError, ConfigError) as e:
+            # a malformed card is not a match; a user should hear that one is there
+            log.warning(f"{c}: not a usable model card, skipped ({e})")
             continue
         if same:
             found.append((m.layers * m.hidden ** 2, c.name[:-len(".card.json")]))

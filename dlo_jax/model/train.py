@@ -278,12 +278,14 @@ def _train(model_cfg, train_cfg, state, dt, ckpt_dir, run_dir, meta, progress) -
     init = (load_init(train_cfg, model_cfg, state["pos"].shape[2], dt)
             if train_cfg.init_from is not None else None)
     trainer = Trainer(model_cfg, train_cfg, state, dt, meta.get("dataset_dir"), init)
+    ckpt.discard_uncommitted()
     ckpt.write_norm(trainer.norm)
     net, opt = trainer.init()
     start, best, history = 0, math.inf, []
     resumed = ckpt.latest_epoch()
     if resumed is not None:
         net, opt, info = ckpt.restore_latest(net, opt)
+        trainer.norm = read_norm(ckpt_dir)  # the committed statistics (verified just now)
         start, best, history = info["epoch"] + 1, info["best_val_loss"], info["history"]
     run_dir.mkdir(parents=True, exist_ok=True)
     writer = _tensorboard(run_dir)

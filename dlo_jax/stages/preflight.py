@@ -11,13 +11,12 @@ estimate named, instead of running until memory or disk runs out.
 """
 from __future__ import annotations
 
-import json
 import math
 import os
 import shutil
 from pathlib import Path
 
-from dlo_jax.config import (RANDOMIZE_KEYS, CableConfig, ConfigError, ControllerConfig,
+from dlo_jax.config import (RANDOMIZE_KEYS, ConfigError, ControllerConfig,
                             DatasetConfig, EvalConfig, ModelConfig, SimConfig, cable_values,
                             n_samples)
 from dlo_jax.data.generate import content_configs
@@ -254,11 +253,17 @@ def check_checkpoint_meta(key: str, value, meta: dict, ds: DatasetConfig, sim: S
     trained = _trained_content(meta)
     if trained is None:
         if not allow_other_cable:
-            raise ConfigError(f"{key}={value!r}: records no training config (a checkpoint of an "
-                              "earlier version whose dataset is gone): the cable it was trained "
-                              "on cannot be checked; allow_other_cable=true uses it anyway")
+            raise ConfigError(f"{key}={value!r}: records no training config (written without "
+                              "one, or by an earlier version, and its dataset is gone): the "
+                              "cable it was trained on cannot be checked; "
+                              "allow_other_cable=true uses it anyway")
     else:
-        fixed, cable = training_differences(trained, content_configs(sim, ds), model.condition)
+        try:
+            fixed, cable = training_differences(trained, content_configs(sim, ds),
+                                                model.condition)
+        except (KeyError, TypeError, ValueError, AttributeError, ConfigError) as e:
+            raise ConfigError(f"{key}={value!r}: its recorded training config is not a valid "
+                              f"one ({type(e).__name__}: {e})") from None
         if fixed:
             raise ConfigError(f"{key}={value!r}: trained with {'; '.join(fixed)}")
         if cable and not allow_other_cable:
@@ -272,14 +277,13 @@ def check_checkpoint_meta(key: str, value, meta: dict, ds: DatasetConfig, sim: S
 
 def _trained_content(meta: dict) -> dict | None:
     """The data config a checkpoint was trained on (``content_configs``' form), or None."""
-    if isinstance(meta.get("data"), dict):
-        return meta["data"]
-    if isinstance(meta.get("dataset_dir"), str):
+    data = meta.get("data")
+    if data is None and isinstance(meta.get("dataset_dir"), str):
         try:
-            return read_manifest(Path(meta["dataset_dir"]))["config"]
+            data = read_manifest(Path(meta["dataset_dir"]))["config"]
         except (DatasetError, KeyError, TypeError, OSError):
             pass  # moved or deleted: nothing to compare
-    return None
+    return data
 
 
 # the cable fields and scene keys that ``config.cable_values`` (the randomizable values)
@@ -292,36 +296,52 @@ _VALUE_FIELDS = {f"cable.{k}" for k in ("radius", "youngs_modulus", "shear_modul
 def training_differences(trained: dict, run: dict, condition=()) -> tuple[list[str], list[str]]:
     """A model's training data config against a run's (both ``content_configs``' form)
     -> (what no model can be used across: cable model, node selection; the cable's
-    differences), each ``key: trained X, here Y``. A key the training randomized
-    (``dataset.randomize``) or the model is conditioned on may take any value in its
-    trained range."""
+    differences), each ``key=trained (here value)``. Only what acts in the run's model is
+    compared (``RANDOMIZE_KEYS``: the shear modulus, gravity and the clamp height do not
+    act in the planar model, the rest curvature not in the spatial one). A key the
+    training randomized (``dataset.randomize``) may take any value, or range, within its
+    trained range. Raises KeyError / TypeError / ConfigError on a malformed record."""
     fixed, cable = [], []
-    ts, rs = trained.get("sim", {}), run["sim"]
+    ts, rs = trained["sim"], run["sim"]
+    if not isinstance(ts, dict) or not isinstance(trained["dataset"], dict):
+        raise TypeError("sim and dataset must be mappings")
     if ts.get("model", "planar") != rs["model"]:
-        fixed.append(f"sim.model={ts.get('model')} (here {rs['model']})")
-    trep = trained.get("dataset", {}).get("representation", {})
+        fixed.append(f"sim.model={ts.get('model', 'planar')} (here {rs['model']})")
+    trep = trained["dataset"]["representation"]
+    if not isinstance(trep, dict):
+        raise TypeError("dataset.representation must be a mapping")
     for k, v in run["dataset"]["representation"].items():
-        if trep.get(k) != v:
-            fixed.append(f"dataset.representation.{k}={trep.get(k)} (here {v})")
+        if k not in trep:
+            raise KeyError(f"dataset.representation.{k}")
+        if trep[k] != v:
+            fixed.append(f"dataset.representation.{k}={trep[k]} (here {v})")
     if fixed:
         return fixed, cable
+    model = rs["model"]
+    # the trained scene as a validated config: content_configs leaves keys at their
+    # defaults out, so compare the dataclasses, not the dicts
+    tsim, rsim = SimConfig.from_content(ts), SimConfig.from_content(rs)
+    inert = {f for k, (f, _, models) in RANDOMIZE_KEYS.items() if model not in models}
+    if model == "planar":
+        inert.add("cable.shear_modulus")  # no torsion or shear in the planar chain
     ranges, run_ranges = _ranges(trained), _ranges(run)
     drawn = bool(ranges or run_ranges or condition)
-    defaults = {f"cable.{k}": v for k, v in CableConfig().__dict__.items()}
-    # as JSON holds them (tuples as lists)
-    tflat = json.loads(json.dumps({**defaults, **{f"cable.{k}": v for k, v in ts.get("cable", {}).items()},
-                                   **{k: ts.get(k) for k in ("gravity", "clamp_height")}}))
-    rflat = json.loads(json.dumps({**defaults, **{f"cable.{k}": v for k, v in rs["cable"].items()},
-                                   **{k: rs.get(k) for k in ("gravity", "clamp_height")}}))
+
+    def flat(sim: SimConfig) -> dict:
+        out = {f"cable.{k}": v for k, v in sim.cable.__dict__.items()}
+        return {**out, "gravity": sim.gravity, "clamp_height": sim.clamp_height}
+
+    tflat, rflat = flat(tsim), flat(rsim)
     for k in sorted(rflat):
-        if drawn and k in _VALUE_FIELDS:
-            continue  # compared below, by the values the training drew
-        if not _same(tflat.get(k), rflat[k]):
-            cable.append(f"sim.{k}={tflat.get(k)} (here {rflat[k]})")
+        if k in inert or (drawn and k in _VALUE_FIELDS):
+            continue  # acts not here, or compared below by the values the training drew
+        if not _same(tflat[k], rflat[k]):
+            cable.append(f"sim.{k}={tflat[k]} (here {rflat[k]})")
     if drawn:
-        tv = cable_values(SimConfig.from_content(ts))
-        rv = cable_values(SimConfig.from_content(rs))
-        for k in RANDOMIZE_KEYS:
+        tv, rv = cable_values(tsim), cable_values(rsim)
+        for k, (field, _, models) in RANDOMIZE_KEYS.items():
+            if model not in models:
+                continue
             # the values this run's cables take: its own range, or its one value
             lo2, hi2 = run_ranges.get(k, (rv[k], rv[k]))
             here = f"{lo2:g}" if lo2 == hi2 else f"dataset.randomize.{k}=[{lo2:g}, {hi2:g}]"
@@ -336,13 +356,18 @@ def training_differences(trained: dict, run: dict, condition=()) -> tuple[list[s
                 if not (lo - 1e-9 * abs(lo) <= lo2 and hi2 <= hi + 1e-9 * abs(hi)):
                     cable.append(f"{k} in [{lo:g}, {hi:g}] (dataset.randomize.{k}; here {here})")
             elif not (_same(tv[k], lo2) and _same(tv[k], hi2)):
-                cable.append(f"{k}={tv[k]:g} (here {here})")
+                what = "E pi r^4 / 4 of sim.cable" if k == "bending_stiffness" else (
+                    "sim.cable.shear_modulus / youngs_modulus" if k == "shear_ratio"
+                    else f"sim.{field}")
+                cable.append(f"{k}={tv[k]:g} ({what}; here {here})")
     return fixed, cable
 
 
 def _ranges(content: dict) -> dict:
     """A content config's ``dataset.randomize`` ranges -> {key: (low, high)}."""
-    r = content.get("dataset", {}).get("randomize") or {}
+    r = content["dataset"].get("randomize") or {}
+    if not isinstance(r, dict):
+        raise TypeError("dataset.randomize must be a mapping")
     return {k: tuple(sorted(map(float, v))) for k, v in r.items()
             if k in RANDOMIZE_KEYS and isinstance(v, (list, tuple)) and len(v) == 2}
 
