@@ -24,6 +24,10 @@
 #          preset before them, on the same machine)
 #   hold_k rg|u  issue 29: the main command (1000 random goals, ~7 min at K 40, or 100
 #          U-shapes) with controller.n_samples=$KS (default 40), its run directory kept
+#   next   the next session's first call (~9 min): lab_3d_platform with hold_spatial and the
+#          MLP on its own dataset (25 trials), 1000 random goals with the 128-unit
+#          mlp_tracking on the GPU beside the biLSTM's figure, the controller step of the
+#          tracking models on the GPU
 #   hold6  hold (with hold_to_ref) vs hold-mode sigma x0.02 vs hold_exit 4 cm, bilstm, 100
 #          random goals of 20 s each (~6.5 min)
 #   hold7  the oracle, 100 U-shapes of 20 s with the preset (~3 min)
@@ -147,6 +151,17 @@ if [ "$part" = perf ]; then
   timeout 90 python3 experiments/bench_mppi.py --out "$OUT/pallas" --reps 20 --dt 0.02 --H 8 \
       --K 1024,4096 --kinds bilstm --impls pallas --dtypes bfloat16 --no-roofline 2>&1 \
       | grep '^{\|Error' | cut -c1-600 | tee -a $log
+  exit
+fi
+if [ "$part" = next ]; then
+  LAB_EXTRA="model=mlp train.init_from=null train.epochs=20 train.lr=1e-3 train.batch_size=256" \
+      bash "$0" lab25 lab_3d_platform
+  ( time timeout 300 python3 -m dlo_jax.main +experiment=random_goals model=mlp model.hidden=128 \
+      eval.model=pretrained dataset.cache_dir=/tmp/cache eval.render=false \
+      hydra.run.dir=/tmp/keep_next/rg_mlp128 ) 2>&1 | grep -v -i warp | tail -8 | tee -a $log
+  cp /tmp/keep_next/rg_mlp128/control.json "$OUT/control_random_goals_mlp128.json"
+  timeout 120 python3 experiments/bench_controller.py --out "$OUT" --no-results-md \
+      --models mlp_tracking,mlp_tracking_h512,bilstm_tracking --presets hold 2>&1 | tail -3 | cut -c1-300 | tee -a $log
   exit
 fi
 if [ "$part" = hold_k ]; then  # more samples for the approach: K=$KS on the main command
