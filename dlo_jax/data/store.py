@@ -374,10 +374,10 @@ def _check_config(root: Path, man: dict) -> None:
         DatasetConfig.from_content(c["dataset"])
     except KeyError as e:
         raise DatasetError(f"{root / MANIFEST}: corrupt manifest config (lacks {e})") from None
+    except ConfigError as e:  # before ValueError, which it is
+        raise DatasetError(f"{root / MANIFEST}: its config is not a valid one ({e})") from None
     except (TypeError, ValueError) as e:
         raise DatasetError(f"{root / MANIFEST}: corrupt manifest config ({e})") from None
-    except ConfigError as e:
-        raise DatasetError(f"{root / MANIFEST}: its config is not a valid one ({e})") from None
 
 
 def load_dataset(path, verify: bool = True, mmap: bool = True) -> Dataset:
