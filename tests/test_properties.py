@@ -216,8 +216,6 @@ def test_a_controller_step_is_refused_in_one_line_or_finite_in_its_box(toy_contr
     except (InputError, ConfigError) as e:
         assert "\n" not in str(e), str(e)
         return
-    except RuntimeWarning:  # promoted by -W error: the held command's warning
-        return
     assert u.shape == (4,) and np.isfinite(u).all(), u
     assert (u >= lo - 1e-6).all() and (u <= hi + 1e-6).all(), (u, lo, hi)
 

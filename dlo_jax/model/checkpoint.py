@@ -16,6 +16,7 @@ file swapped in from another run, or one without its commitment, is refused.
 from __future__ import annotations
 
 import hashlib
+import json
 import shutil
 from pathlib import Path
 
@@ -124,21 +125,17 @@ def read_norm(root):
     return _norm_from_json(d, path)
 
 
-def tree_sha256(path: Path) -> str:
-    """sha256 over every file below ``path`` (relative names and bytes, in name order)."""
-    h = hashlib.sha256()
-    for p in sorted(q for q in Path(path).rglob("*") if q.is_file()):
-        h.update(str(p.relative_to(path)).encode() + b"\0")
-        with open(p, "rb") as f:
-            for block in iter(lambda: f.read(1 << 20), b""):
-                h.update(block)
-    return h.hexdigest()
-
-
 def file_sums(path: Path) -> dict:
     """{relative name: sha256} of every file below ``path``."""
     return {str(p.relative_to(path)): sha256(p)
             for p in sorted(q for q in Path(path).rglob("*") if q.is_file())}
+
+
+def tree_sha256(path: Path, sums: dict | None = None) -> str:
+    """sha256 over every file below ``path``: over its ``file_sums`` (names and their
+    sums, in name order; pass ``sums`` to hash the files only once)."""
+    sums = file_sums(path) if sums is None else sums
+    return hashlib.sha256(json.dumps(sorted(sums.items())).encode()).hexdigest()
 
 
 class Checkpoints:
@@ -236,8 +233,8 @@ class Checkpoints:
             return f"{self.root} holds no finished epoch yet"
         return f"{self.root} keeps epoch {self.info()['epoch']} (state.json)"
 
-    def _save_step(self, name: str, epoch: int, tree) -> str:
-        """One Orbax step; -> its tree sum. A disk that fills during the save (Orbax
+    def _save_step(self, name: str, epoch: int, tree) -> dict:
+        """One Orbax step; -> its ``file_sums``. A disk that fills during the save (Orbax
         wraps the OSError in a ValueError) is one CheckpointError line."""
         import orbax.checkpoint as ocp
 
@@ -256,7 +253,7 @@ class Checkpoints:
         if not saved:  # Orbax skips a step it already has: never commit stale weights
             raise CheckpointError(f"{self.root / name / str(epoch)}: Orbax did not write this "
                                   "step (one of that number is already there, uncommitted)")
-        return tree_sha256(self.root / name / str(epoch))
+        return file_sums(self.root / name / str(epoch))
 
     def save(self, epoch: int, net, opt, info: dict, best: bool) -> None:
         sums, per_file = {}, {}
@@ -271,13 +268,13 @@ class Checkpoints:
             need += 2 * sum(getattr(x, "nbytes", 8) for x in jax.tree_util.tree_leaves(net))
         ensure_free(self.root, need, CheckpointError, f"epoch {epoch}'s checkpoint",
                     self._kept())
-        sums[f"latest/{epoch}"] = self._save_step("latest", epoch, {"net": net, "opt": opt})
-        per_file[f"latest/{epoch}"] = file_sums(self.root / "latest" / str(epoch))
+        per_file[f"latest/{epoch}"] = self._save_step("latest", epoch, {"net": net, "opt": opt})
         faults.point()
         if best:
-            sums[f"best/{epoch}"] = self._save_step("best", epoch, {"net": net})
-            per_file[f"best/{epoch}"] = file_sums(self.root / "best" / str(epoch))
+            per_file[f"best/{epoch}"] = self._save_step("best", epoch, {"net": net})
         faults.point()
+        for key in (f"latest/{epoch}", f"best/{epoch}")[:1 + best]:
+            sums[key] = tree_sha256(self.root / key, per_file[key])
         # only the steps Orbax keeps (two per manager)
         sums = {k: v for k, v in sums.items() if (self.root / k).is_dir()}
         per_file = {k: v for k, v in per_file.items() if k in sums}

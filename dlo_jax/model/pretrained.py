@@ -60,13 +60,11 @@ def shipped_for(dataset_content: dict, model_cfg: ModelConfig | None, directory=
     for c in sorted(root.glob("*.card.json")):
         try:
             card = check_seal(read_json(c, CheckpointError, "missing"), c, CheckpointError)
+            m = ModelConfig(**card["model_meta"]["model"])
             same = (card["data"]["dataset"] == dataset_content
-                    and (ModelConfig(**card["model_meta"]["model"]) == model_cfg
-                         if model_cfg is not None
-                         else card["model_meta"]["model"].get("kind") == kind)
+                    and (m == model_cfg if model_cfg is not None else m.kind == kind)
                     and (sim_content is None
                          or physics(card["data"]["sim"]) == physics(sim_content)))
-            m = ModelConfig(**card["model_meta"]["model"])
         except (KeyError, TypeError, AttributeError, CheckpointError, ConfigError) as e:
             # a malformed card is not a match; a user should hear that one is there
             log.warning(f"{c}: not a usable model card, skipped ({e})")
@@ -76,14 +74,12 @@ def shipped_for(dataset_content: dict, model_cfg: ModelConfig | None, directory=
     return min(found)[1] if found else None
 
 
-def _flatten(tree, prefix=""):
+def _flatten(tree, prefix="", leaf=lambda v: np.asarray(v, np.float32)):
+    """A nested dict -> {"a/b/c": leaf(value)}."""
     out = {}
     for k, v in tree.items():
         key = f"{prefix}/{k}" if prefix else k
-        if isinstance(v, dict):
-            out.update(_flatten(v, key))
-        else:
-            out[key] = np.asarray(v, np.float32)
+        out.update(_flatten(v, key, leaf) if isinstance(v, dict) else {key: leaf(v)})
     return out
 
 
@@ -125,8 +121,9 @@ def export(model, card: dict, out_dir, name: str = DEFAULT_NAME, dtype: str = "b
 def _check_weights(flat: dict, cfg: ModelConfig, n_nodes: int, norm, where) -> None:
     """The stored weights' names and shapes against the card's architecture (shapes only:
     ``eval_shape`` allocates nothing)."""
-    like = _flatten_shapes(jax.eval_shape(
-        lambda: init_params(cfg, n_nodes, norm, jax.random.PRNGKey(0))["net"]))
+    like = _flatten(jax.eval_shape(
+        lambda: init_params(cfg, n_nodes, norm, jax.random.PRNGKey(0))["net"]),
+        leaf=lambda v: tuple(v.shape))
     if set(flat) != set(like):
         odd = sorted(set(flat) ^ set(like))[:4]
         raise CheckpointError(f"{where}: its weights are not those of the card's model "
@@ -135,14 +132,6 @@ def _check_weights(flat: dict, cfg: ModelConfig, n_nodes: int, norm, where) -> N
         if tuple(a.shape) != like[k]:
             raise CheckpointError(f"{where}: weight {k} has shape {list(a.shape)}, the card's "
                                   f"model has {list(like[k])}")
-
-
-def _flatten_shapes(tree, prefix="") -> dict:
-    out = {}
-    for k, v in tree.items():
-        key = f"{prefix}/{k}" if prefix else k
-        out.update(_flatten_shapes(v, key) if isinstance(v, dict) else {key: tuple(v.shape)})
-    return out
 
 
 def load_pretrained(name: str = DEFAULT_NAME, directory=None):
